@@ -1,0 +1,40 @@
+//! Sensor messages, as a robot driver would publish them (ROS REP-103 frames: x forward, y left,
+//! z up for bodies; the camera optical frame is z forward, x right, y down).
+
+use serde::{Deserialize, Serialize};
+
+/// Pinhole intrinsics of a depth camera (optical frame: z forward, x right, y down).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraIntrinsics {
+    pub width: usize,
+    pub height: usize,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl CameraIntrinsics {
+    /// Intrinsics for a horizontal field of view (radians) with square pixels, principal point at the centre.
+    pub fn from_hfov(width: usize, height: usize, hfov: f64) -> Self {
+        let fx = (width as f64 / 2.0) / (hfov / 2.0).tan();
+        Self { width, height, fx, fy: fx, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
+    }
+}
+
+/// A depth frame: metres along the optical axis (z), row-major, `0.0` or non-finite = no return.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DepthImage {
+    pub intrinsics: CameraIntrinsics,
+    pub depth: Vec<f32>,
+    /// Capture time (s).
+    pub stamp: f64,
+}
+
+/// One IMU sample in the body (`base`) frame: gyro (rad/s) and specific force (m/s^2, reads +9.81 z at rest upright).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ImuSample {
+    pub stamp: f64,
+    pub gyro: [f64; 3],
+    pub accel: [f64; 3],
+}
