@@ -1,1 +1,11 @@
-//! quadwheel-robot
+//! quadwheel-robot: the wheeled quadruped's description (parameters in TOML -> MJCF), the one joint
+//! order used everywhere, and the world-file format. No MuJoCo in here: it only writes XML text.
+
+pub mod mjcf;
+pub mod robot;
+pub mod world;
+
+pub use robot::{
+    JointKind, RobotConfig, RobotError, JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEG_JOINTS, NUM_WHEELS,
+};
+pub use world::{World, WorldBox, WorldError};

@@ -1,0 +1,636 @@
+//! Dense multi-layer perceptron (Linear + ELU) with hand-written forward/backward on the `gemm` crate,
+//! flat parameter/gradient buffers, Adam (torch semantics) and global gradient-norm clipping.
+//!
+//! Layout conventions (all row-major `f32`):
+//! - a batch of inputs is `[batch x in]`, outputs `[batch x out]`;
+//! - layer `l` owns `W_l` stored `[in_l x out_l]` (so `Y = X W + b`) followed by `b_l` `[out_l]` in the flat
+//!   parameter buffer; gradients use the same layout.
+//!
+//! The network math sits behind the [`MlpBackend`] trait so that another backend (e.g. a GPU one) can be added
+//! without touching PPO. [`CpuMlp`] is the CPU implementation; every GEMM runs single-threaded
+//! (`gemm::Parallelism::None`), parallelism comes from running independent networks on separate rayon tasks,
+//! which also keeps results independent of the thread count.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Hidden-layer activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// Exponential linear unit, `x > 0 ? x : exp(x) - 1` (alpha 1, as torch's default).
+    #[default]
+    Elu,
+    /// Rectified linear unit.
+    Relu,
+    /// Hyperbolic tangent.
+    Tanh,
+}
+
+/// Shape of an MLP: `sizes = [in, h1, ..., hn, out]`, hidden activation, linear output.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MlpSpec {
+    /// Layer widths including input and output.
+    pub sizes: Vec<usize>,
+    /// Activation after every hidden layer (the output layer is linear).
+    pub activation: Activation,
+}
+
+impl MlpSpec {
+    /// `in -> hidden... -> out` with the given activation.
+    pub fn new(input: usize, hidden: &[usize], output: usize, activation: Activation) -> Self {
+        let mut sizes = Vec::with_capacity(hidden.len() + 2);
+        sizes.push(input);
+        sizes.extend_from_slice(hidden);
+        sizes.push(output);
+        Self { sizes, activation }
+    }
+    /// Number of linear layers.
+    pub fn num_layers(&self) -> usize {
+        self.sizes.len().saturating_sub(1)
+    }
+    /// Input width.
+    pub fn input_dim(&self) -> usize {
+        self.sizes[0]
+    }
+    /// Output width.
+    pub fn output_dim(&self) -> usize {
+        *self.sizes.last().unwrap_or(&0)
+    }
+    /// Total number of parameters (weights and biases).
+    pub fn num_params(&self) -> usize {
+        self.sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+    /// `(weight_offset, bias_offset)` of layer `l` in the flat parameter buffer.
+    pub fn layer_offsets(&self, l: usize) -> (usize, usize) {
+        let mut off = 0;
+        for w in self.sizes.windows(2).take(l) {
+            off += w[0] * w[1] + w[1];
+        }
+        (off, off + self.sizes[l] * self.sizes[l + 1])
+    }
+}
+
+/// The network math interface used by PPO. Implementations keep whatever intermediate state the backward pass
+/// needs from the latest [`forward`](MlpBackend::forward).
+pub trait MlpBackend: Send {
+    /// Network shape.
+    fn spec(&self) -> &MlpSpec;
+    /// Flat parameters (layout in the module docs).
+    fn params(&self) -> &[f32];
+    /// Mutable flat parameters.
+    fn params_mut(&mut self) -> &mut [f32];
+    /// Flat gradients of the latest [`backward`](MlpBackend::backward).
+    fn grads(&self) -> &[f32];
+    /// Mutable flat gradients (e.g. for clipping).
+    fn grads_mut(&mut self) -> &mut [f32];
+    /// Parameters and gradients at once (for the optimiser).
+    fn params_and_grads(&mut self) -> (&mut [f32], &[f32]);
+    /// Forward `input` `[batch x in]`; returns the output `[batch x out]`.
+    fn forward(&mut self, input: &[f32], batch: usize) -> &[f32];
+    /// Backward through the latest forward (same `input` and `batch`), given `grad_out = dL/dY`
+    /// `[batch x out]`. Overwrites [`grads`](MlpBackend::grads). The input gradient is not computed.
+    fn backward(&mut self, input: &[f32], grad_out: &[f32], batch: usize);
+}
+
+/// Safe wrapper over `gemm::gemm` for contiguous row-major matrices:
+/// `dst[m x n] = op(lhs)[m x k] * op(rhs)[k x n]`, where `op` is an optional transpose of the stored matrix
+/// (`lhs_t`: lhs is stored `[k x m]`; `rhs_t`: rhs is stored `[n x k]`).
+///
+/// # Panics
+/// If any slice is shorter than its dimensions require.
+#[allow(unsafe_code)]
+#[allow(clippy::too_many_arguments)]
+pub fn matmul(
+    dst: &mut [f32],
+    lhs: &[f32],
+    rhs: &[f32],
+    m: usize,
+    n: usize,
+    k: usize,
+    lhs_t: bool,
+    rhs_t: bool,
+) {
+    assert!(dst.len() >= m * n, "matmul: dst too short");
+    assert!(lhs.len() >= m * k, "matmul: lhs too short");
+    assert!(rhs.len() >= k * n, "matmul: rhs too short");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        dst[..m * n].fill(0.0);
+        return;
+    }
+    let (lhs_cs, lhs_rs) = if lhs_t { (m as isize, 1) } else { (1, k as isize) };
+    let (rhs_cs, rhs_rs) = if rhs_t { (k as isize, 1) } else { (1, n as isize) };
+    // SAFETY: the asserts above guarantee every element addressed by (m, n, k) and the strides lies inside the
+    // slices (dst: i*n + j < m*n; lhs: i*k + p or p*m + i < m*k; rhs: p*n + j or j*k + p < k*n); dst is
+    // borrowed mutably so it cannot alias lhs/rhs; read_dst = false so dst need not be initialised.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            lhs_cs,
+            lhs_rs,
+            rhs.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// Vectorisable `exp(x)` for `x <= 0` (inputs are clamped to `[-87, 0]`); relative error ~2e-7.
+#[inline(always)]
+pub fn fast_exp_neg(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 0.0);
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: round-to-nearest trick
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    // exp(r) for |r| <= ln2/2, degree-6 Taylor/minimax-like polynomial.
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (0.166_666_67
+                    + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
+    let bits = ((n as i32 + 127) as u32) << 23;
+    p * f32::from_bits(bits)
+}
+
+#[inline(always)]
+fn act_fwd(a: Activation, z: f32) -> f32 {
+    match a {
+        Activation::Elu => {
+            let e = fast_exp_neg(z) - 1.0;
+            if z > 0.0 {
+                z
+            } else {
+                e
+            }
+        }
+        Activation::Relu => z.max(0.0),
+        Activation::Tanh => z.tanh(),
+    }
+}
+
+/// Derivative expressed through the activation's output `y`.
+#[inline(always)]
+fn act_grad_from_output(a: Activation, y: f32) -> f32 {
+    match a {
+        // y = exp(z) - 1 for z <= 0, so exp(z) = y + 1.
+        Activation::Elu => {
+            if y > 0.0 {
+                1.0
+            } else {
+                y + 1.0
+            }
+        }
+        Activation::Relu => {
+            if y > 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        }
+        Activation::Tanh => 1.0 - y * y,
+    }
+}
+
+fn bias_act_rows(y: &mut [f32], b: &[f32], act: Option<Activation>) {
+    let n = b.len();
+    match act {
+        None => {
+            for row in y.chunks_exact_mut(n) {
+                for (v, &bb) in row.iter_mut().zip(b) {
+                    *v += bb;
+                }
+            }
+        }
+        Some(Activation::Elu) => {
+            for row in y.chunks_exact_mut(n) {
+                for (v, &bb) in row.iter_mut().zip(b) {
+                    *v = act_fwd(Activation::Elu, *v + bb);
+                }
+            }
+        }
+        Some(a) => {
+            for row in y.chunks_exact_mut(n) {
+                for (v, &bb) in row.iter_mut().zip(b) {
+                    *v = act_fwd(a, *v + bb);
+                }
+            }
+        }
+    }
+}
+
+fn mul_act_grad(d: &mut [f32], y: &[f32], a: Activation) {
+    match a {
+        Activation::Elu => {
+            for (g, &yy) in d.iter_mut().zip(y) {
+                *g *= act_grad_from_output(Activation::Elu, yy);
+            }
+        }
+        _ => {
+            for (g, &yy) in d.iter_mut().zip(y) {
+                *g *= act_grad_from_output(a, yy);
+            }
+        }
+    }
+}
+
+fn col_sum(dst: &mut [f32], m: &[f32]) {
+    let n = dst.len();
+    dst.fill(0.0);
+    for row in m.chunks_exact(n) {
+        for (d, &v) in dst.iter_mut().zip(row) {
+            *d += v;
+        }
+    }
+}
+
+/// Sum of squares, vectorisable (16 independent accumulators).
+pub fn sum_sq(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 16];
+    let chunks = x.chunks_exact(16);
+    let rem = chunks.remainder();
+    for c in chunks {
+        for i in 0..16 {
+            acc[i] += c[i] * c[i];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for &v in rem {
+        s += v * v;
+    }
+    s
+}
+
+/// CPU MLP on `gemm`. Buffers grow to the largest batch seen and are then reused: no allocation per call.
+#[derive(Debug, Clone)]
+pub struct CpuMlp {
+    spec: MlpSpec,
+    params: Vec<f32>,
+    grads: Vec<f32>,
+    /// Post-activation output of every layer, `[cap x out_l]`.
+    acts: Vec<Vec<f32>>,
+    buf_a: Vec<f32>,
+    buf_b: Vec<f32>,
+    cap: usize,
+}
+
+impl CpuMlp {
+    /// New network with torch's default `nn.Linear` initialisation: weights and biases
+    /// `U(-1/sqrt(in), 1/sqrt(in))`.
+    pub fn new<R: Rng>(spec: MlpSpec, rng: &mut R) -> Self {
+        let mut params = vec![0.0; spec.num_params()];
+        for l in 0..spec.num_layers() {
+            let (wo, bo) = spec.layer_offsets(l);
+            let (fan_in, out) = (spec.sizes[l], spec.sizes[l + 1]);
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            for p in &mut params[wo..bo + out] {
+                *p = rng.gen_range(-bound..bound);
+            }
+        }
+        Self::from_params(spec, params)
+    }
+
+    /// Network with the given flat parameters.
+    ///
+    /// # Panics
+    /// If `params.len() != spec.num_params()`.
+    pub fn from_params(spec: MlpSpec, params: Vec<f32>) -> Self {
+        assert_eq!(params.len(), spec.num_params(), "parameter count");
+        let n = spec.num_params();
+        let acts = vec![Vec::new(); spec.num_layers()];
+        Self {
+            spec,
+            params,
+            grads: vec![0.0; n],
+            acts,
+            buf_a: Vec::new(),
+            buf_b: Vec::new(),
+            cap: 0,
+        }
+    }
+
+    /// Make sure the buffers hold `batch` rows (allocates only when growing).
+    pub fn reserve(&mut self, batch: usize) {
+        if batch <= self.cap {
+            return;
+        }
+        for (l, a) in self.acts.iter_mut().enumerate() {
+            a.resize(batch * self.spec.sizes[l + 1], 0.0);
+        }
+        let widest = self.spec.sizes[1..].iter().copied().max().unwrap_or(0);
+        self.buf_a.resize(batch * widest, 0.0);
+        self.buf_b.resize(batch * widest, 0.0);
+        self.cap = batch;
+    }
+}
+
+impl MlpBackend for CpuMlp {
+    fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+    fn params(&self) -> &[f32] {
+        &self.params
+    }
+    fn params_mut(&mut self) -> &mut [f32] {
+        &mut self.params
+    }
+    fn grads(&self) -> &[f32] {
+        &self.grads
+    }
+    fn grads_mut(&mut self) -> &mut [f32] {
+        &mut self.grads
+    }
+    fn params_and_grads(&mut self) -> (&mut [f32], &[f32]) {
+        (&mut self.params, &self.grads)
+    }
+
+    fn forward(&mut self, input: &[f32], batch: usize) -> &[f32] {
+        self.reserve(batch);
+        let nl = self.spec.num_layers();
+        assert!(input.len() >= batch * self.spec.sizes[0], "forward: input too short");
+        for l in 0..nl {
+            let (fi, fo) = (self.spec.sizes[l], self.spec.sizes[l + 1]);
+            let (wo, bo) = self.spec.layer_offsets(l);
+            let (prev, rest) = self.acts.split_at_mut(l);
+            let x: &[f32] = if l == 0 { input } else { &prev[l - 1] };
+            let y = &mut rest[0][..batch * fo];
+            matmul(y, &x[..batch * fi], &self.params[wo..bo], batch, fo, fi, false, false);
+            let act = if l + 1 < nl {
+                Some(self.spec.activation)
+            } else {
+                None
+            };
+            bias_act_rows(y, &self.params[bo..bo + fo], act);
+        }
+        &self.acts[nl - 1][..batch * self.spec.sizes[nl]]
+    }
+
+    fn backward(&mut self, input: &[f32], grad_out: &[f32], batch: usize) {
+        let nl = self.spec.num_layers();
+        assert!(batch <= self.cap, "backward: call forward first");
+        assert!(grad_out.len() >= batch * self.spec.sizes[nl], "backward: grad_out too short");
+        let Self {
+            spec,
+            params,
+            grads,
+            acts,
+            buf_a,
+            buf_b,
+            ..
+        } = self;
+        // `cur` holds dL/dZ of layer l; it is grad_out for the (linear) last layer.
+        let mut use_a = true;
+        for l in (0..nl).rev() {
+            let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
+            let (wo, bo) = spec.layer_offsets(l);
+            let (cur, next): (&[f32], &mut [f32]) = if l + 1 == nl {
+                (&grad_out[..batch * fo], &mut buf_a[..])
+            } else if use_a {
+                (&buf_a[..batch * fo], &mut buf_b[..])
+            } else {
+                (&buf_b[..batch * fo], &mut buf_a[..])
+            };
+            let x: &[f32] = if l == 0 {
+                &input[..batch * fi]
+            } else {
+                &acts[l - 1][..batch * fi]
+            };
+            let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
+            // dW = X^T dZ
+            matmul(gw, x, cur, fi, fo, batch, true, false);
+            col_sum(gb, cur);
+            if l > 0 {
+                // dX = dZ W^T, then through the activation of layer l-1.
+                let dx = &mut next[..batch * fi];
+                matmul(dx, cur, &params[wo..bo], batch, fi, fo, false, true);
+                mul_act_grad(dx, &acts[l - 1][..batch * fi], spec.activation);
+                if l + 1 != nl {
+                    use_a = !use_a;
+                }
+            }
+        }
+    }
+}
+
+/// Adam optimiser with torch semantics (`torch.optim.Adam`, no weight decay, no amsgrad).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adam {
+    /// First-moment estimate.
+    pub m: Vec<f32>,
+    /// Second-moment estimate.
+    pub v: Vec<f32>,
+    /// Steps taken.
+    pub t: u64,
+    /// beta1 (0.9).
+    pub beta1: f32,
+    /// beta2 (0.999).
+    pub beta2: f32,
+    /// eps (1e-8, as torch).
+    pub eps: f32,
+}
+
+impl Adam {
+    /// Zeroed state for `n` parameters.
+    pub fn new(n: usize) -> Self {
+        Self {
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            t: 0,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+
+    /// Advance the step counter (once per optimiser step, before [`update`](Adam::update) of the groups).
+    pub fn begin_step(&mut self) {
+        self.t += 1;
+    }
+
+    /// Update the parameter slice `params` whose state starts at `offset`, using `grad * grad_scale`.
+    pub fn update(&mut self, offset: usize, params: &mut [f32], grads: &[f32], lr: f32, grad_scale: f32) {
+        let t = self.t.max(1) as i32;
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        let bc1 = 1.0 - b1.powi(t);
+        let bc2_sqrt = (1.0 - b2.powi(t)).sqrt();
+        let step = lr / bc1;
+        let n = params.len();
+        let m = &mut self.m[offset..offset + n];
+        let v = &mut self.v[offset..offset + n];
+        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
+            let g = g * grad_scale;
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            let denom = v.sqrt() / bc2_sqrt + eps;
+            *p -= step * *m / denom;
+        }
+    }
+
+    /// Split into two independent optimisers' views is not needed: use offsets. Returns the state length.
+    pub fn len(&self) -> usize {
+        self.m.len()
+    }
+
+    /// True when there is no state.
+    pub fn is_empty(&self) -> bool {
+        self.m.is_empty()
+    }
+}
+
+/// Torch's `clip_grad_norm_` factor: given the global gradient norm, the scale `min(1, max_norm/(norm+1e-6))`.
+pub fn clip_scale(total_norm: f32, max_norm: f32) -> f32 {
+    (max_norm / (total_norm + 1e-6)).min(1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn loss(out: &[f32], w: &[f32]) -> f64 {
+        out.iter().zip(w).map(|(&o, &w)| o as f64 * w as f64).sum()
+    }
+
+    fn fd_check(spec: MlpSpec, batch: usize) -> f64 {
+        fd_check_h(spec, batch, 1e-2)
+    }
+
+    fn fd_check_h(spec: MlpSpec, batch: usize, h: f32) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut net = CpuMlp::new(spec.clone(), &mut rng);
+        let x: Vec<f32> = (0..batch * spec.input_dim())
+            .map(|_| rng.gen_range(-2.0..2.0))
+            .collect();
+        let w: Vec<f32> = (0..batch * spec.output_dim())
+            .map(|_| rng.gen_range(-1.0..1.0))
+            .collect();
+        net.forward(&x, batch);
+        net.backward(&x, &w, batch);
+        let g = net.grads().to_vec();
+        let mut max_rel: f64 = 0.0;
+        for i in 0..spec.num_params() {
+            let p0 = net.params()[i];
+            net.params_mut()[i] = p0 + h;
+            let lp = loss(net.forward(&x, batch), &w);
+            net.params_mut()[i] = p0 - h;
+            let lm = loss(net.forward(&x, batch), &w);
+            net.params_mut()[i] = p0;
+            let fd = (lp - lm) / (2.0 * h as f64);
+            let err = (fd - g[i] as f64).abs() / (fd.abs().max(g[i].abs() as f64).max(1e-1));
+            max_rel = max_rel.max(err);
+        }
+        max_rel
+    }
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        let mut worst: f32 = 0.0;
+        for i in 0..20000 {
+            let x = -(i as f32) * 0.004;
+            let e = fast_exp_neg(x);
+            worst = worst.max((e - x.exp()).abs() / x.exp());
+        }
+        assert!(worst < 1e-6, "fast exp rel err {worst}");
+    }
+
+    #[test]
+    fn linear_layer_gradients_match_finite_differences() {
+        let e = fd_check(MlpSpec::new(5, &[], 3, Activation::Elu), 7);
+        assert!(e < 1e-2, "linear rel err {e}");
+    }
+
+    #[test]
+    fn elu_layer_gradients_match_finite_differences() {
+        let e = fd_check(MlpSpec::new(4, &[6], 2, Activation::Elu), 5);
+        assert!(e < 1e-2, "elu rel err {e}");
+    }
+
+    #[test]
+    fn tanh_and_relu_gradients_match_finite_differences() {
+        let e = fd_check(MlpSpec::new(4, &[6], 2, Activation::Tanh), 5);
+        assert!(e < 1e-2, "tanh rel err {e}");
+        let e = fd_check_h(MlpSpec::new(4, &[6], 2, Activation::Relu), 5, 1e-3);
+        assert!(e < 2e-2, "relu rel err {e}");
+    }
+
+    #[test]
+    fn deep_net_gradients_match_finite_differences() {
+        let e = fd_check(MlpSpec::new(6, &[9, 7, 5], 3, Activation::Elu), 11);
+        assert!(e < 1e-2, "deep rel err {e}");
+    }
+
+    #[test]
+    fn matmul_transposes_agree_with_naive() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let (m, n, k) = (5, 7, 3);
+        let a: Vec<f32> = (0..m * k).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let b: Vec<f32> = (0..k * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let mut c = vec![0.0; m * n];
+        matmul(&mut c, &a, &b, m, n, k, false, false);
+        let mut at = vec![0.0; m * k];
+        for i in 0..m {
+            for p in 0..k {
+                at[p * m + i] = a[i * k + p];
+            }
+        }
+        let mut bt = vec![0.0; k * n];
+        for p in 0..k {
+            for j in 0..n {
+                bt[j * k + p] = b[p * n + j];
+            }
+        }
+        let mut c2 = vec![0.0; m * n];
+        matmul(&mut c2, &at, &bt, m, n, k, true, true);
+        let mut worst: f32 = 0.0;
+        for i in 0..m {
+            for j in 0..n {
+                let s: f32 = (0..k).map(|p| a[i * k + p] * b[p * n + j]).sum();
+                worst = worst.max((s - c[i * n + j]).abs()).max((s - c2[i * n + j]).abs());
+            }
+        }
+        assert!(worst < 1e-5, "matmul err {worst}");
+    }
+
+    #[test]
+    fn adam_matches_torch_first_steps() {
+        // torch.optim.Adam(lr=0.1) on p=1.0 with grads 0.5 then -0.25:
+        // step 1: p = 1 - 0.1 * 1 = 0.9 (m_hat/sqrt(v_hat) = sign(g)); step 2 computed by hand below.
+        let mut adam = Adam::new(1);
+        let mut p = [1.0f32];
+        adam.begin_step();
+        adam.update(0, &mut p, &[0.5], 0.1, 1.0);
+        assert!((p[0] - 0.9).abs() < 1e-6, "step1 {}", p[0]);
+        adam.begin_step();
+        adam.update(0, &mut p, &[-0.25], 0.1, 1.0);
+        let m = 0.9f64 * 0.05 + 0.1 * -0.25;
+        let v = 0.999f64 * 0.00025 + 0.001 * 0.0625;
+        let expect = 0.9 - 0.1 / (1.0 - 0.81) * m / ((v / (1.0 - 0.998001)).sqrt() + 1e-8);
+        assert!((p[0] as f64 - expect).abs() < 1e-5, "step2 {} vs {expect}", p[0]);
+    }
+
+    #[test]
+    fn clip_scale_matches_torch() {
+        assert_eq!(clip_scale(0.5, 1.0), 1.0);
+        assert!((clip_scale(4.0, 1.0) - 0.25).abs() < 1e-6);
+    }
+}
