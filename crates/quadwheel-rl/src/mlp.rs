@@ -99,7 +99,6 @@ pub trait MlpBackend: Send {
 ///
 /// # Panics
 /// If any slice is shorter than its dimensions require.
-#[allow(unsafe_code)]
 #[allow(clippy::too_many_arguments)]
 pub fn matmul(
     dst: &mut [f32],
@@ -111,6 +110,26 @@ pub fn matmul(
     lhs_t: bool,
     rhs_t: bool,
 ) {
+    matmul_acc(dst, lhs, rhs, m, n, k, lhs_t, rhs_t, false)
+}
+
+/// As [`matmul`], but `dst += op(lhs) op(rhs)` when `accumulate`.
+///
+/// # Panics
+/// If any slice is shorter than its dimensions require.
+#[allow(unsafe_code)]
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_acc(
+    dst: &mut [f32],
+    lhs: &[f32],
+    rhs: &[f32],
+    m: usize,
+    n: usize,
+    k: usize,
+    lhs_t: bool,
+    rhs_t: bool,
+    accumulate: bool,
+) {
     assert!(dst.len() >= m * n, "matmul: dst too short");
     assert!(lhs.len() >= m * k, "matmul: lhs too short");
     assert!(rhs.len() >= k * n, "matmul: rhs too short");
@@ -118,14 +137,24 @@ pub fn matmul(
         return;
     }
     if k == 0 {
-        dst[..m * n].fill(0.0);
+        if !accumulate {
+            dst[..m * n].fill(0.0);
+        }
         return;
     }
-    let (lhs_cs, lhs_rs) = if lhs_t { (m as isize, 1) } else { (1, k as isize) };
-    let (rhs_cs, rhs_rs) = if rhs_t { (k as isize, 1) } else { (1, n as isize) };
+    let (lhs_cs, lhs_rs) = if lhs_t {
+        (m as isize, 1)
+    } else {
+        (1, k as isize)
+    };
+    let (rhs_cs, rhs_rs) = if rhs_t {
+        (k as isize, 1)
+    } else {
+        (1, n as isize)
+    };
     // SAFETY: the asserts above guarantee every element addressed by (m, n, k) and the strides lies inside the
     // slices (dst: i*n + j < m*n; lhs: i*k + p or p*m + i < m*k; rhs: p*n + j or j*k + p < k*n); dst is
-    // borrowed mutably so it cannot alias lhs/rhs; read_dst = false so dst need not be initialised.
+    // borrowed mutably so it cannot alias lhs/rhs; an initialised slice is valid for read_dst.
     unsafe {
         gemm::gemm(
             m,
@@ -134,14 +163,14 @@ pub fn matmul(
             dst.as_mut_ptr(),
             1,
             n as isize,
-            false,
+            accumulate,
             lhs.as_ptr(),
             lhs_cs,
             lhs_rs,
             rhs.as_ptr(),
             rhs_cs,
             rhs_rs,
-            0.0,
+            if accumulate { 1.0 } else { 0.0 },
             1.0,
             false,
             false,
@@ -168,7 +197,8 @@ pub fn fast_exp_neg(x: f32) -> f32 {
             + r * (0.5
                 + r * (0.166_666_67
                     + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
-    let bits = ((n as i32 + 127) as u32) << 23;
+    // t's mantissa holds 2^22 + n: build 2^n from it with integer ops only (vectorises; no float->int cast).
+    let bits = t.to_bits().wrapping_sub(0x4B40_0000 - 127) << 23;
     p * f32::from_bits(bits)
 }
 
@@ -253,9 +283,11 @@ fn mul_act_grad(d: &mut [f32], y: &[f32], a: Activation) {
     }
 }
 
-fn col_sum(dst: &mut [f32], m: &[f32]) {
+fn col_sum_acc(dst: &mut [f32], m: &[f32], accumulate: bool) {
     let n = dst.len();
-    dst.fill(0.0);
+    if !accumulate {
+        dst.fill(0.0);
+    }
     for row in m.chunks_exact(n) {
         for (d, &v) in dst.iter_mut().zip(row) {
             *d += v;
@@ -291,7 +323,11 @@ pub struct CpuMlp {
     buf_a: Vec<f32>,
     buf_b: Vec<f32>,
     cap: usize,
+    row_block: usize,
 }
+
+/// Default number of batch rows processed through all layers at once (keeps activations in L2 cache).
+pub const DEFAULT_ROW_BLOCK: usize = 8192;
 
 impl CpuMlp {
     /// New network with torch's default `nn.Linear` initialisation: weights and biases
@@ -325,7 +361,17 @@ impl CpuMlp {
             buf_a: Vec::new(),
             buf_b: Vec::new(),
             cap: 0,
+            row_block: DEFAULT_ROW_BLOCK,
         }
+    }
+
+    /// Set the row-block size (rows pushed through all layers before the next block; results depend on it
+    /// only through floating-point summation order in the backward pass).
+    pub fn set_row_block(&mut self, rows: usize) {
+        self.row_block = rows.max(1);
+        self.buf_a.clear();
+        self.buf_b.clear();
+        self.cap = 0;
     }
 
     /// Make sure the buffers hold `batch` rows (allocates only when growing).
@@ -337,8 +383,9 @@ impl CpuMlp {
             a.resize(batch * self.spec.sizes[l + 1], 0.0);
         }
         let widest = self.spec.sizes[1..].iter().copied().max().unwrap_or(0);
-        self.buf_a.resize(batch * widest, 0.0);
-        self.buf_b.resize(batch * widest, 0.0);
+        let rows = batch.min(self.row_block);
+        self.buf_a.resize(rows * widest, 0.0);
+        self.buf_b.resize(rows * widest, 0.0);
         self.cap = batch;
     }
 }
@@ -366,20 +413,33 @@ impl MlpBackend for CpuMlp {
     fn forward(&mut self, input: &[f32], batch: usize) -> &[f32] {
         self.reserve(batch);
         let nl = self.spec.num_layers();
-        assert!(input.len() >= batch * self.spec.sizes[0], "forward: input too short");
-        for l in 0..nl {
-            let (fi, fo) = (self.spec.sizes[l], self.spec.sizes[l + 1]);
-            let (wo, bo) = self.spec.layer_offsets(l);
-            let (prev, rest) = self.acts.split_at_mut(l);
-            let x: &[f32] = if l == 0 { input } else { &prev[l - 1] };
-            let y = &mut rest[0][..batch * fo];
-            matmul(y, &x[..batch * fi], &self.params[wo..bo], batch, fo, fi, false, false);
-            let act = if l + 1 < nl {
-                Some(self.spec.activation)
-            } else {
-                None
-            };
-            bias_act_rows(y, &self.params[bo..bo + fo], act);
+        assert!(
+            input.len() >= batch * self.spec.sizes[0],
+            "forward: input too short"
+        );
+        let rb = self.row_block;
+        let mut r0 = 0;
+        while r0 < batch {
+            let rows = rb.min(batch - r0);
+            for l in 0..nl {
+                let (fi, fo) = (self.spec.sizes[l], self.spec.sizes[l + 1]);
+                let (wo, bo) = self.spec.layer_offsets(l);
+                let (prev, rest) = self.acts.split_at_mut(l);
+                let x: &[f32] = if l == 0 {
+                    &input[r0 * fi..(r0 + rows) * fi]
+                } else {
+                    &prev[l - 1][r0 * fi..(r0 + rows) * fi]
+                };
+                let y = &mut rest[0][r0 * fo..(r0 + rows) * fo];
+                matmul(y, x, &self.params[wo..bo], rows, fo, fi, false, false);
+                let act = if l + 1 < nl {
+                    Some(self.spec.activation)
+                } else {
+                    None
+                };
+                bias_act_rows(y, &self.params[bo..bo + fo], act);
+            }
+            r0 += rows;
         }
         &self.acts[nl - 1][..batch * self.spec.sizes[nl]]
     }
@@ -387,7 +447,14 @@ impl MlpBackend for CpuMlp {
     fn backward(&mut self, input: &[f32], grad_out: &[f32], batch: usize) {
         let nl = self.spec.num_layers();
         assert!(batch <= self.cap, "backward: call forward first");
-        assert!(grad_out.len() >= batch * self.spec.sizes[nl], "backward: grad_out too short");
+        assert!(
+            grad_out.len() >= batch * self.spec.sizes[nl],
+            "backward: grad_out too short"
+        );
+        assert!(
+            input.len() >= batch * self.spec.sizes[0],
+            "backward: input too short"
+        );
         let Self {
             spec,
             params,
@@ -395,38 +462,46 @@ impl MlpBackend for CpuMlp {
             acts,
             buf_a,
             buf_b,
+            row_block,
             ..
         } = self;
-        // `cur` holds dL/dZ of layer l; it is grad_out for the (linear) last layer.
-        let mut use_a = true;
-        for l in (0..nl).rev() {
-            let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
-            let (wo, bo) = spec.layer_offsets(l);
-            let (cur, next): (&[f32], &mut [f32]) = if l + 1 == nl {
-                (&grad_out[..batch * fo], &mut buf_a[..])
-            } else if use_a {
-                (&buf_a[..batch * fo], &mut buf_b[..])
-            } else {
-                (&buf_b[..batch * fo], &mut buf_a[..])
-            };
-            let x: &[f32] = if l == 0 {
-                &input[..batch * fi]
-            } else {
-                &acts[l - 1][..batch * fi]
-            };
-            let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
-            // dW = X^T dZ
-            matmul(gw, x, cur, fi, fo, batch, true, false);
-            col_sum(gb, cur);
-            if l > 0 {
-                // dX = dZ W^T, then through the activation of layer l-1.
-                let dx = &mut next[..batch * fi];
-                matmul(dx, cur, &params[wo..bo], batch, fi, fo, false, true);
-                mul_act_grad(dx, &acts[l - 1][..batch * fi], spec.activation);
-                if l + 1 != nl {
-                    use_a = !use_a;
+        let rb = *row_block;
+        let mut r0 = 0;
+        while r0 < batch {
+            let rows = rb.min(batch - r0);
+            let acc = r0 > 0;
+            // `cur` holds dL/dZ of layer l for this row block; grad_out itself for the (linear) last layer.
+            let mut use_a = true;
+            for l in (0..nl).rev() {
+                let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
+                let (wo, bo) = spec.layer_offsets(l);
+                let (cur, next): (&[f32], &mut [f32]) = if l + 1 == nl {
+                    (&grad_out[r0 * fo..(r0 + rows) * fo], &mut buf_a[..])
+                } else if use_a {
+                    (&buf_a[..rows * fo], &mut buf_b[..])
+                } else {
+                    (&buf_b[..rows * fo], &mut buf_a[..])
+                };
+                let x: &[f32] = if l == 0 {
+                    &input[r0 * fi..(r0 + rows) * fi]
+                } else {
+                    &acts[l - 1][r0 * fi..(r0 + rows) * fi]
+                };
+                let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
+                // dW (+)= X^T dZ, db (+)= colsum dZ
+                matmul_acc(gw, x, cur, fi, fo, rows, true, false, acc);
+                col_sum_acc(gb, cur, acc);
+                if l > 0 {
+                    // dX = dZ W^T, then through the activation of layer l-1.
+                    let dx = &mut next[..rows * fi];
+                    matmul(dx, cur, &params[wo..bo], rows, fi, fo, false, true);
+                    mul_act_grad(dx, &acts[l - 1][r0 * fi..(r0 + rows) * fi], spec.activation);
+                    if l + 1 != nl {
+                        use_a = !use_a;
+                    }
                 }
             }
+            r0 += rows;
         }
     }
 }
@@ -467,7 +542,14 @@ impl Adam {
     }
 
     /// Update the parameter slice `params` whose state starts at `offset`, using `grad * grad_scale`.
-    pub fn update(&mut self, offset: usize, params: &mut [f32], grads: &[f32], lr: f32, grad_scale: f32) {
+    pub fn update(
+        &mut self,
+        offset: usize,
+        params: &mut [f32],
+        grads: &[f32],
+        lr: f32,
+        grad_scale: f32,
+    ) {
         let t = self.t.max(1) as i32;
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
         let bc1 = 1.0 - b1.powi(t);
@@ -528,7 +610,7 @@ mod tests {
         net.backward(&x, &w, batch);
         let g = net.grads().to_vec();
         let mut max_rel: f64 = 0.0;
-        for i in 0..spec.num_params() {
+        for (i, &gi) in g.iter().enumerate() {
             let p0 = net.params()[i];
             net.params_mut()[i] = p0 + h;
             let lp = loss(net.forward(&x, batch), &w);
@@ -536,7 +618,7 @@ mod tests {
             let lm = loss(net.forward(&x, batch), &w);
             net.params_mut()[i] = p0;
             let fd = (lp - lm) / (2.0 * h as f64);
-            let err = (fd - g[i] as f64).abs() / (fd.abs().max(g[i].abs() as f64).max(1e-1));
+            let err = (fd - gi as f64).abs() / (fd.abs().max(gi.abs() as f64).max(1e-1));
             max_rel = max_rel.max(err);
         }
         max_rel
@@ -605,7 +687,9 @@ mod tests {
         for i in 0..m {
             for j in 0..n {
                 let s: f32 = (0..k).map(|p| a[i * k + p] * b[p * n + j]).sum();
-                worst = worst.max((s - c[i * n + j]).abs()).max((s - c2[i * n + j]).abs());
+                worst = worst
+                    .max((s - c[i * n + j]).abs())
+                    .max((s - c2[i * n + j]).abs());
             }
         }
         assert!(worst < 1e-5, "matmul err {worst}");
@@ -625,7 +709,11 @@ mod tests {
         let m = 0.9f64 * 0.05 + 0.1 * -0.25;
         let v = 0.999f64 * 0.00025 + 0.001 * 0.0625;
         let expect = 0.9 - 0.1 / (1.0 - 0.81) * m / ((v / (1.0 - 0.998001)).sqrt() + 1e-8);
-        assert!((p[0] as f64 - expect).abs() < 1e-5, "step2 {} vs {expect}", p[0]);
+        assert!(
+            (p[0] as f64 - expect).abs() < 1e-5,
+            "step2 {} vs {expect}",
+            p[0]
+        );
     }
 
     #[test]
