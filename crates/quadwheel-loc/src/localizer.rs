@@ -1,0 +1,1 @@
+//! The top-level localizer (placeholder; filled in below).

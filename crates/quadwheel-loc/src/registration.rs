@@ -1,0 +1,446 @@
+//! Scan-to-map registration: align a depth frame's back-projected points with a prior map's signed
+//! distance field. Point-to-plane in the field's sense: the residual of a point is the signed
+//! distance at its transformed position, its Jacobian comes from the field's gradient. A robust
+//! (Huber / Cauchy) Levenberg-Marquardt over right se(3) increments of `T_world_body`, with a fitness
+//! report that says when the alignment is not to be trusted (no surfaces, poor overlap, degenerate
+//! geometry) so that such a frame is skipped instead of becoming a jump.
+
+use crate::se3::boxplus;
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SymmetricEigen, Vector6};
+use quadwheel_map::{DepthImage, SignedDistanceField};
+use serde::{Deserialize, Serialize};
+
+/// Robust loss on the point residual (m), applied by iteratively reweighted least squares.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum RobustLoss {
+    /// Plain least squares.
+    None,
+    /// Huber: quadratic within `delta` (m), linear beyond.
+    Huber {
+        /// Transition (m).
+        delta: f64,
+    },
+    /// Cauchy (Lorentzian) with scale `c` (m).
+    Cauchy {
+        /// Scale (m).
+        c: f64,
+    },
+}
+
+impl RobustLoss {
+    /// IRLS weight `rho'(r) / r`.
+    #[inline]
+    pub fn weight(&self, r: f64) -> f64 {
+        match *self {
+            RobustLoss::None => 1.0,
+            RobustLoss::Huber { delta } => {
+                let a = r.abs();
+                if a <= delta {
+                    1.0
+                } else {
+                    delta / a
+                }
+            }
+            RobustLoss::Cauchy { c } => 1.0 / (1.0 + (r / c) * (r / c)),
+        }
+    }
+
+    /// The loss `rho(r)` (with `rho(r) ~ r^2 / 2` near 0).
+    #[inline]
+    pub fn cost(&self, r: f64) -> f64 {
+        match *self {
+            RobustLoss::None => 0.5 * r * r,
+            RobustLoss::Huber { delta } => {
+                let a = r.abs();
+                if a <= delta {
+                    0.5 * r * r
+                } else {
+                    delta * (a - 0.5 * delta)
+                }
+            }
+            RobustLoss::Cauchy { c } => 0.5 * c * c * (1.0 + (r / c) * (r / c)).ln(),
+        }
+    }
+}
+
+/// Registration settings and the thresholds of the `trusted` verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RegistrationConfig {
+    /// Target number of points taken from a frame (uniform pixel-grid subsampling of valid returns).
+    pub max_points: usize,
+    /// Returns nearer than this are ignored (m).
+    pub min_range: f64,
+    /// Returns farther than this are ignored (m).
+    pub max_range: f64,
+    /// Levenberg-Marquardt iterations at most.
+    pub max_iterations: usize,
+    /// Robust loss.
+    pub loss: RobustLoss,
+    /// Points with |residual| above this (m) are outliers (no pull, constant cost).
+    pub max_residual: f64,
+    /// Points with |residual| below this (m) count as inliers in the fitness.
+    pub inlier_threshold: f64,
+    /// Initial LM damping (relative to the Hessian diagonal).
+    pub lm_lambda: f64,
+    /// Converged when the step is below this (translation m; rotation rad times 1 m).
+    pub convergence_step: f64,
+    /// Trusted only with at least this many points where the field is known.
+    pub min_valid_points: usize,
+    /// Trusted only with at least this inlier ratio (inliers / valid points).
+    pub min_inlier_ratio: f64,
+    /// Trusted only with the inliers' RMS residual below this (m).
+    pub max_rms: f64,
+    /// Trusted only with the (range-scaled) Hessian condition number below this.
+    pub max_condition: f64,
+    /// Floor on the per-point residual standard deviation used for the covariance (m).
+    pub point_sigma: f64,
+    /// Multiplies the Gauss-Newton covariance (neighbouring pixels' errors are correlated).
+    pub covariance_inflation: f64,
+    /// Floor on the reported translation standard deviation (m): map and model error.
+    pub min_translation_std: f64,
+    /// Floor on the reported rotation standard deviation (rad).
+    pub min_rotation_std: f64,
+}
+
+impl Default for RegistrationConfig {
+    fn default() -> Self {
+        Self {
+            max_points: 1200,
+            min_range: 0.15,
+            max_range: 5.0,
+            max_iterations: 15,
+            loss: RobustLoss::Huber { delta: 0.02 },
+            max_residual: 0.3,
+            inlier_threshold: 0.04,
+            lm_lambda: 1e-4,
+            convergence_step: 5e-5,
+            min_valid_points: 100,
+            min_inlier_ratio: 0.5,
+            max_rms: 0.03,
+            max_condition: 2e3,
+            point_sigma: 0.005,
+            covariance_inflation: 20.0,
+            min_translation_std: 0.004,
+            min_rotation_std: 0.003,
+        }
+    }
+}
+
+/// Why a registration is (not) trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FitnessVerdict {
+    /// Good alignment.
+    Trusted,
+    /// Too few points on known surfaces (empty frame, looking at the sky, outside the map).
+    TooFewPoints,
+    /// Too few inliers: poor overlap or a wrong alignment.
+    LowInlierRatio,
+    /// Inliers' RMS residual too large.
+    HighResidual,
+    /// The geometry does not constrain all six degrees of freedom (a floor, a single wall, a corridor).
+    Degenerate,
+    /// The solver produced a non-finite pose.
+    Diverged,
+}
+
+/// How good an alignment is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Fitness {
+    /// Points used (after subsampling and range limits).
+    pub points: usize,
+    /// Points where the field is known at the final pose.
+    pub valid_points: usize,
+    /// Valid points with |residual| below the inlier threshold.
+    pub inliers: usize,
+    /// `inliers / valid_points` (0 without valid points).
+    pub inlier_ratio: f64,
+    /// RMS residual of the inliers (m).
+    pub rms_residual: f64,
+    /// Condition number of the range-scaled 6x6 Gauss-Newton Hessian (infinite when singular).
+    pub condition_number: f64,
+    /// Smallest eigenvalue of the range-scaled Hessian, per valid point.
+    pub min_eigenvalue: f64,
+    /// LM iterations run.
+    pub iterations: usize,
+    /// Whether the step fell below the convergence threshold.
+    pub converged: bool,
+    /// The verdict.
+    pub verdict: FitnessVerdict,
+    /// `verdict == Trusted`.
+    pub trusted: bool,
+}
+
+/// Result of one registration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegistrationResult {
+    /// Refined `T_world_body` (equal to the initial guess when nothing could be done).
+    pub pose: Isometry3<f64>,
+    /// Fitness report.
+    pub fitness: Fitness,
+    /// Pose covariance over `[dp world, dtheta body]` (meaningful when trusted).
+    pub covariance: Matrix6<f64>,
+    /// The robust Gauss-Newton information matrix over right increments `(rho, phi)` (body frame).
+    pub information: Matrix6<f64>,
+}
+
+/// Back-project a depth frame into body-frame points: valid returns within the range limits,
+/// subsampled on a uniform pixel grid whose stride is chosen from the count of valid returns so that
+/// about `cfg.max_points` remain. `body_cam` is `T_body_cam` (optical frame to body).
+pub fn extract_points(
+    depth: &DepthImage,
+    body_cam: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> Vec<Point3<f64>> {
+    let intr = &depth.intrinsics;
+    let (w, h) = (intr.width, intr.height);
+    if w == 0 || h == 0 || depth.depth.len() < w * h || cfg.max_points == 0 {
+        return Vec::new();
+    }
+    let (lo, hi) = (cfg.min_range as f32, cfg.max_range as f32);
+    let ok = |z: f32| z.is_finite() && z >= lo && z <= hi;
+    let n_valid = depth.depth[..w * h].iter().filter(|&&z| ok(z)).count();
+    if n_valid == 0 {
+        return Vec::new();
+    }
+    let stride = ((n_valid as f64 / cfg.max_points as f64).sqrt().floor() as usize).max(1);
+    let off = stride / 2;
+    let mut pts = Vec::with_capacity(cfg.max_points + cfg.max_points / 2);
+    for v in (off..h).step_by(stride) {
+        let row = &depth.depth[v * w..(v + 1) * w];
+        for u in (off..w).step_by(stride) {
+            let z = row[u];
+            if ok(z) {
+                let z = z as f64;
+                let pc = Point3::new((u as f64 - intr.cx) / intr.fx * z, (v as f64 - intr.cy) / intr.fy * z, z);
+                pts.push(body_cam * pc);
+            }
+        }
+    }
+    pts
+}
+
+/// Register a depth frame against `sdf`, starting from `initial` (`T_world_body`, typically the
+/// filter's prediction). `body_cam` is the camera extrinsic `T_body_cam`.
+pub fn register(
+    depth: &DepthImage,
+    sdf: &dyn SignedDistanceField,
+    initial: &Isometry3<f64>,
+    body_cam: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> RegistrationResult {
+    let pts = extract_points(depth, body_cam, cfg);
+    register_points(&pts, sdf, initial, cfg)
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Accum {
+    h: Matrix6<f64>,
+    g: Vector6<f64>,
+    cost: f64,
+    valid: usize,
+    inliers: usize,
+    sum_sq_inliers: f64,
+    sum_w: f64,
+    sum_wr2: f64,
+    sum_lever2: f64,
+    used: usize,
+}
+
+fn evaluate(pts: &[Point3<f64>], sdf: &dyn SignedDistanceField, pose: &Isometry3<f64>, cfg: &RegistrationConfig) -> Accum {
+    let r = pose.rotation.to_rotation_matrix();
+    let rt = r.transpose();
+    let t = pose.translation.vector;
+    let gate_cost = cfg.loss.cost(cfg.max_residual);
+    let mut a = Accum {
+        h: Matrix6::zeros(),
+        g: Vector6::zeros(),
+        cost: 0.0,
+        valid: 0,
+        inliers: 0,
+        sum_sq_inliers: 0.0,
+        sum_w: 0.0,
+        sum_wr2: 0.0,
+        sum_lever2: 0.0,
+        used: 0,
+    };
+    // Upper triangle accumulated by hand (21 entries) for speed; mirrored at the end.
+    let mut hu = [0.0f64; 21];
+    for p in pts {
+        let pw = Point3::from(r * p.coords + t);
+        let Some((d, grad)) = sdf.distance_and_gradient(&pw) else {
+            a.cost += gate_cost;
+            continue;
+        };
+        if !d.is_finite() || !grad.iter().all(|x| x.is_finite()) {
+            a.cost += gate_cost;
+            continue;
+        }
+        a.valid += 1;
+        let ad = d.abs();
+        if ad <= cfg.inlier_threshold {
+            a.inliers += 1;
+            a.sum_sq_inliers += d * d;
+        }
+        if ad > cfg.max_residual {
+            a.cost += gate_cost;
+            continue;
+        }
+        let w = cfg.loss.weight(d);
+        a.cost += cfg.loss.cost(d);
+        let n = rt * grad;
+        let c = p.coords.cross(&n);
+        let j = [n.x, n.y, n.z, c.x, c.y, c.z];
+        let mut k = 0;
+        for i in 0..6 {
+            let wji = w * j[i];
+            a.g[i] += wji * d;
+            for jj in j.iter().skip(i) {
+                hu[k] += wji * jj;
+                k += 1;
+            }
+        }
+        a.sum_w += w;
+        a.sum_wr2 += w * d * d;
+        a.sum_lever2 += p.coords.norm_squared();
+        a.used += 1;
+    }
+    let mut k = 0;
+    for i in 0..6 {
+        for jj in i..6 {
+            a.h[(i, jj)] = hu[k];
+            a.h[(jj, i)] = hu[k];
+            k += 1;
+        }
+    }
+    a
+}
+
+/// Register body-frame points (from [`extract_points`]) against `sdf`, starting from `initial`.
+pub fn register_points(
+    pts: &[Point3<f64>],
+    sdf: &dyn SignedDistanceField,
+    initial: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> RegistrationResult {
+    let mut pose = *initial;
+    let mut acc = evaluate(pts, sdf, &pose, cfg);
+    let mut lambda = cfg.lm_lambda;
+    let mut iterations = 0;
+    let mut converged = false;
+    if acc.valid >= 6 && acc.valid >= cfg.min_valid_points.min(pts.len()).max(6) {
+        for _ in 0..cfg.max_iterations {
+            iterations += 1;
+            let diag = Matrix6::from_diagonal(&acc.h.diagonal());
+            let scale = acc.h.trace().max(1e-12) * 1e-9;
+            let damped = acc.h + lambda * diag + Matrix6::identity() * scale;
+            let Some(ch) = damped.cholesky() else { break };
+            let step = -ch.solve(&acc.g);
+            if !step.iter().all(|x| x.is_finite()) {
+                break;
+            }
+            let cand = boxplus(&pose, &step);
+            let cand_acc = evaluate(pts, sdf, &cand, cfg);
+            if cand_acc.cost <= acc.cost {
+                pose = cand;
+                acc = cand_acc;
+                lambda = (lambda / 3.0).max(1e-9);
+                if step.norm() < cfg.convergence_step {
+                    converged = true;
+                    break;
+                }
+            } else {
+                lambda *= 5.0;
+                if lambda > 1e3 {
+                    // No descent left: we are at a minimum of the robust cost.
+                    converged = step.norm() < 10.0 * cfg.convergence_step;
+                    break;
+                }
+            }
+        }
+    }
+    finish(pts.len(), pose, initial, &acc, iterations, converged, cfg)
+}
+
+fn finish(
+    n_points: usize,
+    pose: Isometry3<f64>,
+    initial: &Isometry3<f64>,
+    acc: &Accum,
+    iterations: usize,
+    converged: bool,
+    cfg: &RegistrationConfig,
+) -> RegistrationResult {
+    let inlier_ratio = if acc.valid > 0 { acc.inliers as f64 / acc.valid as f64 } else { 0.0 };
+    let rms = if acc.inliers > 0 { (acc.sum_sq_inliers / acc.inliers as f64).sqrt() } else { f64::INFINITY };
+    // Range-scaled Hessian: rotation rows/columns divided by the points' RMS lever arm, so the
+    // condition number compares metres with metres.
+    let (cond, min_eig) = {
+        let lever = (acc.sum_lever2 / acc.used.max(1) as f64).sqrt().max(0.1);
+        let mut d = Vector6::repeat(1.0);
+        for i in 3..6 {
+            d[i] = 1.0 / lever;
+        }
+        let dm = Matrix6::from_diagonal(&d);
+        let e = SymmetricEigen::new(dm * acc.h * dm);
+        let max = e.eigenvalues.max();
+        let min = e.eigenvalues.min();
+        let cond = if min > max * 1e-15 && min > 0.0 { max / min } else { f64::INFINITY };
+        (cond, min.max(0.0) / acc.valid.max(1) as f64)
+    };
+    let finite = pose.translation.vector.iter().all(|x| x.is_finite())
+        && pose.rotation.coords.iter().all(|x| x.is_finite());
+    let verdict = if !finite {
+        FitnessVerdict::Diverged
+    } else if acc.valid < cfg.min_valid_points.max(6) {
+        FitnessVerdict::TooFewPoints
+    } else if inlier_ratio < cfg.min_inlier_ratio {
+        FitnessVerdict::LowInlierRatio
+    } else if rms > cfg.max_rms {
+        FitnessVerdict::HighResidual
+    } else if !(cond <= cfg.max_condition) {
+        FitnessVerdict::Degenerate
+    } else {
+        FitnessVerdict::Trusted
+    };
+    let trusted = verdict == FitnessVerdict::Trusted;
+    let pose = if finite { pose } else { *initial };
+    let covariance = if trusted { covariance_from(acc, &pose, cfg) } else { Matrix6::identity() * 1e6 };
+    RegistrationResult {
+        pose,
+        fitness: Fitness {
+            points: n_points,
+            valid_points: acc.valid,
+            inliers: acc.inliers,
+            inlier_ratio,
+            rms_residual: rms,
+            condition_number: cond,
+            min_eigenvalue: min_eig,
+            iterations,
+            converged,
+            verdict,
+            trusted,
+        },
+        covariance,
+        information: acc.h,
+    }
+}
+
+fn covariance_from(acc: &Accum, pose: &Isometry3<f64>, cfg: &RegistrationConfig) -> Matrix6<f64> {
+    let dof = (acc.sum_w - 6.0).max(1.0);
+    let sigma2 = (acc.sum_wr2 / dof).max(cfg.point_sigma * cfg.point_sigma) * cfg.covariance_inflation;
+    let e = SymmetricEigen::new(acc.h);
+    let max = e.eigenvalues.max().max(1e-12);
+    let inv = e.eigenvalues.map(|l| 1.0 / l.max(max * 1e-9));
+    let cov_rho = e.eigenvectors * Matrix6::from_diagonal(&inv) * e.eigenvectors.transpose() * sigma2;
+    // Right increment (rho, phi) -> [dp world, dtheta body]: dp = R rho (first order).
+    let r: Matrix3<f64> = pose.rotation.to_rotation_matrix().into_inner();
+    let mut a = Matrix6::identity();
+    a.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    let mut cov = a * cov_rho * a.transpose();
+    for i in 0..3 {
+        cov[(i, i)] += cfg.min_translation_std * cfg.min_translation_std;
+        cov[(i + 3, i + 3)] += cfg.min_rotation_std * cfg.min_rotation_std;
+    }
+    0.5 * (cov + cov.transpose())
+}
