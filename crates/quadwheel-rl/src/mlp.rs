@@ -542,32 +542,24 @@ impl Adam {
     }
 
     /// Update the parameter slice `params` whose state starts at `offset`, using `grad * grad_scale`.
-    pub fn update(
-        &mut self,
-        offset: usize,
-        params: &mut [f32],
-        grads: &[f32],
-        lr: f32,
-        grad_scale: f32,
-    ) {
-        let t = self.t.max(1) as i32;
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        let bc1 = 1.0 - b1.powi(t);
-        let bc2_sqrt = (1.0 - b2.powi(t)).sqrt();
-        let step = lr / bc1;
+    pub fn update(&mut self, offset: usize, params: &mut [f32], grads: &[f32], lr: f32, grad_scale: f32) {
         let n = params.len();
-        let m = &mut self.m[offset..offset + n];
-        let v = &mut self.v[offset..offset + n];
-        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
-            let g = g * grad_scale;
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            let denom = v.sqrt() / bc2_sqrt + eps;
-            *p -= step * *m / denom;
-        }
+        let (t, b1, b2, eps) = (self.t, self.beta1, self.beta2, self.eps);
+        adam_update(
+            &mut self.m[offset..offset + n],
+            &mut self.v[offset..offset + n],
+            t,
+            b1,
+            b2,
+            eps,
+            params,
+            grads,
+            lr,
+            grad_scale,
+        );
     }
 
-    /// Split into two independent optimisers' views is not needed: use offsets. Returns the state length.
+    /// Number of parameters tracked.
     pub fn len(&self) -> usize {
         self.m.len()
     }
@@ -575,6 +567,33 @@ impl Adam {
     /// True when there is no state.
     pub fn is_empty(&self) -> bool {
         self.m.is_empty()
+    }
+}
+
+/// One torch-Adam step on a slice (`m`, `v`: its moment slices; `t`: the step count after incrementing).
+#[allow(clippy::too_many_arguments)]
+pub fn adam_update(
+    m: &mut [f32],
+    v: &mut [f32],
+    t: u64,
+    b1: f32,
+    b2: f32,
+    eps: f32,
+    params: &mut [f32],
+    grads: &[f32],
+    lr: f32,
+    grad_scale: f32,
+) {
+    let t = t.max(1).min(i32::MAX as u64) as i32;
+    let bc1 = 1.0 - b1.powi(t);
+    let bc2_sqrt = (1.0 - b2.powi(t)).sqrt();
+    let step = lr / bc1;
+    for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
+        let g = g * grad_scale;
+        *m = b1 * *m + (1.0 - b1) * g;
+        *v = b2 * *v + (1.0 - b2) * g * g;
+        let denom = v.sqrt() / bc2_sqrt + eps;
+        *p -= step * *m / denom;
     }
 }
 
