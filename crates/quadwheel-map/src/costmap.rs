@@ -66,13 +66,25 @@ grid_common!(DistanceMap2D, f32, 0.0);
 
 impl Costmap2D {
     pub fn new(origin: [f64; 2], resolution: f64, width: usize, height: usize, fill: u8) -> Self {
-        Self { origin, resolution, width, height, data: vec![fill; width * height] }
+        Self {
+            origin,
+            resolution,
+            width,
+            height,
+            data: vec![fill; width * height],
+        }
     }
 }
 
 impl DistanceMap2D {
     pub fn new(origin: [f64; 2], resolution: f64, width: usize, height: usize, fill: f32) -> Self {
-        Self { origin, resolution, width, height, data: vec![fill; width * height] }
+        Self {
+            origin,
+            resolution,
+            width,
+            height,
+            data: vec![fill; width * height],
+        }
     }
 }
 
@@ -98,7 +110,12 @@ pub struct SliceConfig {
 
 impl Default for SliceConfig {
     fn default() -> Self {
-        Self { min_z: 0.1, max_z: 0.6, occupied_threshold_voxels: 0.5, min_weight: 1e-4 }
+        Self {
+            min_z: 0.1,
+            max_z: 0.6,
+            occupied_threshold_voxels: 0.5,
+            min_weight: 1e-4,
+        }
     }
 }
 
@@ -149,7 +166,8 @@ impl InflationConfig {
         } else if d > self.inflation_radius {
             FREE
         } else {
-            let c = (INSCRIBED as f64 - 1.0) * (-self.cost_scaling_factor * (d - self.inscribed_radius)).exp();
+            let c = (INSCRIBED as f64 - 1.0)
+                * (-self.cost_scaling_factor * (d - self.inscribed_radius)).exp();
             c as u8
         }
     }
@@ -271,14 +289,27 @@ pub fn slice_2d(tsdf: &TsdfLayer, cfg: &SliceConfig, bounds: Option<[f64; 4]>) -
         }
     }
     let data = edt_2d(&obstacle, width, height, vs as f32);
-    Slice2D { distance: DistanceMap2D { origin, resolution: vs, width, height, data }, known, obstacle }
+    Slice2D {
+        distance: DistanceMap2D {
+            origin,
+            resolution: vs,
+            width,
+            height,
+            data,
+        },
+        known,
+        obstacle,
+    }
 }
 
 /// Exact Euclidean distance transform (Felzenszwalb & Huttenlocher) of a binary obstacle grid:
 /// metres (`res` per cell) to the nearest obstacle cell centre; `INFINITY` with no obstacle.
 pub fn edt_2d(obstacle: &[bool], width: usize, height: usize, res: f32) -> Vec<f32> {
     const BIG: f32 = 1e20;
-    let mut g: Vec<f32> = obstacle.iter().map(|&o| if o { 0.0 } else { BIG }).collect();
+    let mut g: Vec<f32> = obstacle
+        .iter()
+        .map(|&o| if o { 0.0 } else { BIG })
+        .collect();
     let n = width.max(height);
     let mut f = vec![0.0f32; n];
     let mut d = vec![0.0f32; n];
@@ -300,7 +331,15 @@ pub fn edt_2d(obstacle: &[bool], width: usize, height: usize, res: f32) -> Vec<f
         dt_1d(&f[..width], &mut d[..width], &mut v, &mut z);
         row.copy_from_slice(&d[..width]);
     }
-    g.iter().map(|&s| if s >= BIG * 0.5 { f32::INFINITY } else { s.sqrt() * res }).collect()
+    g.iter()
+        .map(|&s| {
+            if s >= BIG * 0.5 {
+                f32::INFINITY
+            } else {
+                s.sqrt() * res
+            }
+        })
+        .collect()
 }
 
 /// 1D squared distance transform of sampled function `f` (lower envelope of parabolas).
@@ -316,7 +355,8 @@ fn dt_1d(f: &[f32], d: &mut [f32], v: &mut [usize], z: &mut [f32]) {
     for q in 1..n {
         loop {
             let p = v[k];
-            let s = ((f[q] + (q * q) as f32) - (f[p] + (p * p) as f32)) / (2.0 * (q as f32 - p as f32));
+            let s =
+                ((f[q] + (q * q) as f32) - (f[p] + (p * p) as f32)) / (2.0 * (q as f32 - p as f32));
             if s <= z[k] && k > 0 {
                 k -= 1;
                 continue;
@@ -347,7 +387,11 @@ fn dt_1d(f: &[f32], d: &mut [f32], v: &mut [usize], z: &mut [f32]) {
 }
 
 /// The global costmap: the whole map's slice, inflated.
-pub fn global_costmap(tsdf: &TsdfLayer, slice: &SliceConfig, inflation: &InflationConfig) -> Costmap2D {
+pub fn global_costmap(
+    tsdf: &TsdfLayer,
+    slice: &SliceConfig,
+    inflation: &InflationConfig,
+) -> Costmap2D {
     slice_2d(tsdf, slice, None).costmap(inflation)
 }
 
@@ -363,14 +407,26 @@ pub fn local_costmap(
 ) -> Costmap2D {
     let vs = tsdf.voxel_size();
     let pad = inflation.inflation_radius + vs;
-    let win = [center[0] - size[0] / 2.0, center[1] - size[1] / 2.0, center[0] + size[0] / 2.0, center[1] + size[1] / 2.0];
-    let padded = slice_2d(tsdf, slice, Some([win[0] - pad, win[1] - pad, win[2] + pad, win[3] + pad]));
+    let win = [
+        center[0] - size[0] / 2.0,
+        center[1] - size[1] / 2.0,
+        center[0] + size[0] / 2.0,
+        center[1] + size[1] / 2.0,
+    ];
+    let padded = slice_2d(
+        tsdf,
+        slice,
+        Some([win[0] - pad, win[1] - pad, win[2] + pad, win[3] + pad]),
+    );
     let full = padded.costmap(inflation);
     let x0 = (((win[0] - full.origin[0]) / vs).round().max(0.0)) as usize;
     let y0 = (((win[1] - full.origin[1]) / vs).round().max(0.0)) as usize;
     let w = ((size[0] / vs).round() as usize).min(full.width.saturating_sub(x0));
     let h = ((size[1] / vs).round() as usize).min(full.height.saturating_sub(y0));
-    let origin = [full.origin[0] + x0 as f64 * vs, full.origin[1] + y0 as f64 * vs];
+    let origin = [
+        full.origin[0] + x0 as f64 * vs,
+        full.origin[1] + y0 as f64 * vs,
+    ];
     let mut out = Costmap2D::new(origin, vs, w, h, UNKNOWN);
     for y in 0..h {
         let src = &full.data[(y0 + y) * full.width + x0..(y0 + y) * full.width + x0 + w];

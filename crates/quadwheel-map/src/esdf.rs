@@ -44,7 +44,12 @@ pub struct EsdfConfig {
 
 impl Default for EsdfConfig {
     fn default() -> Self {
-        Self { max_distance: 2.0, min_weight: 1e-4, site_threshold_voxels: 0.5, connectivity_26: false }
+        Self {
+            max_distance: 2.0,
+            min_weight: 1e-4,
+            site_threshold_voxels: 0.5,
+            connectivity_26: false,
+        }
     }
 }
 
@@ -142,7 +147,14 @@ pub struct EsdfLayer {
     max_d2: i32,
 }
 
-const N6: [[i32; 3]; 6] = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]];
+const N6: [[i32; 3]; 6] = [
+    [1, 0, 0],
+    [-1, 0, 0],
+    [0, 1, 0],
+    [0, -1, 0],
+    [0, 0, 1],
+    [0, 0, -1],
+];
 
 fn n26() -> Vec<[i32; 3]> {
     let mut v = Vec::with_capacity(26);
@@ -161,7 +173,11 @@ fn n26() -> Vec<[i32; 3]> {
 #[inline]
 fn local_coords(l: u16) -> [i32; 3] {
     let l = l as usize;
-    [(l % BLOCK_SIDE) as i32, ((l / BLOCK_SIDE) % BLOCK_SIDE) as i32, (l / (BLOCK_SIDE * BLOCK_SIDE)) as i32]
+    [
+        (l % BLOCK_SIDE) as i32,
+        ((l / BLOCK_SIDE) % BLOCK_SIDE) as i32,
+        (l / (BLOCK_SIDE * BLOCK_SIDE)) as i32,
+    ]
 }
 
 impl EsdfLayer {
@@ -228,7 +244,15 @@ impl EsdfLayer {
     fn neighbor(&self, b: u32, c: [i32; 3], d: [i32; 3]) -> Option<(u32, u16, [i32; 3])> {
         let s = BLOCK_SIDE as i32;
         let n = [c[0] + d[0], c[1] + d[1], c[2] + d[2]];
-        let off = |x: i32| if x < 0 { -1 } else if x >= s { 1 } else { 0 };
+        let off = |x: i32| {
+            if x < 0 {
+                -1
+            } else if x >= s {
+                1
+            } else {
+                0
+            }
+        };
         let (ox, oy, oz) = (off(n[0]), off(n[1]), off(n[2]));
         let nb = if ox == 0 && oy == 0 && oz == 0 {
             b
@@ -240,7 +264,11 @@ impl EsdfLayer {
             m
         };
         let lc = [n[0] - ox * s, n[1] - oy * s, n[2] - oz * s];
-        Some((nb, local_linear(lc[0] as usize, lc[1] as usize, lc[2] as usize) as u16, lc))
+        Some((
+            nb,
+            local_linear(lc[0] as usize, lc[1] as usize, lc[2] as usize) as u16,
+            lc,
+        ))
     }
 
     #[inline]
@@ -305,7 +333,13 @@ impl EsdfLayer {
                     continue;
                 }
                 // Face of m adjacent to id: coordinate along the axis = 0 if d positive else 7.
-                let ax = if d[0] != 0 { 0 } else if d[1] != 0 { 1 } else { 2 };
+                let ax = if d[0] != 0 {
+                    0
+                } else if d[1] != 0 {
+                    1
+                } else {
+                    2
+                };
                 let fixed = if d[ax] > 0 { 0 } else { BLOCK_SIDE - 1 };
                 for a in 0..BLOCK_SIDE {
                     for b in 0..BLOCK_SIDE {
@@ -330,7 +364,11 @@ impl EsdfLayer {
     }
 
     fn propagate(&mut self) -> usize {
-        let nbrs: Vec<[i32; 3]> = if self.config.connectivity_26 { n26() } else { N6.to_vec() };
+        let nbrs: Vec<[i32; 3]> = if self.config.connectivity_26 {
+            n26()
+        } else {
+            N6.to_vec()
+        };
         let mut processed = 0usize;
         while let Some((b, l)) = self.queue.pop() {
             let (bu, lu) = (b as usize, l as usize);
@@ -342,7 +380,9 @@ impl EsdfLayer {
             let c = local_coords(l);
             if f & F_RAISE != 0 {
                 for d in &nbrs {
-                    let Some((nb, nl, _)) = self.neighbor(b, c, *d) else { continue };
+                    let Some((nb, nl, _)) = self.neighbor(b, c, *d) else {
+                        continue;
+                    };
                     let (nbu, nlu) = (nb as usize, nl as usize);
                     let nblk = &self.blocks[nbu];
                     let nsb = nblk.site_block[nlu];
@@ -374,13 +414,19 @@ impl EsdfLayer {
                 let sg = self.global(sb, sl);
                 let me = self.global(b, l);
                 for d in &nbrs {
-                    let Some((nb, nl, _)) = self.neighbor(b, c, *d) else { continue };
+                    let Some((nb, nl, _)) = self.neighbor(b, c, *d) else {
+                        continue;
+                    };
                     let (nbu, nlu) = (nb as usize, nl as usize);
                     let nf = self.blocks[nbu].flags[nlu];
                     if nf & F_RAISE != 0 {
                         continue;
                     }
-                    let g = [me[0] + d[0] - sg[0], me[1] + d[1] - sg[1], me[2] + d[2] - sg[2]];
+                    let g = [
+                        me[0] + d[0] - sg[0],
+                        me[1] + d[1] - sg[1],
+                        me[2] + d[2] - sg[2],
+                    ];
                     let nd2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
                     if nd2 > self.max_d2 {
                         continue;
@@ -414,7 +460,11 @@ impl EsdfLayer {
         let blk = &self.blocks[id as usize];
         let f = blk.flags[l];
         let d2 = blk.dist2[l];
-        Some((f & F_OBSERVED != 0, f & F_INSIDE != 0, (d2 != INF).then_some(d2)))
+        Some((
+            f & F_OBSERVED != 0,
+            f & F_INSIDE != 0,
+            (d2 != INF).then_some(d2),
+        ))
     }
 
     /// Signed ESDF value (m) of the voxel with global index `v`: `None` if unobserved; saturates
@@ -434,7 +484,11 @@ impl EsdfLayer {
     /// Signed ESDF value of the voxel containing `p` (nearest voxel, no interpolation).
     pub fn distance_at(&self, p: &Point3<f64>) -> Option<f64> {
         let inv = 1.0 / self.voxel_size;
-        self.voxel_distance([(p.x * inv).floor() as i32, (p.y * inv).floor() as i32, (p.z * inv).floor() as i32])
+        self.voxel_distance([
+            (p.x * inv).floor() as i32,
+            (p.y * inv).floor() as i32,
+            (p.z * inv).floor() as i32,
+        ])
     }
 
     /// Trilinear interpolation (value and gradient) of the signed ESDF; `None` unless all 8
@@ -443,10 +497,18 @@ impl EsdfLayer {
         let inv = 1.0 / self.voxel_size;
         let g = p.coords * inv - Vector3::repeat(0.5);
         let base = [g.x.floor() as i32, g.y.floor() as i32, g.z.floor() as i32];
-        let f = Vector3::new(g.x - base[0] as f64, g.y - base[1] as f64, g.z - base[2] as f64);
+        let f = Vector3::new(
+            g.x - base[0] as f64,
+            g.y - base[1] as f64,
+            g.z - base[2] as f64,
+        );
         let mut vals = [0.0; 8];
         for (k, val) in vals.iter_mut().enumerate() {
-            let v = [base[0] + (k & 1) as i32, base[1] + ((k >> 1) & 1) as i32, base[2] + ((k >> 2) & 1) as i32];
+            let v = [
+                base[0] + (k & 1) as i32,
+                base[1] + ((k >> 1) & 1) as i32,
+                base[2] + ((k >> 2) & 1) as i32,
+            ];
             *val = self.voxel_distance(v)?;
         }
         Some(trilinear(&vals, &f, inv))

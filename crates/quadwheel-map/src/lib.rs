@@ -1,12 +1,34 @@
 //! quadwheel-map: nvblox's role. Block-sparse TSDF, ESDF, 2D slice and costmaps, built from depth
 //! frames with known camera poses. Knows nothing of MuJoCo: it takes sensor messages
 //! ([`msgs::DepthImage`], [`msgs::CameraIntrinsics`], a camera pose) so the same code runs on a robot.
+//!
+//! - [`tsdf`]: block-sparse projective TSDF ([`TsdfLayer`]).
+//! - [`esdf`]: incremental ESDF from the TSDF ([`EsdfLayer`]).
+//! - [`costmap`]: [`Costmap2D`], [`DistanceMap2D`], the 2D slice, NAV2 inflation, global/local costmaps.
+//! - [`map`]: [`VoxelMap`] = TSDF + ESDF + configuration ([`MapConfig`]).
+//! - [`mapfile`]: versioned binary map files.
+//! - [`viz`]: PNG and PLY output.
+//! - [`synthetic`]: analytic box scenes and an exact depth renderer.
+//! - [`bench`]: `quadwheel bench mapping`.
 
+pub mod bench;
 pub mod costmap;
+pub mod esdf;
+pub mod hash;
+pub mod map;
+pub mod mapfile;
 pub mod msgs;
+pub mod synthetic;
+pub mod tsdf;
+pub mod viz;
 
-pub use costmap::{Costmap2D, DistanceMap2D};
+pub use costmap::{Costmap2D, DistanceMap2D, InflationConfig, Slice2D, SliceConfig, UnknownPolicy};
+pub use esdf::{EsdfConfig, EsdfLayer};
+pub use map::{MapConfig, VoxelMap};
+pub use mapfile::MapFileError;
 pub use msgs::{CameraIntrinsics, DepthImage, ImuSample};
+pub use synthetic::{render_depth, Scene, SceneBox};
+pub use tsdf::{TsdfConfig, TsdfLayer};
 
 use nalgebra::{Point3, Vector3};
 

@@ -14,7 +14,9 @@
 //! ```
 //! Written to a temp file in the same folder, synced, then renamed over the target.
 
-use crate::tsdf::{BlockIndex, TsdfBlock, TsdfConfig, TsdfLayer, TsdfWeighting, BLOCK_SIDE, BLOCK_VOXELS};
+use crate::tsdf::{
+    BlockIndex, TsdfBlock, TsdfConfig, TsdfLayer, TsdfWeighting, BLOCK_SIDE, BLOCK_VOXELS,
+};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -160,9 +162,15 @@ pub fn encode(tsdf: &TsdfLayer, world_name: &str) -> Vec<u8> {
 
 /// Save atomically: temp file in the same folder, fsync, rename.
 pub fn save(path: &Path, tsdf: &TsdfLayer, world_name: &str) -> Result<(), MapFileError> {
-    let io = |source| MapFileError::Io { path: path.to_path_buf(), source };
+    let io = |source| MapFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     let bytes = encode(tsdf, world_name);
-    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "map".into());
+    let file_name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "map".into());
     let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
     {
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
@@ -222,9 +230,17 @@ impl<'a> Reader<'a> {
 
 /// Decode a map from bytes; `path` names the source in errors. `expected_voxel_size` (m), if
 /// given, must match the file's.
-pub fn decode(bytes: &[u8], path: &Path, expected_voxel_size: Option<f64>) -> Result<MapFile, MapFileError> {
+pub fn decode(
+    bytes: &[u8],
+    path: &Path,
+    expected_voxel_size: Option<f64>,
+) -> Result<MapFile, MapFileError> {
     let pb = || path.to_path_buf();
-    let mut r = Reader { data: bytes, pos: 0, path };
+    let mut r = Reader {
+        data: bytes,
+        pos: 0,
+        path,
+    };
     let magic: [u8; 8] = match r.arr("magic") {
         Ok(m) => m,
         Err(_) => return Err(MapFileError::BadMagic { path: pb() }),
@@ -234,30 +250,51 @@ pub fn decode(bytes: &[u8], path: &Path, expected_voxel_size: Option<f64>) -> Re
     }
     let version = r.u32("format version")?;
     if version != FORMAT_VERSION {
-        return Err(MapFileError::UnsupportedVersion { path: pb(), found: version, supported: FORMAT_VERSION });
+        return Err(MapFileError::UnsupportedVersion {
+            path: pb(),
+            found: version,
+            supported: FORMAT_VERSION,
+        });
     }
     let voxel_size = r.f64("voxel size")?;
     if !(voxel_size.is_finite() && voxel_size > 0.0) {
-        return Err(MapFileError::Corrupt { path: pb(), reason: format!("voxel size {voxel_size}") });
+        return Err(MapFileError::Corrupt {
+            path: pb(),
+            reason: format!("voxel size {voxel_size}"),
+        });
     }
     if let Some(e) = expected_voxel_size {
         if (e - voxel_size).abs() > 1e-9 * e.abs().max(1.0) {
-            return Err(MapFileError::VoxelSizeMismatch { path: pb(), found: voxel_size, expected: e });
+            return Err(MapFileError::VoxelSizeMismatch {
+                path: pb(),
+                found: voxel_size,
+                expected: e,
+            });
         }
     }
     let side = r.u32("block side")?;
     if side as usize != BLOCK_SIDE {
-        return Err(MapFileError::Corrupt { path: pb(), reason: format!("block side {side}, expected {BLOCK_SIDE}") });
+        return Err(MapFileError::Corrupt {
+            path: pb(),
+            reason: format!("block side {side}, expected {BLOCK_SIDE}"),
+        });
     }
     let name_len = r.u32("world name length")? as usize;
     let name = r.take(name_len, "world name")?;
-    let world_name = String::from_utf8(name.to_vec())
-        .map_err(|_| MapFileError::Corrupt { path: pb(), reason: "world name is not UTF-8".into() })?;
+    let world_name = String::from_utf8(name.to_vec()).map_err(|_| MapFileError::Corrupt {
+        path: pb(),
+        reason: "world name is not UTF-8".into(),
+    })?;
     let payload_len = r.u64("payload length")?;
     let checksum = r.u64("checksum")?;
     let avail = (bytes.len() - r.pos) as u64;
     if payload_len > avail {
-        return Err(MapFileError::Truncated { path: pb(), what: "payload", needed: payload_len, available: avail });
+        return Err(MapFileError::Truncated {
+            path: pb(),
+            what: "payload",
+            needed: payload_len,
+            available: avail,
+        });
     }
     if payload_len < avail {
         return Err(MapFileError::Corrupt {
@@ -268,9 +305,17 @@ pub fn decode(bytes: &[u8], path: &Path, expected_voxel_size: Option<f64>) -> Re
     let payload = &bytes[r.pos..];
     let actual = fnv1a64(payload);
     if actual != checksum {
-        return Err(MapFileError::Checksum { path: pb(), expected: checksum, actual });
+        return Err(MapFileError::Checksum {
+            path: pb(),
+            expected: checksum,
+            actual,
+        });
     }
-    let mut p = Reader { data: payload, pos: 0, path };
+    let mut p = Reader {
+        data: payload,
+        pos: 0,
+        path,
+    };
     let truncation_voxels = p.f64("truncation")?;
     let max_weight = p.f32("max weight")?;
     let max_integration_distance = p.f64("max integration distance")?;
@@ -278,7 +323,12 @@ pub fn decode(bytes: &[u8], path: &Path, expected_voxel_size: Option<f64>) -> Re
     let weighting = match p.arr::<1>("weighting")?[0] {
         0 => TsdfWeighting::Constant,
         1 => TsdfWeighting::InverseSquare,
-        x => return Err(MapFileError::Corrupt { path: pb(), reason: format!("weighting code {x}") }),
+        x => {
+            return Err(MapFileError::Corrupt {
+                path: pb(),
+                reason: format!("weighting code {x}"),
+            })
+        }
     };
     let free_space_carving = p.f64("free space carving")?;
     let allocation_ray_spacing = p.f64("allocation ray spacing")?;
@@ -298,12 +348,19 @@ pub fn decode(bytes: &[u8], path: &Path, expected_voxel_size: Option<f64>) -> Re
     if n.checked_mul(per_block) != Some(rest) {
         return Err(MapFileError::Corrupt {
             path: pb(),
-            reason: format!("{n} blocks need {} bytes, payload has {rest}", n.saturating_mul(per_block)),
+            reason: format!(
+                "{n} blocks need {} bytes, payload has {rest}",
+                n.saturating_mul(per_block)
+            ),
         });
     }
     let mut tsdf = TsdfLayer::new(config);
     for _ in 0..n {
-        let bi: BlockIndex = [p.i32("block index")?, p.i32("block index")?, p.i32("block index")?];
+        let bi: BlockIndex = [
+            p.i32("block index")?,
+            p.i32("block index")?,
+            p.i32("block index")?,
+        ];
         let mut blk = TsdfBlock::default();
         for d in blk.distance.iter_mut() {
             *d = p.f32("distance")?;
@@ -318,7 +375,10 @@ pub fn decode(bytes: &[u8], path: &Path, expected_voxel_size: Option<f64>) -> Re
 
 /// Load and validate a map file.
 pub fn load(path: &Path, expected_voxel_size: Option<f64>) -> Result<MapFile, MapFileError> {
-    let bytes = std::fs::read(path).map_err(|source| MapFileError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| MapFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let m = decode(&bytes, path, expected_voxel_size)?;
     tracing::info!(path = %path.display(), world = %m.world_name, blocks = m.tsdf.num_blocks(), "map loaded");
     Ok(m)

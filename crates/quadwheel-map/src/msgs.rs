@@ -18,7 +18,14 @@ impl CameraIntrinsics {
     /// Intrinsics for a horizontal field of view (radians) with square pixels, principal point at the centre.
     pub fn from_hfov(width: usize, height: usize, hfov: f64) -> Self {
         let fx = (width as f64 / 2.0) / (hfov / 2.0).tan();
-        Self { width, height, fx, fy: fx, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 }
+        Self {
+            width,
+            height,
+            fx,
+            fy: fx,
+            cx: (width as f64 - 1.0) / 2.0,
+            cy: (height as f64 - 1.0) / 2.0,
+        }
     }
 }
 

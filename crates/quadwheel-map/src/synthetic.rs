@@ -21,7 +21,11 @@ pub struct SceneBox {
 impl SceneBox {
     /// An axis-aligned box.
     pub fn new(center: [f64; 3], size: [f64; 3]) -> Self {
-        Self { center, size, yaw: 0.0 }
+        Self {
+            center,
+            size,
+            yaw: 0.0,
+        }
     }
     /// A box yawed about z.
     pub fn yawed(center: [f64; 3], size: [f64; 3], yaw: f64) -> Self {
@@ -85,7 +89,12 @@ impl SceneBox {
         let (s, c) = self.yaw.sin_cos();
         let hx = (c * self.size[0]).abs() / 2.0 + (s * self.size[1]).abs() / 2.0;
         let hy = (s * self.size[0]).abs() / 2.0 + (c * self.size[1]).abs() / 2.0;
-        [self.center[0] - hx, self.center[1] - hy, self.center[0] + hx, self.center[1] + hy]
+        [
+            self.center[0] - hx,
+            self.center[1] - hy,
+            self.center[0] + hx,
+            self.center[1] + hy,
+        ]
     }
 }
 
@@ -150,7 +159,10 @@ impl Scene {
             SceneBox::yawed([-2.0, 1.5, 0.6], [0.5, 0.5, 1.2], 0.785),
         ];
         boxes.extend(obstacles.iter().take(n_obstacles.min(obstacles.len())));
-        Self { floor_z: Some(0.0), boxes }
+        Self {
+            floor_z: Some(0.0),
+            boxes,
+        }
     }
 }
 
@@ -174,7 +186,11 @@ pub fn camera_pose(position: [f64; 3], yaw: f64, pitch: f64) -> Isometry3<f64> {
 
 /// Render an exact depth image (metres along the optical axis; 0 = no hit) of `scene`.
 #[allow(non_snake_case)]
-pub fn render_depth(scene: &Scene, intr: &CameraIntrinsics, T_world_cam: &Isometry3<f64>) -> DepthImage {
+pub fn render_depth(
+    scene: &Scene,
+    intr: &CameraIntrinsics,
+    T_world_cam: &Isometry3<f64>,
+) -> DepthImage {
     let (w, h) = (intr.width, intr.height);
     let mut depth = vec![0.0f32; w * h];
     let o = T_world_cam.translation.vector;
@@ -182,12 +198,20 @@ pub fn render_depth(scene: &Scene, intr: &CameraIntrinsics, T_world_cam: &Isomet
     for v in 0..h {
         for u in 0..w {
             // Unnormalised ray with unit optical-z component: parameter t == depth.
-            let ray_c = Vector3::new((u as f64 - intr.cx) / intr.fx, (v as f64 - intr.cy) / intr.fy, 1.0);
+            let ray_c = Vector3::new(
+                (u as f64 - intr.cx) / intr.fx,
+                (v as f64 - intr.cy) / intr.fy,
+                1.0,
+            );
             let ray_w = r * ray_c;
             if let Some(t) = scene.ray_cast(&o, &ray_w, 1e-6) {
                 depth[v * w + u] = t as f32;
             }
         }
     }
-    DepthImage { intrinsics: *intr, depth, stamp: 0.0 }
+    DepthImage {
+        intrinsics: *intr,
+        depth,
+        stamp: 0.0,
+    }
 }

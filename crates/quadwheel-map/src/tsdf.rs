@@ -133,7 +133,10 @@ pub struct TsdfBlock {
 
 impl Default for TsdfBlock {
     fn default() -> Self {
-        Self { distance: [0.0; BLOCK_VOXELS], weight: [0.0; BLOCK_VOXELS] }
+        Self {
+            distance: [0.0; BLOCK_VOXELS],
+            weight: [0.0; BLOCK_VOXELS],
+        }
     }
 }
 
@@ -141,7 +144,10 @@ impl TsdfBlock {
     /// Voxel `l` (linear index).
     #[inline]
     pub fn voxel(&self, l: usize) -> TsdfVoxel {
-        TsdfVoxel { distance: self.distance[l], weight: self.weight[l] }
+        TsdfVoxel {
+            distance: self.distance[l],
+            weight: self.weight[l],
+        }
     }
 }
 
@@ -172,7 +178,10 @@ pub struct TsdfLayer {
 impl TsdfLayer {
     /// An empty layer.
     pub fn new(config: TsdfConfig) -> Self {
-        Self { config, ..Default::default() }
+        Self {
+            config,
+            ..Default::default()
+        }
     }
 
     /// The layer's parameters.
@@ -230,7 +239,11 @@ impl TsdfLayer {
     #[inline]
     pub fn voxel_index(&self, p: &Point3<f64>) -> VoxelIndex {
         let inv = 1.0 / self.config.voxel_size;
-        [(p.x * inv).floor() as i32, (p.y * inv).floor() as i32, (p.z * inv).floor() as i32]
+        [
+            (p.x * inv).floor() as i32,
+            (p.y * inv).floor() as i32,
+            (p.z * inv).floor() as i32,
+        ]
     }
 
     /// World coordinates of a voxel's centre.
@@ -257,12 +270,21 @@ impl TsdfLayer {
     }
 
     /// Integrate one depth frame taken from camera pose `t_world_cam` (optical frame).
-    pub fn integrate(&mut self, depth: &DepthImage, t_world_cam: &Isometry3<f64>) -> IntegrationStats {
+    pub fn integrate(
+        &mut self,
+        depth: &DepthImage,
+        t_world_cam: &Isometry3<f64>,
+    ) -> IntegrationStats {
         let intr = &depth.intrinsics;
         let (w, h) = (intr.width, intr.height);
         let mut stats = IntegrationStats::default();
         if w == 0 || h == 0 || depth.depth.len() < w * h {
-            tracing::warn!(w, h, len = depth.depth.len(), "depth image size mismatch; frame skipped");
+            tracing::warn!(
+                w,
+                h,
+                len = depth.depth.len(),
+                "depth image size mismatch; frame skipped"
+            );
             return stats;
         }
         let cfg = self.config;
@@ -297,12 +319,18 @@ impl TsdfLayer {
                 if !(d >= dmin && d <= dmax) {
                     continue;
                 }
-                let ray = Vector3::new((u as f64 - intr.cx) / intr.fx, (v as f64 - intr.cy) / intr.fy, 1.0);
+                let ray = Vector3::new(
+                    (u as f64 - intr.cx) / intr.fx,
+                    (v as f64 - intr.cy) / intr.fy,
+                    1.0,
+                );
                 let z0 = (d - trunc - cfg.free_space_carving).max(dmin);
                 let z1 = d + trunc;
                 let a = t_world_cam * Point3::from(ray * z0);
                 let b = t_world_cam * Point3::from(ray * z1);
-                block_dda(&(a.coords * inv_bs), &(b.coords * inv_bs), |c| push(c, &mut self.candidates));
+                block_dda(&(a.coords * inv_bs), &(b.coords * inv_bs), |c| {
+                    push(c, &mut self.candidates)
+                });
             }
         }
         self.candidate_list.clear();
@@ -327,9 +355,21 @@ impl TsdfLayer {
             vs: vs as f32,
             max_weight: cfg.max_weight,
             weighting: cfg.weighting,
-            dx: [(rm[(0, 0)] * vs) as f32, (rm[(1, 0)] * vs) as f32, (rm[(2, 0)] * vs) as f32],
-            dy: [(rm[(0, 1)] * vs) as f32, (rm[(1, 1)] * vs) as f32, (rm[(2, 1)] * vs) as f32],
-            dz: [(rm[(0, 2)] * vs) as f32, (rm[(1, 2)] * vs) as f32, (rm[(2, 2)] * vs) as f32],
+            dx: [
+                (rm[(0, 0)] * vs) as f32,
+                (rm[(1, 0)] * vs) as f32,
+                (rm[(2, 0)] * vs) as f32,
+            ],
+            dy: [
+                (rm[(0, 1)] * vs) as f32,
+                (rm[(1, 1)] * vs) as f32,
+                (rm[(2, 1)] * vs) as f32,
+            ],
+            dz: [
+                (rm[(0, 2)] * vs) as f32,
+                (rm[(1, 2)] * vs) as f32,
+                (rm[(2, 2)] * vs) as f32,
+            ],
         };
         let list = std::mem::take(&mut self.candidate_list);
         for &bi in &list {
@@ -368,11 +408,19 @@ impl TsdfLayer {
         let inv = 1.0 / self.config.voxel_size;
         let g = p.coords * inv - Vector3::repeat(0.5);
         let base = [g.x.floor() as i32, g.y.floor() as i32, g.z.floor() as i32];
-        let f = Vector3::new(g.x - base[0] as f64, g.y - base[1] as f64, g.z - base[2] as f64);
+        let f = Vector3::new(
+            g.x - base[0] as f64,
+            g.y - base[1] as f64,
+            g.z - base[2] as f64,
+        );
         let mut vals = [0.0f64; 8];
         let mut cache: Option<(BlockIndex, &TsdfBlock)> = None;
         for (k, val) in vals.iter_mut().enumerate() {
-            let v = [base[0] + (k & 1) as i32, base[1] + ((k >> 1) & 1) as i32, base[2] + ((k >> 2) & 1) as i32];
+            let v = [
+                base[0] + (k & 1) as i32,
+                base[1] + ((k >> 1) & 1) as i32,
+                base[2] + ((k >> 2) & 1) as i32,
+            ];
             let (bi, l) = split_voxel_index(v);
             let blk = match cache {
                 Some((cb, blk)) if cb == bi => blk,
@@ -521,7 +569,8 @@ pub(crate) fn block_dda(a: &Vector3<f64>, b: &Vector3<f64>, mut visit: impl FnMu
             t_max[ax] = (cell[ax] as f64 - a[ax]) / d;
         }
     }
-    let max_steps = (end[0] - cell[0]).abs() + (end[1] - cell[1]).abs() + (end[2] - cell[2]).abs() + 1;
+    let max_steps =
+        (end[0] - cell[0]).abs() + (end[1] - cell[1]).abs() + (end[2] - cell[2]).abs() + 1;
     for _ in 0..=max_steps {
         visit(cell);
         if cell == end {

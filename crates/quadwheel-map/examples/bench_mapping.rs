@@ -1,0 +1,12 @@
+//! Print the mapping benchmark as JSON: `cargo run -p quadwheel-map --release --example bench_mapping [frames]`.
+fn main() {
+    let frames = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(40);
+    let r = quadwheel_map::bench::run_mapping_bench(frames);
+    match serde_json::to_string(&r) {
+        Ok(s) => println!("{s}"),
+        Err(e) => eprintln!("serialise: {e}"),
+    }
+}

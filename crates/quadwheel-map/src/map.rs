@@ -1,0 +1,134 @@
+//! [`VoxelMap`]: the TSDF and its ESDF together, with the configuration of every layer.
+
+use crate::costmap::{self, Costmap2D, InflationConfig, Slice2D, SliceConfig};
+use crate::esdf::{EsdfConfig, EsdfLayer, EsdfUpdateStats};
+use crate::mapfile::{self, MapFileError};
+use crate::msgs::DepthImage;
+use crate::tsdf::{IntegrationStats, TsdfConfig, TsdfLayer};
+use crate::SignedDistanceField;
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Configuration of every mapping layer (serde, every field defaulted).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default)]
+pub struct MapConfig {
+    /// TSDF integration.
+    pub tsdf: TsdfConfig,
+    /// ESDF.
+    pub esdf: EsdfConfig,
+    /// 2D slice height band.
+    pub slice: SliceConfig,
+    /// Costmap inflation.
+    pub inflation: InflationConfig,
+}
+
+/// TSDF + incremental ESDF.
+#[derive(Debug, Clone)]
+pub struct VoxelMap {
+    config: MapConfig,
+    /// The TSDF layer.
+    pub tsdf: TsdfLayer,
+    /// The ESDF layer (bring it up to date with [`VoxelMap::update_esdf`]).
+    pub esdf: EsdfLayer,
+}
+
+impl VoxelMap {
+    /// An empty map.
+    pub fn new(config: MapConfig) -> Self {
+        Self {
+            tsdf: TsdfLayer::new(config.tsdf),
+            esdf: EsdfLayer::new(config.esdf, config.tsdf.voxel_size),
+            config,
+        }
+    }
+
+    /// A map around an existing TSDF (e.g. loaded); the ESDF is computed from scratch. The TSDF's
+    /// own configuration replaces `config.tsdf`.
+    pub fn from_tsdf(mut config: MapConfig, tsdf: TsdfLayer) -> Self {
+        config.tsdf = *tsdf.config();
+        let mut m = Self {
+            esdf: EsdfLayer::new(config.esdf, config.tsdf.voxel_size),
+            tsdf,
+            config,
+        };
+        m.update_esdf();
+        m
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MapConfig {
+        &self.config
+    }
+
+    /// Integrate a depth frame (camera pose `T_world_camera`, optical frame) into the TSDF.
+    pub fn integrate(
+        &mut self,
+        depth: &DepthImage,
+        t_world_cam: &Isometry3<f64>,
+    ) -> IntegrationStats {
+        self.tsdf.integrate(depth, t_world_cam)
+    }
+
+    /// Update the ESDF for every TSDF block changed since the last call.
+    pub fn update_esdf(&mut self) -> EsdfUpdateStats {
+        let changed = self.tsdf.take_updated_blocks();
+        self.esdf.update(&self.tsdf, &changed)
+    }
+
+    /// The 2D slice over the configured height band, over the whole map.
+    pub fn slice(&self) -> Slice2D {
+        costmap::slice_2d(&self.tsdf, &self.config.slice, None)
+    }
+
+    /// The global costmap (whole map, inflated).
+    pub fn global_costmap(&self) -> Costmap2D {
+        costmap::global_costmap(&self.tsdf, &self.config.slice, &self.config.inflation)
+    }
+
+    /// A local costmap of `size` (m) centred on the robot at `center` (x, y).
+    pub fn local_costmap(&self, center: [f64; 2], size: [f64; 2]) -> Costmap2D {
+        costmap::local_costmap(
+            &self.tsdf,
+            center,
+            size,
+            &self.config.slice,
+            &self.config.inflation,
+        )
+    }
+
+    /// Inflation parameters in use.
+    pub fn inflation(&self) -> &InflationConfig {
+        &self.config.inflation
+    }
+
+    /// Save the TSDF to a versioned map file (atomic).
+    pub fn save(&self, path: &Path, world_name: &str) -> Result<(), MapFileError> {
+        mapfile::save(path, &self.tsdf, world_name)
+    }
+
+    /// Load a map file (refusing a voxel size other than `config.tsdf.voxel_size`), recompute the
+    /// ESDF; returns the map and the world name in the file.
+    pub fn load(path: &Path, config: MapConfig) -> Result<(Self, String), MapFileError> {
+        let f = mapfile::load(path, Some(config.tsdf.voxel_size))?;
+        Ok((Self::from_tsdf(config, f.tsdf), f.world_name))
+    }
+}
+
+impl SignedDistanceField for VoxelMap {
+    /// TSDF (trilinear) within 3/4 of the truncation distance of a surface, where it is the most
+    /// precise; the ESDF (trilinear) elsewhere.
+    fn distance(&self, p: &Point3<f64>) -> Option<f64> {
+        self.distance_and_gradient(p).map(|(d, _)| d)
+    }
+    fn distance_and_gradient(&self, p: &Point3<f64>) -> Option<(f64, Vector3<f64>)> {
+        let near = 0.75 * self.config.tsdf.truncation();
+        if let Some((d, g)) = self.tsdf.interpolate(p) {
+            if d.abs() < near && g.norm_squared() > 1e-12 {
+                return Some((d, g));
+            }
+        }
+        self.esdf.distance_and_gradient(p)
+    }
+}
