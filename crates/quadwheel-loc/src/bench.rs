@@ -29,12 +29,15 @@ pub struct RegistrationBench {
     pub mean_iterations: f64,
     /// Fraction of frames trusted.
     pub trusted_ratio: f64,
-    /// Mean translation error after registration (m).
+    /// Mean translation error of the trusted registrations (m).
     pub mean_translation_error_m: f64,
+    /// Trusted registrations more than 5 cm / 2 deg off the truth (should be 0).
+    pub false_trusts: usize,
 }
 
 /// Register `frames` noisy `width x height` frames of the [`BoxWorld::test_room`] from random poses
-/// in the room, each started from a 10 cm / 5 deg perturbation, and time them on the calling thread.
+/// in the room (depth noise 3 mm at 1 m growing with z^2, 2 % dropouts), each started from a
+/// 10 cm / 5 deg perturbation, and time them on the calling thread.
 pub fn registration_bench(frames: usize, width: usize, height: usize, cfg: &RegistrationConfig, seed: u64) -> RegistrationBench {
     use rand::Rng;
     let world = BoxWorld::test_room();
@@ -42,12 +45,20 @@ pub fn registration_bench(frames: usize, width: usize, height: usize, cfg: &Regi
     let mount = CameraMount::default().body_cam();
     let noise = DepthNoise { per_pixel_sigma_at_1m: 0.003, frame_scale_sigma: 0.0, dropout: 0.02 };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut total, mut worst, mut pts, mut its, mut trusted, mut err) = (0.0, 0.0f64, 0.0, 0.0, 0usize, 0.0);
+    let (mut total, mut worst, mut pts, mut its, mut trusted, mut err, mut false_trusts) =
+        (0.0, 0.0f64, 0.0, 0.0, 0usize, 0.0, 0usize);
+    let free_of_boxes = BoxWorld { floor: false, ..world.clone() };
     for i in 0..frames {
-        let body = Isometry3::from_parts(
-            Vector3::new(rng.gen_range(1.0..3.5), rng.gen_range(-1.5..1.5), 0.3).into(),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, rng.gen_range(-0.8..0.8)),
-        );
+        // A body pose at least 0.5 m from every wall and obstacle.
+        let body = loop {
+            let b = Isometry3::from_parts(
+                Vector3::new(rng.gen_range(1.0..3.5), rng.gen_range(-1.5..1.5), 0.3).into(),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, rng.gen_range(-0.8..0.8)),
+            );
+            if free_of_boxes.sdf_grad_unbounded(&b.translation.vector.into()).0 > 0.5 {
+                break b;
+            }
+        };
         let mut img = render_depth(&world, &intr, &(body * mount), 6.0, i as f64 / 30.0);
         noise.apply(&mut img, &mut rng);
         let dir = Vector3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, 0.0).normalize();
@@ -62,8 +73,14 @@ pub fn registration_bench(frames: usize, width: usize, height: usize, cfg: &Regi
         worst = worst.max(ms);
         pts += res.fitness.points as f64;
         its += res.fitness.iterations as f64;
-        trusted += res.fitness.trusted as usize;
-        err += (res.pose.translation.vector - body.translation.vector).norm();
+        if res.fitness.trusted {
+            trusted += 1;
+            let e = (res.pose.translation.vector - body.translation.vector).norm();
+            err += e;
+            if e > 0.05 || res.pose.rotation.angle_to(&body.rotation) > 2f64.to_radians() {
+                false_trusts += 1;
+            }
+        }
     }
     let n = frames.max(1) as f64;
     RegistrationBench {
@@ -75,6 +92,7 @@ pub fn registration_bench(frames: usize, width: usize, height: usize, cfg: &Regi
         mean_points: pts / n,
         mean_iterations: its / n,
         trusted_ratio: trusted as f64 / n,
-        mean_translation_error_m: err / n,
+        mean_translation_error_m: err / trusted.max(1) as f64,
+        false_trusts,
     }
 }

@@ -77,12 +77,20 @@ pub struct RegistrationConfig {
     pub max_iterations: usize,
     /// Robust loss.
     pub loss: RobustLoss,
+    /// Depth noise model: standard deviation at 1 m range (m), growing with range^2 (stereo-like).
+    /// Residuals (and the inlier threshold) are divided by `1 + depth_sigma_at_1m * range^2 / 1 cm`
+    /// so far, noisy points count for less (the outlier gate stays in metres). 0 = all points equal.
+    pub depth_sigma_at_1m: f64,
     /// Points with |residual| above this (m) are outliers (no pull, constant cost).
     pub max_residual: f64,
     /// Points with |residual| below this (m) count as inliers in the fitness.
     pub inlier_threshold: f64,
     /// Initial LM damping (relative to the Hessian diagonal).
     pub lm_lambda: f64,
+    /// Levenberg-Marquardt step acceptance (refuse steps that raise the robust cost). Off = plain
+    /// damped Gauss-Newton/IRLS, which copes better with the cost's discontinuities (points entering
+    /// and leaving the gates).
+    pub lm_accept_test: bool,
     /// Converged when the step is below this (translation m; rotation rad times 1 m).
     pub convergence_step: f64,
     /// Trusted only with at least this many points where the field is known.
@@ -93,6 +101,10 @@ pub struct RegistrationConfig {
     pub max_rms: f64,
     /// Trusted only with the (range-scaled) Hessian condition number below this.
     pub max_condition: f64,
+    /// A point whose field gradient points away from the camera by more than this cosine (its
+    /// nearest surface is a back face: it fell through a thin wall) is treated as an outlier.
+    /// Visible surfaces face the camera. Set to a value below -1 to disable.
+    pub min_facing_cosine: f64,
     /// Floor on the per-point residual standard deviation used for the covariance (m).
     pub point_sigma: f64,
     /// Multiplies the Gauss-Newton covariance (neighbouring pixels' errors are correlated).
@@ -111,14 +123,17 @@ impl Default for RegistrationConfig {
             max_range: 5.0,
             max_iterations: 15,
             loss: RobustLoss::Huber { delta: 0.02 },
+            depth_sigma_at_1m: 0.0,
             max_residual: 0.3,
             inlier_threshold: 0.04,
             lm_lambda: 1e-4,
+            lm_accept_test: true,
             convergence_step: 5e-5,
             min_valid_points: 100,
-            min_inlier_ratio: 0.5,
+            min_inlier_ratio: 0.7,
             max_rms: 0.03,
             max_condition: 2e3,
+            min_facing_cosine: -0.2,
             point_sigma: 0.005,
             covariance_inflation: 20.0,
             min_translation_std: 0.004,
@@ -230,8 +245,11 @@ pub fn register(
     cfg: &RegistrationConfig,
 ) -> RegistrationResult {
     let pts = extract_points(depth, body_cam, cfg);
-    register_points(&pts, sdf, initial, cfg)
+    register_points(&pts, &body_cam.translation.vector.into(), sdf, initial, cfg)
 }
+
+/// The per-point noise that the `depth_sigma_at_1m` scaling is relative to (m).
+const NOISE_REFERENCE: f64 = 0.01;
 
 #[derive(Debug, Clone, Copy)]
 struct Accum {
@@ -247,7 +265,13 @@ struct Accum {
     used: usize,
 }
 
-fn evaluate(pts: &[Point3<f64>], sdf: &dyn SignedDistanceField, pose: &Isometry3<f64>, cfg: &RegistrationConfig) -> Accum {
+fn evaluate(
+    pts: &[Point3<f64>],
+    cam_body: &Point3<f64>,
+    sdf: &dyn SignedDistanceField,
+    pose: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> Accum {
     let r = pose.rotation.to_rotation_matrix();
     let rt = r.transpose();
     let t = pose.translation.vector;
@@ -266,6 +290,7 @@ fn evaluate(pts: &[Point3<f64>], sdf: &dyn SignedDistanceField, pose: &Isometry3
     };
     // Upper triangle accumulated by hand (21 entries) for speed; mirrored at the end.
     let mut hu = [0.0f64; 21];
+    let noise_gain = cfg.depth_sigma_at_1m / NOISE_REFERENCE;
     for p in pts {
         let pw = Point3::from(r * p.coords + t);
         let Some((d, grad)) = sdf.distance_and_gradient(&pw) else {
@@ -277,18 +302,26 @@ fn evaluate(pts: &[Point3<f64>], sdf: &dyn SignedDistanceField, pose: &Isometry3
             continue;
         }
         a.valid += 1;
+        // Range-dependent noise scale: work with the normalised residual d / scale.
+        let scale = 1.0 + noise_gain * p.coords.norm_squared();
+        let raw = d.abs();
+        let d = d / scale;
+        let grad = grad / scale;
         let ad = d.abs();
         if ad <= cfg.inlier_threshold {
             a.inliers += 1;
             a.sum_sq_inliers += d * d;
         }
-        if ad > cfg.max_residual {
+        let n = rt * grad;
+        // Facing test in the body frame: the ray from the point back to the camera.
+        let back = cam_body.coords - p.coords;
+        let facing = n.dot(&back) >= cfg.min_facing_cosine * n.norm() * back.norm();
+        if raw > cfg.max_residual || !facing {
             a.cost += gate_cost;
             continue;
         }
         let w = cfg.loss.weight(d);
         a.cost += cfg.loss.cost(d);
-        let n = rt * grad;
         let c = p.coords.cross(&n);
         let j = [n.x, n.y, n.z, c.x, c.y, c.z];
         let mut k = 0;
@@ -317,14 +350,17 @@ fn evaluate(pts: &[Point3<f64>], sdf: &dyn SignedDistanceField, pose: &Isometry3
 }
 
 /// Register body-frame points (from [`extract_points`]) against `sdf`, starting from `initial`.
+/// `cam_body` is the camera centre in the body frame (the translation of `T_body_cam`), used to
+/// refuse associations with back faces.
 pub fn register_points(
     pts: &[Point3<f64>],
+    cam_body: &Point3<f64>,
     sdf: &dyn SignedDistanceField,
     initial: &Isometry3<f64>,
     cfg: &RegistrationConfig,
 ) -> RegistrationResult {
     let mut pose = *initial;
-    let mut acc = evaluate(pts, sdf, &pose, cfg);
+    let mut acc = evaluate(pts, cam_body, sdf, &pose, cfg);
     let mut lambda = cfg.lm_lambda;
     let mut iterations = 0;
     let mut converged = false;
@@ -340,8 +376,8 @@ pub fn register_points(
                 break;
             }
             let cand = boxplus(&pose, &step);
-            let cand_acc = evaluate(pts, sdf, &cand, cfg);
-            if cand_acc.cost <= acc.cost {
+            let cand_acc = evaluate(pts, cam_body, sdf, &cand, cfg);
+            if !cfg.lm_accept_test || cand_acc.cost <= acc.cost {
                 pose = cand;
                 acc = cand_acc;
                 lambda = (lambda / 3.0).max(1e-9);

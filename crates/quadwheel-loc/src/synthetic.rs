@@ -393,7 +393,7 @@ mod tests {
             }
         }
         assert!(n > 1000, "only {n} returns");
-        assert!(worst < 1e-9, "surface points off the zero level set by {worst}");
+        assert!(worst < 1e-5, "surface points (f32 depth) off the zero level set by {worst}");
     }
 
     #[test]
