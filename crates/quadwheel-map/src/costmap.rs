@@ -161,9 +161,9 @@ impl InflationConfig {
     pub fn cost(&self, d: f64) -> u8 {
         if d <= 0.0 {
             LETHAL
-        } else if d <= self.inscribed_radius {
+        } else if d <= self.inscribed_radius + 1e-6 {
             INSCRIBED
-        } else if d > self.inflation_radius {
+        } else if d > self.inflation_radius + 1e-6 {
             FREE
         } else {
             let c = (INSCRIBED as f64 - 1.0)

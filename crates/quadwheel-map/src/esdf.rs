@@ -1,6 +1,8 @@
 //! Euclidean signed distance field (ESDF) from the TSDF, updated incrementally.
 //!
-//! Sites are observed TSDF voxels within `site_threshold_voxels` of the zero crossing. Every ESDF
+//! Sites are observed TSDF voxels on the surface: the closer voxel of every observed 6-neighbour
+//! pair whose TSDF changes sign (robust to the projective TSDF's overestimate at grazing angles),
+//! or with `|tsdf| <= site_threshold_voxels * voxel_size`. Every ESDF
 //! voxel stores a handle to its nearest site and the squared distance to it in voxel units; a
 //! dynamic brushfire over a bucket queue (Lau, Sprunk & Burgard 2013, "Efficient grid-based
 //! spatial representations for robot navigation in dynamic environments", extended to 3D and to
@@ -36,7 +38,8 @@ pub struct EsdfConfig {
     pub max_distance: f64,
     /// TSDF weight at or above which a voxel counts as observed.
     pub min_weight: f32,
-    /// A voxel is a surface site if observed and `|tsdf| <= site_threshold_voxels * voxel_size`.
+    /// A voxel is a surface site if observed and either `|tsdf| <= site_threshold_voxels *
+    /// voxel_size` or it is the closer voxel of an observed zero-crossing pair.
     pub site_threshold_voxels: f32,
     /// Propagate over the 26-neighbourhood (more exact) instead of the 6-neighbourhood (faster).
     pub connectivity_26: bool,
@@ -86,6 +89,8 @@ struct BucketQueue {
     buckets: Vec<Vec<(u32, u16)>>,
     cur: usize,
     len: usize,
+    /// Every item pushed since the last reset (their queue states are cleared afterwards).
+    touched: Vec<(u32, u16)>,
 }
 
 impl BucketQueue {
@@ -98,11 +103,13 @@ impl BucketQueue {
         }
         self.cur = 0;
         self.len = 0;
+        self.touched.clear();
     }
     #[inline]
     fn push(&mut self, key: i32, item: (u32, u16)) {
         let k = (key.max(0) as usize).min(self.buckets.len() - 1);
         self.buckets[k].push(item);
+        self.touched.push(item);
         if k < self.cur {
             self.cur = k;
         }
@@ -292,12 +299,54 @@ impl EsdfLayer {
                 stats.new_blocks += 1;
                 new_ids.push(id);
             }
+            // Face-neighbour TSDF blocks for zero-crossing tests across block borders.
+            let nbr_blocks: [Option<&crate::tsdf::TsdfBlock>; 6] = std::array::from_fn(|k| {
+                let d = N6[k];
+                tsdf.block(&[bi[0] + d[0], bi[1] + d[1], bi[2] + d[2]])
+            });
             let eb = &mut self.blocks[id as usize];
             for l in 0..BLOCK_VOXELS {
                 let w = tb.weight[l];
                 let d = tb.distance[l];
                 let observed = w >= min_w;
-                let site = observed && d.abs() <= thr;
+                let site = observed && {
+                    let c = local_coords(l as u16);
+                    let mut s = d == 0.0 || d.abs() <= thr;
+                    let mut k = 0;
+                    while !s && k < 6 {
+                        let dd = N6[k];
+                        let n = [c[0] + dd[0], c[1] + dd[1], c[2] + dd[2]];
+                        let side = BLOCK_SIDE as i32;
+                        let inside = n.iter().all(|&x| (0..side).contains(&x));
+                        let (blk, nl) = if inside {
+                            (
+                                Some(tb),
+                                local_linear(n[0] as usize, n[1] as usize, n[2] as usize),
+                            )
+                        } else {
+                            let m = [
+                                n[0].rem_euclid(side),
+                                n[1].rem_euclid(side),
+                                n[2].rem_euclid(side),
+                            ];
+                            (
+                                nbr_blocks[k],
+                                local_linear(m[0] as usize, m[1] as usize, m[2] as usize),
+                            )
+                        };
+                        if let Some(b) = blk {
+                            let nd = b.distance[nl];
+                            if b.weight[nl] >= min_w
+                                && ((d > 0.0) != (nd > 0.0))
+                                && d.abs() <= nd.abs()
+                            {
+                                s = true;
+                            }
+                        }
+                        k += 1;
+                    }
+                    s
+                };
                 let f = eb.flags[l];
                 let mut nf = f & !(F_OBSERVED | F_INSIDE);
                 if observed {
@@ -315,7 +364,7 @@ impl EsdfLayer {
                     self.queue.push(0, (id, l as u16));
                     stats.sites_added += 1;
                 } else if !site && was_site {
-                    nf = (nf & !F_SITE) | F_RAISE;
+                    nf = (nf & !(F_SITE | Q_MASK)) | F_RAISE | Q_FW_QUEUED;
                     eb.dist2[l] = INF;
                     eb.site_block[l] = NONE;
                     self.queue.push(0, (id, l as u16));
@@ -448,6 +497,10 @@ impl EsdfLayer {
                     }
                 }
             }
+        }
+        // Every update starts with clean queue states.
+        for &(b, l) in &self.queue.touched {
+            self.blocks[b as usize].flags[l as usize] &= !Q_MASK;
         }
         processed
     }
