@@ -112,7 +112,8 @@ impl PpoConfig {
 
     /// Load from a TOML file.
     pub fn from_toml_file(path: &Path) -> Result<Self, RlError> {
-        let text = std::fs::read_to_string(path).map_err(|e| RlError::Io(path.display().to_string(), e))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| RlError::Io(path.display().to_string(), e))?;
         Self::from_toml_str(&text).map_err(|e| match e {
             RlError::Config(m) => RlError::Config(format!("{}: {m}", path.display())),
             other => other,
@@ -122,19 +123,23 @@ impl PpoConfig {
     /// Check value ranges.
     pub fn validate(&self) -> Result<(), RlError> {
         let bad = |m: &str| Err(RlError::Config(m.to_string()));
-        if self.num_mini_batches == 0 || self.num_learning_epochs == 0 || self.num_steps_per_env == 0 {
+        if self.num_mini_batches == 0
+            || self.num_learning_epochs == 0
+            || self.num_steps_per_env == 0
+        {
             return bad("num_mini_batches, num_learning_epochs and num_steps_per_env must be >= 1");
         }
-        if !(self.init_noise_std > 0.0) {
+        if self.init_noise_std.is_nan() || self.init_noise_std <= 0.0 {
             return bad("init_noise_std must be > 0");
         }
-        if !(self.learning_rate > 0.0) || !(self.min_lr > 0.0) || self.min_lr > self.max_lr {
+        let pos = |x: f32| x > 0.0 && x.is_finite();
+        if !pos(self.learning_rate) || !pos(self.min_lr) || self.min_lr > self.max_lr {
             return bad("learning rates must be > 0 and min_lr <= max_lr");
         }
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.lam) {
             return bad("gamma and lam must be in [0, 1]");
         }
-        if !(self.clip_param > 0.0) || !(self.max_grad_norm > 0.0) {
+        if !pos(self.clip_param) || !pos(self.max_grad_norm) {
             return bad("clip_param and max_grad_norm must be > 0");
         }
         if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
@@ -155,9 +160,13 @@ mod tests {
         assert_eq!(c.actor_hidden, vec![64, 64]);
         assert_eq!(c.critic_hidden, vec![512, 256, 128]);
         assert_eq!(c.entropy_coef, 0.005);
-        let e = PpoConfig::from_toml_str("gama = 0.98\n").unwrap_err().to_string();
+        let e = PpoConfig::from_toml_str("gama = 0.98\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("gama"), "{e}");
-        let e = PpoConfig::from_toml_str("gamma = 2.0\n").unwrap_err().to_string();
+        let e = PpoConfig::from_toml_str("gamma = 2.0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("gamma"), "{e}");
         let back: PpoConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);

@@ -68,7 +68,11 @@ impl PolicyLayout {
             ("action", &self.action_terms, &other.action_terms),
         ];
         if include_critic {
-            groups.push(("critic observation", &self.critic_obs_terms, &other.critic_obs_terms));
+            groups.push((
+                "critic observation",
+                &self.critic_obs_terms,
+                &other.critic_obs_terms,
+            ));
         }
         for (what, a, b) in groups {
             for i in 0..a.len().max(b.len()) {

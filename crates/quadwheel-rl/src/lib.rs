@@ -5,15 +5,21 @@
 //! - [`env::VecEnv`]: what a task implements; [`trainer::Trainer`]: rollouts, updates, logs, checkpoints;
 //! - [`policy::Policy`]: loading a trained policy and deterministic inference; [`bench`]: `quadwheel bench ppo`.
 #![deny(unsafe_code)]
+// Index loops over several parallel arrays read better in numeric code.
+#![allow(clippy::needless_range_loop)]
 
 pub mod config;
 pub mod env;
+mod files;
 pub mod mlp;
 pub mod normalizer;
+pub mod policy;
 pub mod ppo;
+pub mod trainer;
 
 pub use config::{LrSchedule, PpoConfig};
 pub use env::{EpisodeStats, PolicyLayout, StepResult, Term, VecEnv};
+pub use files::write_atomic;
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]

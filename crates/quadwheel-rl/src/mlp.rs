@@ -76,6 +76,8 @@ impl MlpSpec {
 pub trait MlpBackend: Send {
     /// Network shape.
     fn spec(&self) -> &MlpSpec;
+    /// A boxed copy (parameters included).
+    fn clone_box(&self) -> Box<dyn MlpBackend>;
     /// Flat parameters (layout in the module docs).
     fn params(&self) -> &[f32];
     /// Mutable flat parameters.
@@ -394,6 +396,9 @@ impl MlpBackend for CpuMlp {
     fn spec(&self) -> &MlpSpec {
         &self.spec
     }
+    fn clone_box(&self) -> Box<dyn MlpBackend> {
+        Box::new(self.clone())
+    }
     fn params(&self) -> &[f32] {
         &self.params
     }
@@ -542,7 +547,14 @@ impl Adam {
     }
 
     /// Update the parameter slice `params` whose state starts at `offset`, using `grad * grad_scale`.
-    pub fn update(&mut self, offset: usize, params: &mut [f32], grads: &[f32], lr: f32, grad_scale: f32) {
+    pub fn update(
+        &mut self,
+        offset: usize,
+        params: &mut [f32],
+        grads: &[f32],
+        lr: f32,
+        grad_scale: f32,
+    ) {
         let n = params.len();
         let (t, b1, b2, eps) = (self.t, self.beta1, self.beta2, self.eps);
         adam_update(

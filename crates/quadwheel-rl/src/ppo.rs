@@ -52,7 +52,13 @@ pub struct RolloutStorage {
 
 impl RolloutStorage {
     /// Zeroed storage.
-    pub fn new(num_envs: usize, num_steps: usize, obs_dim: usize, critic_obs_dim: usize, action_dim: usize) -> Self {
+    pub fn new(
+        num_envs: usize,
+        num_steps: usize,
+        obs_dim: usize,
+        critic_obs_dim: usize,
+        action_dim: usize,
+    ) -> Self {
         let n = num_envs * num_steps;
         Self {
             num_envs,
@@ -209,7 +215,11 @@ pub fn actor_loss(
     let (lo, hi) = (1.0 - inp.clip, 1.0 + inp.clip);
     for i in 0..n {
         let row = i * a_dim..(i + 1) * a_dim;
-        let (a, m, om) = (&inp.actions[row.clone()], &mu[row.clone()], &inp.old_mu[row.clone()]);
+        let (a, m, om) = (
+            &inp.actions[row.clone()],
+            &mu[row.clone()],
+            &inp.old_mu[row.clone()],
+        );
         let mut quad = 0.0f32;
         let mut kl_i = kl_const;
         for j in 0..a_dim {
@@ -313,10 +323,14 @@ impl Ppo {
     ) -> Result<Self, RlError> {
         cfg.validate()?;
         if obs_dim == 0 || critic_obs_dim == 0 || action_dim == 0 || num_envs == 0 {
-            return Err(RlError::Config("obs, critic obs and action dims and num_envs must be >= 1".into()));
+            return Err(RlError::Config(
+                "obs, critic obs and action dims and num_envs must be >= 1".into(),
+            ));
         }
         if num_envs * cfg.num_steps_per_env < cfg.num_mini_batches {
-            return Err(RlError::Config("fewer transitions per rollout than minibatches".into()));
+            return Err(RlError::Config(
+                "fewer transitions per rollout than minibatches".into(),
+            ));
         }
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let actor = CpuMlp::new(
@@ -329,10 +343,18 @@ impl Ppo {
         );
         let n_params = actor.spec().num_params() + critic.spec().num_params() + action_dim;
         let log_std = vec![cfg.init_noise_std.ln(); action_dim];
-        let storage = RolloutStorage::new(num_envs, cfg.num_steps_per_env, obs_dim, critic_obs_dim, action_dim);
+        let storage = RolloutStorage::new(
+            num_envs,
+            cfg.num_steps_per_env,
+            obs_dim,
+            critic_obs_dim,
+            action_dim,
+        );
         Ok(Self {
             lr: cfg.learning_rate,
-            obs_norm: cfg.empirical_normalization.then(|| EmpiricalNormalizer::new(obs_dim)),
+            obs_norm: cfg
+                .empirical_normalization
+                .then(|| EmpiricalNormalizer::new(obs_dim)),
             critic_obs_norm: cfg
                 .empirical_normalization
                 .then(|| EmpiricalNormalizer::new(critic_obs_dim)),
@@ -362,7 +384,10 @@ impl Ppo {
     pub fn act(&mut self, obs: &[f32], critic_obs: &[f32], actions: &mut [f32]) {
         let st = &mut self.storage;
         let (n, od, cd, ad) = (st.num_envs, st.obs_dim, st.critic_obs_dim, st.action_dim);
-        assert!(st.step < st.num_steps, "rollout storage full: call compute_returns/update");
+        assert!(
+            st.step < st.num_steps,
+            "rollout storage full: call compute_returns/update"
+        );
         let t = st.step;
         let o = &mut st.obs[t * n * od..(t + 1) * n * od];
         o.copy_from_slice(&obs[..n * od]);
@@ -376,12 +401,20 @@ impl Ppo {
             norm.update(c);
             norm.apply(c);
         }
-        let (o, c) = (&st.obs[t * n * od..(t + 1) * n * od], &st.critic_obs[t * n * cd..(t + 1) * n * cd]);
+        let (o, c) = (
+            &st.obs[t * n * od..(t + 1) * n * od],
+            &st.critic_obs[t * n * cd..(t + 1) * n * cd],
+        );
         let mu_s = &mut st.mu[t * n * ad..(t + 1) * n * ad];
         let act_s = &mut st.actions[t * n * ad..(t + 1) * n * ad];
         let lp_s = &mut st.log_prob[t * n..(t + 1) * n];
         let val_s = &mut st.values[t * n..(t + 1) * n];
-        let (actor, critic, rng, log_std) = (&mut self.actor, &mut self.critic, &mut self.rng, &self.log_std);
+        let (actor, critic, rng, log_std) = (
+            &mut self.actor,
+            &mut self.critic,
+            &mut self.rng,
+            &self.log_std,
+        );
         rayon::join(
             || {
                 let mu = actor.forward(o, n);
@@ -494,12 +527,19 @@ impl Ppo {
         mb.actions.resize(n * ad, 0.0);
         mb.old_mu.resize(n * ad, 0.0);
         mb.grad_mu.resize(n * ad, 0.0);
-        for v in [&mut mb.old_log_prob, &mut mb.adv, &mut mb.returns, &mut mb.old_values, &mut mb.grad_v] {
+        for v in [
+            &mut mb.old_log_prob,
+            &mut mb.adv,
+            &mut mb.returns,
+            &mut mb.old_values,
+            &mut mb.grad_v,
+        ] {
             v.resize(n, 0.0);
         }
         for (k, &i) in idx.iter().enumerate() {
             mb.obs[k * od..(k + 1) * od].copy_from_slice(&st.obs[i * od..(i + 1) * od]);
-            mb.critic_obs[k * cd..(k + 1) * cd].copy_from_slice(&st.critic_obs[i * cd..(i + 1) * cd]);
+            mb.critic_obs[k * cd..(k + 1) * cd]
+                .copy_from_slice(&st.critic_obs[i * cd..(i + 1) * cd]);
             mb.actions[k * ad..(k + 1) * ad].copy_from_slice(&st.actions[i * ad..(i + 1) * ad]);
             mb.old_mu[k * ad..(k + 1) * ad].copy_from_slice(&st.mu[i * ad..(i + 1) * ad]);
             mb.old_log_prob[k] = st.log_prob[i];
@@ -509,7 +549,12 @@ impl Ppo {
         }
         if self.cfg.normalize_advantage_per_mini_batch && n > 1 {
             let mean = mb.adv.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
-            let var = mb.adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            let var = mb
+                .adv
+                .iter()
+                .map(|&a| (a as f64 - mean).powi(2))
+                .sum::<f64>()
+                / (n - 1) as f64;
             let (mean, inv) = (mean as f32, 1.0 / (var.sqrt() as f32 + 1e-8));
             mb.adv.iter_mut().for_each(|a| *a = (*a - mean) * inv);
         }
@@ -523,7 +568,8 @@ impl Ppo {
         let cfg = &self.cfg;
         let mb = &mut self.mb;
         let (actor, critic) = (&mut self.actor, &mut self.critic);
-        let (log_std, old_log_std, log_std_grad) = (&self.log_std, &self.old_log_std, &mut self.log_std_grad);
+        let (log_std, old_log_std, log_std_grad) =
+            (&self.log_std, &self.old_log_std, &mut self.log_std_grad);
         let MinibatchBuffers {
             obs,
             critic_obs,
@@ -568,7 +614,9 @@ impl Ppo {
                 l
             },
         );
-        let gn = (sum_sq(self.actor.grads()) + sum_sq(self.critic.grads()) + sum_sq(&self.log_std_grad)).sqrt();
+        let gn =
+            (sum_sq(self.actor.grads()) + sum_sq(self.critic.grads()) + sum_sq(&self.log_std_grad))
+                .sqrt();
         MinibatchStats {
             surrogate_loss: surr,
             value_loss: vl,
@@ -595,7 +643,13 @@ impl Ppo {
         let scale = clip_scale(s.grad_norm as f32, self.cfg.max_grad_norm);
         self.adam.begin_step();
         let (na, nc) = (self.actor.params().len(), self.critic.params().len());
-        let (t, b1, b2, eps, lr) = (self.adam.t, self.adam.beta1, self.adam.beta2, self.adam.eps, self.lr);
+        let (t, b1, b2, eps, lr) = (
+            self.adam.t,
+            self.adam.beta1,
+            self.adam.beta2,
+            self.adam.eps,
+            self.lr,
+        );
         let (ma, rest_m) = self.adam.m.split_at_mut(na);
         let (mc, ms) = rest_m.split_at_mut(nc);
         let (va, rest_v) = self.adam.v.split_at_mut(na);
@@ -611,7 +665,18 @@ impl Ppo {
                 crate::mlp::adam_update(mc, vc, t, b1, b2, eps, p, g, lr, scale);
             },
         );
-        crate::mlp::adam_update(ms, vs, t, b1, b2, eps, &mut self.log_std, &self.log_std_grad, lr, scale);
+        crate::mlp::adam_update(
+            ms,
+            vs,
+            t,
+            b1,
+            b2,
+            eps,
+            &mut self.log_std,
+            &self.log_std_grad,
+            lr,
+            scale,
+        );
         s
     }
 
@@ -644,7 +709,9 @@ mod tests {
         };
         let mut ppo = Ppo::new(cfg, 1, 1, 1, 2).unwrap();
         // env 0: V = [0.5, 1.0, 1.5]; step 0 ends by time-out, step 2 by a terminal. env 1: no ends, V = 0.
-        ppo.storage.values.copy_from_slice(&[0.5, 0.0, 1.0, 0.0, 1.5, 0.0]);
+        ppo.storage
+            .values
+            .copy_from_slice(&[0.5, 0.0, 1.0, 0.0, 1.5, 0.0]);
         ppo.process_env_step(&[1.0, 1.0], &[true, false], &[true, false]);
         ppo.process_env_step(&[2.0, 1.0], &[false, false], &[false, false]);
         ppo.process_env_step(&[3.0, 1.0], &[true, false], &[false, false]);
@@ -667,8 +734,16 @@ mod tests {
         let want_adv = [0.75, 1.4375, 2.125, 1.75, 1.5, 3.0];
         let want_ret = [1.25, 1.4375, 3.125, 1.75, 3.0, 3.0];
         for i in 0..6 {
-            assert!((st.advantages[i] - want_adv[i]).abs() < 1e-6, "adv {i}: {}", st.advantages[i]);
-            assert!((st.returns[i] - want_ret[i]).abs() < 1e-6, "ret {i}: {}", st.returns[i]);
+            assert!(
+                (st.advantages[i] - want_adv[i]).abs() < 1e-6,
+                "adv {i}: {}",
+                st.advantages[i]
+            );
+            assert!(
+                (st.returns[i] - want_ret[i]).abs() < 1e-6,
+                "ret {i}: {}",
+                st.returns[i]
+            );
         }
     }
 
@@ -740,8 +815,13 @@ mod tests {
         }
         assert!(worst < 2e-2, "PPO loss gradient rel err {worst}");
         // The example exercises both clipping branches.
-        let clipped = (0..ppo.storage.len()).filter(|&i| ppo.mb.grad_v[i] == 0.0).count();
-        assert!(clipped > 0 && clipped < ppo.storage.len(), "value clip branches {clipped}");
+        let clipped = (0..ppo.storage.len())
+            .filter(|&i| ppo.mb.grad_v[i] == 0.0)
+            .count();
+        assert!(
+            clipped > 0 && clipped < ppo.storage.len(),
+            "value clip branches {clipped}"
+        );
     }
 
     #[test]

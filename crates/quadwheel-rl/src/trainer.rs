@@ -1,0 +1,558 @@
+//! Training loop: rollouts on a [`VecEnv`], PPO updates, per-iteration callback and CSV log, atomic
+//! checkpoints, bit-identical resume and the final policy file.
+//!
+//! Threads: the trainer runs actor and critic on separate rayon tasks (`rayon::join`), in whatever rayon pool
+//! it is called from (`pool.install(|| trainer.run(..))`). Results do not depend on the thread count.
+
+use crate::config::PpoConfig;
+use crate::env::{EpisodeStats, PolicyLayout, StepResult, VecEnv};
+use crate::files::{write_safetensors, OwnedTensor, Reader};
+use crate::normalizer::EmpiricalNormalizer;
+use crate::ppo::Ppo;
+use crate::RlError;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, VecDeque};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Checkpoint `format` metadata value.
+pub const CHECKPOINT_FORMAT: &str = "quadwheel-rl-checkpoint";
+/// Policy file `format` metadata value.
+pub const POLICY_FORMAT: &str = "quadwheel-policy";
+/// Version of both file formats.
+pub const FORMAT_VERSION: &str = "1";
+/// Finished episodes averaged for the logged means (rsl_rl uses 100).
+pub const EPISODE_WINDOW: usize = 100;
+
+/// Where and how often the trainer writes files.
+#[derive(Debug, Clone, Default)]
+pub struct TrainerOptions {
+    /// Output folder: `train_log.csv`, `model_<iter>.safetensors` checkpoints, `policy.safetensors`.
+    /// `None`: write nothing.
+    pub out_dir: Option<PathBuf>,
+}
+
+/// Statistics of one training iteration, given to the callback and written to the CSV log.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct IterationStats {
+    /// Iterations completed (1-based).
+    pub iteration: usize,
+    /// Env steps so far (all envs).
+    pub total_steps: u64,
+    /// Env steps per second over this iteration (collection + update).
+    pub steps_per_s: f64,
+    /// Rollout seconds.
+    pub collection_s: f64,
+    /// Update seconds.
+    pub update_s: f64,
+    /// Mean return of the last [`EPISODE_WINDOW`] finished episodes.
+    pub mean_reward: Option<f64>,
+    /// Mean length of those episodes.
+    pub mean_episode_length: Option<f64>,
+    /// Success rate among those that report success.
+    pub success_rate: Option<f64>,
+    /// Episodes finished during this iteration.
+    pub episodes_finished: usize,
+    /// Means of the named episode extras over the window.
+    pub extras: Vec<(String, f64)>,
+    /// Mean value loss.
+    pub value_loss: f64,
+    /// Mean surrogate loss.
+    pub surrogate_loss: f64,
+    /// Mean entropy.
+    pub entropy: f64,
+    /// Mean KL.
+    pub kl: f64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Mean action std.
+    pub mean_std: f64,
+}
+
+impl IterationStats {
+    /// The fields that are deterministic for a seed (everything but timings), for comparisons.
+    pub fn deterministic_part(&self) -> IterationStats {
+        IterationStats {
+            steps_per_s: 0.0,
+            collection_s: 0.0,
+            update_s: 0.0,
+            ..self.clone()
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RngState {
+    seed_hex: String,
+    stream: u64,
+    word_pos: String,
+}
+
+impl RngState {
+    fn of(rng: &ChaCha8Rng) -> Self {
+        Self {
+            seed_hex: rng.get_seed().iter().map(|b| format!("{b:02x}")).collect(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos().to_string(),
+        }
+    }
+    fn restore(&self) -> Option<ChaCha8Rng> {
+        let mut seed = [0u8; 32];
+        if self.seed_hex.len() != 64 {
+            return None;
+        }
+        for (i, s) in seed.iter_mut().enumerate() {
+            *s = u8::from_str_radix(self.seed_hex.get(2 * i..2 * i + 2)?, 16).ok()?;
+        }
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(self.word_pos.parse().ok()?);
+        Some(rng)
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct CheckpointState {
+    iteration: usize,
+    total_steps: u64,
+    lr_bits: u32,
+    adam_t: u64,
+    rng: RngState,
+    num_envs: usize,
+    layout: PolicyLayout,
+    recent_episodes: Vec<EpisodeStats>,
+    obs_norm_count: u64,
+    critic_obs_norm_count: u64,
+    env_state: bool,
+}
+
+/// PPO training on one [`VecEnv`].
+pub struct Trainer<E: VecEnv> {
+    /// The environment.
+    pub env: E,
+    /// The learner.
+    pub ppo: Ppo,
+    layout: PolicyLayout,
+    extra_names: Vec<String>,
+    iteration: usize,
+    total_steps: u64,
+    recent: VecDeque<EpisodeStats>,
+    obs: Vec<f32>,
+    critic_obs: Vec<f32>,
+    actions: Vec<f32>,
+    step: StepResult,
+    opts: TrainerOptions,
+}
+
+impl<E: VecEnv> Trainer<E> {
+    /// Fresh training run (networks from `cfg.seed`).
+    pub fn new(env: E, cfg: PpoConfig, opts: TrainerOptions) -> Result<Self, RlError> {
+        let layout = env.layout();
+        let n = env.num_envs();
+        let ppo = Ppo::new(
+            cfg,
+            layout.obs_dim(),
+            layout.critic_obs_dim(),
+            layout.action_dim(),
+            n,
+        )?;
+        let mut t = Self {
+            extra_names: env.episode_extra_names(),
+            obs: vec![0.0; n * layout.obs_dim()],
+            critic_obs: vec![0.0; n * layout.critic_obs_dim()],
+            actions: vec![0.0; n * layout.action_dim()],
+            step: StepResult::new(n),
+            layout,
+            iteration: 0,
+            total_steps: 0,
+            recent: VecDeque::with_capacity(EPISODE_WINDOW),
+            ppo,
+            env,
+            opts,
+        };
+        t.env.observe(&mut t.obs, &mut t.critic_obs);
+        Ok(t)
+    }
+
+    /// Iterations completed.
+    pub fn iteration(&self) -> usize {
+        self.iteration
+    }
+
+    /// The env's layout.
+    pub fn layout(&self) -> &PolicyLayout {
+        &self.layout
+    }
+
+    /// Run one iteration (rollout of `num_steps_per_env` steps, then the PPO update).
+    pub fn run_iteration(&mut self) -> Result<IterationStats, RlError> {
+        let t0 = Instant::now();
+        let n = self.env.num_envs();
+        let mut finished = 0;
+        for _ in 0..self.ppo.cfg.num_steps_per_env {
+            self.ppo.act(&self.obs, &self.critic_obs, &mut self.actions);
+            self.step.episodes.clear();
+            self.env.step(&self.actions, &mut self.step);
+            if self.step.rewards.len() != n
+                || self.step.dones.len() != n
+                || self.step.time_outs.len() != n
+            {
+                return Err(RlError::Env(
+                    "step() changed the StepResult buffer sizes".into(),
+                ));
+            }
+            self.ppo
+                .process_env_step(&self.step.rewards, &self.step.dones, &self.step.time_outs);
+            for ep in self.step.episodes.drain(..) {
+                if self.recent.len() == EPISODE_WINDOW {
+                    self.recent.pop_front();
+                }
+                self.recent.push_back(ep);
+                finished += 1;
+            }
+            self.env.observe(&mut self.obs, &mut self.critic_obs);
+        }
+        self.ppo.compute_returns(&self.critic_obs);
+        let collection_s = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let u = self.ppo.update();
+        let update_s = t1.elapsed().as_secs_f64();
+        let steps = (n * self.ppo.cfg.num_steps_per_env) as u64;
+        self.total_steps += steps;
+        self.iteration += 1;
+        let k = self.recent.len();
+        let mean = |f: &dyn Fn(&EpisodeStats) -> f64| {
+            (k > 0).then(|| self.recent.iter().map(f).sum::<f64>() / k as f64)
+        };
+        let succ: Vec<bool> = self.recent.iter().filter_map(|e| e.success).collect();
+        let extras = self
+            .extra_names
+            .iter()
+            .enumerate()
+            .map(|(i, name)| {
+                let v = self
+                    .recent
+                    .iter()
+                    .map(|e| e.extras.get(i).copied().unwrap_or(0.0) as f64)
+                    .sum::<f64>()
+                    / k.max(1) as f64;
+                (name.clone(), v)
+            })
+            .collect();
+        let stats = IterationStats {
+            iteration: self.iteration,
+            total_steps: self.total_steps,
+            steps_per_s: steps as f64 / (collection_s + update_s).max(1e-9),
+            collection_s,
+            update_s,
+            mean_reward: mean(&|e| e.ret as f64),
+            mean_episode_length: mean(&|e| e.length as f64),
+            success_rate: (!succ.is_empty())
+                .then(|| succ.iter().filter(|&&s| s).count() as f64 / succ.len() as f64),
+            episodes_finished: finished,
+            extras,
+            value_loss: u.value_loss,
+            surrogate_loss: u.surrogate_loss,
+            entropy: u.entropy,
+            kl: u.kl,
+            lr: u.lr,
+            mean_std: u.mean_std,
+        };
+        if let Some(dir) = &self.opts.out_dir {
+            self.append_csv(&dir.join("train_log.csv"), &stats)?;
+        }
+        Ok(stats)
+    }
+
+    /// Run until `self.iteration() == until` (e.g. `cfg.max_iterations`), calling `on_iter` after each
+    /// iteration. With an `out_dir`: checkpoint `model_<iter>.safetensors` every `save_interval` iterations and
+    /// at the end, and write `policy.safetensors` at the end.
+    pub fn run(
+        &mut self,
+        until: usize,
+        mut on_iter: impl FnMut(&IterationStats),
+    ) -> Result<(), RlError> {
+        while self.iteration < until {
+            let s = self.run_iteration()?;
+            on_iter(&s);
+            let si = self.ppo.cfg.save_interval;
+            if let Some(dir) = self.opts.out_dir.clone() {
+                if (si > 0 && self.iteration.is_multiple_of(si)) || self.iteration == until {
+                    self.save_checkpoint(
+                        &dir.join(format!("model_{}.safetensors", self.iteration)),
+                    )?;
+                }
+                if self.iteration == until {
+                    self.save_policy(&dir.join("policy.safetensors"))?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn append_csv(&self, path: &Path, s: &IterationStats) -> Result<(), RlError> {
+        let io = |e| RlError::Io(path.display().to_string(), e);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let new = std::fs::metadata(path)
+            .map(|m| m.len() == 0)
+            .unwrap_or(true);
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(io)?;
+        let opt = |v: Option<f64>| v.map(|x| format!("{x}")).unwrap_or_default();
+        let mut line = String::new();
+        if new {
+            line.push_str("iteration,total_steps,steps_per_s,collection_s,update_s,mean_reward,mean_episode_length,success_rate,value_loss,surrogate_loss,entropy,kl,lr,mean_std");
+            for name in &self.extra_names {
+                line.push(',');
+                line.push_str(name);
+            }
+            line.push('\n');
+        }
+        line.push_str(&format!(
+            "{},{},{:.1},{:.4},{:.4},{},{},{},{},{},{},{},{},{}",
+            s.iteration,
+            s.total_steps,
+            s.steps_per_s,
+            s.collection_s,
+            s.update_s,
+            opt(s.mean_reward),
+            opt(s.mean_episode_length),
+            opt(s.success_rate),
+            s.value_loss,
+            s.surrogate_loss,
+            s.entropy,
+            s.kl,
+            s.lr,
+            s.mean_std
+        ));
+        for (_, v) in &s.extras {
+            line.push_str(&format!(",{v}"));
+        }
+        line.push('\n');
+        f.write_all(line.as_bytes()).map_err(io)
+    }
+
+    /// Write a checkpoint atomically: weights, log-std, Adam state, normalisers, env state (when the env
+    /// supports it) as tensors; iteration, RNG state, learning rate, layout, recent episodes and the config JSON
+    /// in the metadata.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), RlError> {
+        let p = &self.ppo;
+        let mut tensors = vec![
+            OwnedTensor::f32("actor", vec![p.actor.params().len()], p.actor.params()),
+            OwnedTensor::f32("critic", vec![p.critic.params().len()], p.critic.params()),
+            OwnedTensor::f32("log_std", vec![p.log_std.len()], &p.log_std),
+            OwnedTensor::f32("adam.m", vec![p.adam.m.len()], &p.adam.m),
+            OwnedTensor::f32("adam.v", vec![p.adam.v.len()], &p.adam.v),
+        ];
+        for (name, norm) in [
+            ("obs_norm", &p.obs_norm),
+            ("critic_obs_norm", &p.critic_obs_norm),
+        ] {
+            if let Some(nm) = norm {
+                tensors.push(OwnedTensor::f64(&format!("{name}.mean"), &nm.mean));
+                tensors.push(OwnedTensor::f64(&format!("{name}.var"), &nm.var));
+            }
+        }
+        let env_state = self.env.save_state();
+        if let Some(bytes) = &env_state {
+            tensors.push(OwnedTensor::u8("env_state", bytes));
+        }
+        let state = CheckpointState {
+            iteration: self.iteration,
+            total_steps: self.total_steps,
+            lr_bits: p.lr.to_bits(),
+            adam_t: p.adam.t,
+            rng: RngState::of(&p.rng),
+            num_envs: self.env.num_envs(),
+            layout: self.layout.clone(),
+            recent_episodes: self.recent.iter().cloned().collect(),
+            obs_norm_count: p.obs_norm.as_ref().map_or(0, |n| n.count),
+            critic_obs_norm_count: p.critic_obs_norm.as_ref().map_or(0, |n| n.count),
+            env_state: env_state.is_some(),
+        };
+        let json = |v: &dyn erased::Json| v.to_json();
+        let mut meta = HashMap::new();
+        meta.insert("format".to_string(), CHECKPOINT_FORMAT.to_string());
+        meta.insert("format_version".to_string(), FORMAT_VERSION.to_string());
+        meta.insert("config".to_string(), json(&p.cfg));
+        meta.insert("state".to_string(), json(&state));
+        meta.insert("iteration".to_string(), self.iteration.to_string());
+        write_safetensors(path, &tensors, meta)
+    }
+
+    /// Resume from a checkpoint written by [`save_checkpoint`](Trainer::save_checkpoint). The config is the
+    /// checkpoint's unless `cfg` is given, in which case its network shape must equal the checkpoint's (other
+    /// fields, e.g. `max_iterations`, may differ). The env must have the checkpoint's layout and env count;
+    /// its state is restored when the checkpoint has one (bit-identical continuation).
+    pub fn resume(
+        mut env: E,
+        checkpoint: &Path,
+        cfg: Option<PpoConfig>,
+        opts: TrainerOptions,
+    ) -> Result<Self, RlError> {
+        let bytes = std::fs::read(checkpoint)
+            .map_err(|e| RlError::Io(checkpoint.display().to_string(), e))?;
+        let r = Reader::new(checkpoint, &bytes)?;
+        let fmt = r.meta("format")?;
+        if fmt != CHECKPOINT_FORMAT {
+            return Err(r.err(format!("not a training checkpoint (format '{fmt}')")));
+        }
+        let ver = r.meta("format_version")?;
+        if ver != FORMAT_VERSION {
+            return Err(r.err(format!(
+                "checkpoint format version {ver}, this build reads {FORMAT_VERSION}"
+            )));
+        }
+        let saved_cfg: PpoConfig = r.meta_json("config")?;
+        let state: CheckpointState = r.meta_json("state")?;
+        let cfg = match cfg {
+            None => saved_cfg,
+            Some(c) => {
+                if c.actor_hidden != saved_cfg.actor_hidden
+                    || c.critic_hidden != saved_cfg.critic_hidden
+                    || c.activation != saved_cfg.activation
+                {
+                    return Err(r.err(format!(
+                        "network shape differs: checkpoint actor {:?} critic {:?} {:?}, config actor {:?} critic {:?} {:?}",
+                        saved_cfg.actor_hidden,
+                        saved_cfg.critic_hidden,
+                        saved_cfg.activation,
+                        c.actor_hidden,
+                        c.critic_hidden,
+                        c.activation
+                    )));
+                }
+                if c.empirical_normalization != saved_cfg.empirical_normalization {
+                    return Err(
+                        r.err("empirical_normalization differs from the checkpoint's".into())
+                    );
+                }
+                c
+            }
+        };
+        let layout = env.layout();
+        if let Some(d) = state.layout.diff(&layout, true) {
+            return Err(r.err(format!(
+                "observation/action layout differs from the task: {d}"
+            )));
+        }
+        if state.num_envs != env.num_envs() {
+            return Err(r.err(format!(
+                "checkpoint was trained with {} envs, this env has {}",
+                state.num_envs,
+                env.num_envs()
+            )));
+        }
+        if state.env_state {
+            let s = r.u8("env_state")?;
+            env.load_state(&s).map_err(RlError::Env)?;
+        } else {
+            tracing::warn!("checkpoint has no env state: resume will not be bit-identical");
+        }
+        let mut t = Self::new(env, cfg, opts)?;
+        {
+            let p = &mut t.ppo;
+            let na = p.actor.params().len();
+            let nc = p.critic.params().len();
+            let a = r.f32("actor", &[na])?;
+            p.actor.params_mut().copy_from_slice(&a);
+            let c = r.f32("critic", &[nc])?;
+            p.critic.params_mut().copy_from_slice(&c);
+            p.log_std = r.f32("log_std", &[p.log_std.len()])?;
+            let nadam = p.adam.m.len();
+            p.adam.m = r.f32("adam.m", &[nadam])?;
+            p.adam.v = r.f32("adam.v", &[nadam])?;
+            p.adam.t = state.adam_t;
+            p.lr = f32::from_bits(state.lr_bits);
+            p.rng = state
+                .rng
+                .restore()
+                .ok_or_else(|| r.err("metadata 'state': bad RNG state".into()))?;
+            for (name, norm, count) in [
+                ("obs_norm", &mut p.obs_norm, state.obs_norm_count),
+                (
+                    "critic_obs_norm",
+                    &mut p.critic_obs_norm,
+                    state.critic_obs_norm_count,
+                ),
+            ] {
+                if let Some(nm) = norm {
+                    let d = nm.mean.len();
+                    *nm = EmpiricalNormalizer {
+                        mean: r.f64(&format!("{name}.mean"), d)?,
+                        var: r.f64(&format!("{name}.var"), d)?,
+                        count,
+                        eps: nm.eps,
+                    };
+                }
+            }
+        }
+        t.iteration = state.iteration;
+        t.total_steps = state.total_steps;
+        t.recent = state.recent_episodes.into_iter().collect();
+        Ok(t)
+    }
+
+    /// Write the deployable policy file atomically: actor weights per layer (`actor.<l>.weight` `[in, out]`,
+    /// `actor.<l>.bias` `[out]`), the observation normaliser when enabled, and in the metadata the format,
+    /// version, layout, network sizes, config and iteration.
+    pub fn save_policy(&self, path: &Path) -> Result<(), RlError> {
+        let p = &self.ppo;
+        let spec = p.actor.spec();
+        let mut tensors = Vec::new();
+        for l in 0..spec.num_layers() {
+            let (wo, bo) = spec.layer_offsets(l);
+            let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
+            tensors.push(OwnedTensor::f32(
+                &format!("actor.{l}.weight"),
+                vec![fi, fo],
+                &p.actor.params()[wo..bo],
+            ));
+            tensors.push(OwnedTensor::f32(
+                &format!("actor.{l}.bias"),
+                vec![fo],
+                &p.actor.params()[bo..bo + fo],
+            ));
+        }
+        if let Some(nm) = &p.obs_norm {
+            let (mean, inv) = nm.scale_offset();
+            tensors.push(OwnedTensor::f32("obs_norm.mean", vec![mean.len()], &mean));
+            tensors.push(OwnedTensor::f32("obs_norm.inv_std", vec![inv.len()], &inv));
+        }
+        let mut meta = HashMap::new();
+        meta.insert("format".to_string(), POLICY_FORMAT.to_string());
+        meta.insert("format_version".to_string(), FORMAT_VERSION.to_string());
+        meta.insert("layout".to_string(), erased::Json::to_json(&self.layout));
+        meta.insert(
+            "actor_sizes".to_string(),
+            erased::Json::to_json(&spec.sizes),
+        );
+        meta.insert(
+            "activation".to_string(),
+            erased::Json::to_json(&spec.activation),
+        );
+        meta.insert("config".to_string(), erased::Json::to_json(&p.cfg));
+        meta.insert("iteration".to_string(), self.iteration.to_string());
+        write_safetensors(path, &tensors, meta)
+    }
+}
+
+mod erased {
+    /// JSON of a serialisable value (these types always serialise).
+    pub trait Json {
+        fn to_json(&self) -> String;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn to_json(&self) -> String {
+            serde_json::to_string(self).unwrap_or_default()
+        }
+    }
+}

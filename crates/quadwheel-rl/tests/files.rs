@@ -1,0 +1,178 @@
+mod common;
+use common::*;
+use quadwheel_rl::policy::Policy;
+use quadwheel_rl::trainer::{Trainer, TrainerOptions};
+use quadwheel_rl::{PolicyLayout, Term, VecEnv};
+
+fn trained(dir: &std::path::Path, hidden: Vec<usize>) -> Trainer<PointMass> {
+    let cfg = quadwheel_rl::PpoConfig {
+        actor_hidden: hidden.clone(),
+        critic_hidden: hidden,
+        ..small_config(4)
+    };
+    let mut t = Trainer::new(
+        PointMass::new(8, 2),
+        cfg,
+        TrainerOptions {
+            out_dir: Some(dir.to_path_buf()),
+        },
+    )
+    .unwrap();
+    t.run(2, |_| {}).unwrap();
+    t
+}
+
+fn err_of<T>(r: Result<T, quadwheel_rl::RlError>) -> String {
+    match r {
+        Ok(_) => panic!("expected an error"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn policy_roundtrip_and_mean_action() {
+    let dir = tmp_dir("policy-ok");
+    let t = trained(&dir, vec![32, 16]);
+    let layout = t.env.layout();
+    let mut p = Policy::load(&dir.join("policy.safetensors"), &layout).unwrap();
+    assert_eq!(p.sizes(), &[4, 32, 16, 2]);
+    assert_eq!(p.iteration(), 2);
+    let obs = [0.3f32, -0.2, 0.1, 0.05, -1.0, 0.5, 0.0, 0.2];
+    // batch 2 equals two batch-1 calls and the training actor's mean
+    let mut a2 = [0.0f32; 4];
+    p.act(&obs, &mut a2);
+    let mut a1 = [0.0f32; 2];
+    p.act(&obs[4..], &mut a1);
+    assert!((a1[0] - a2[2]).abs() < 1e-6 && (a1[1] - a2[3]).abs() < 1e-6);
+    let mut actor = t.ppo.actor.clone_box();
+    let mu = actor.forward(&obs, 2).to_vec();
+    for i in 0..4 {
+        assert!(
+            (mu[i] - a2[i]).abs() < 1e-6,
+            "policy file action differs from trainer actor"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_policy_files_are_refused_by_name() {
+    let dir = tmp_dir("policy-bad");
+    let t = trained(&dir, vec![32, 16]);
+    let layout = t.env.layout();
+    let path = dir.join("policy.safetensors");
+    // truncated
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = err_of(Policy::load(&cut, &layout));
+    assert!(e.contains("truncated"), "{e}");
+    // other observation layout: a term renamed, a term resized, an action term missing
+    let mut other = layout.clone();
+    other.obs_terms[1] = Term::new("base_lin_vel", 2);
+    let e = err_of(Policy::load(&path, &other));
+    assert!(
+        e.contains("observation term 1") && e.contains("base_lin_vel") && e.contains("velocity"),
+        "{e}"
+    );
+    let mut other = layout.clone();
+    other.obs_terms[0].size = 3;
+    let e = err_of(Policy::load(&path, &other));
+    assert!(e.contains("goal_offset"), "{e}");
+    let other = PolicyLayout {
+        action_terms: vec![Term::new("force", 2), Term::new("wheel_vel", 4)],
+        ..layout.clone()
+    };
+    let e = err_of(Policy::load(&path, &other));
+    assert!(
+        e.contains("action term 1") && e.contains("wheel_vel"),
+        "{e}"
+    );
+    // other network shape
+    let e = err_of(Policy::load_expecting(&path, &layout, &[512, 256, 128]));
+    assert!(e.contains("network shape") && e.contains("[32, 16]"), "{e}");
+    // a checkpoint is not a policy
+    let e = err_of(Policy::load(&dir.join("model_2.safetensors"), &layout));
+    assert!(e.contains("not a policy file"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_checkpoints_are_refused_by_name() {
+    let dir = tmp_dir("ckpt-bad");
+    let _t = trained(&dir, vec![32, 16]);
+    let ckpt = dir.join("model_2.safetensors");
+    let bytes = std::fs::read(&ckpt).unwrap();
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+    let e = err_of(Trainer::resume(
+        PointMass::new(8, 2),
+        &cut,
+        None,
+        TrainerOptions::default(),
+    ));
+    assert!(e.contains("truncated"), "{e}");
+    // other network shape in the config
+    let cfg = quadwheel_rl::PpoConfig {
+        actor_hidden: vec![64, 64],
+        critic_hidden: vec![32, 16],
+        ..small_config(4)
+    };
+    let e = err_of(Trainer::resume(
+        PointMass::new(8, 2),
+        &ckpt,
+        Some(cfg),
+        TrainerOptions::default(),
+    ));
+    assert!(
+        e.contains("network shape differs") && e.contains("[64, 64]"),
+        "{e}"
+    );
+    // other env count
+    let e = err_of(Trainer::resume(
+        PointMass::new(4, 2),
+        &ckpt,
+        None,
+        TrainerOptions::default(),
+    ));
+    assert!(e.contains("8 envs"), "{e}");
+    // other layout
+    let e = err_of(Trainer::resume(
+        Renamed(PointMass::new(8, 2)),
+        &ckpt,
+        None,
+        TrainerOptions::default(),
+    ));
+    assert!(
+        e.contains("critic observation term 2") && e.contains("friction"),
+        "{e}"
+    );
+    // a policy file is not a checkpoint
+    let e = err_of(Trainer::resume(
+        PointMass::new(8, 2),
+        &dir.join("policy.safetensors"),
+        None,
+        TrainerOptions::default(),
+    ));
+    assert!(e.contains("not a training checkpoint"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The point mass with its privileged term renamed.
+struct Renamed(PointMass);
+impl VecEnv for Renamed {
+    fn num_envs(&self) -> usize {
+        self.0.num_envs()
+    }
+    fn layout(&self) -> PolicyLayout {
+        let mut l = self.0.layout();
+        l.critic_obs_terms[2] = Term::new("friction", 1);
+        l
+    }
+    fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
+        self.0.observe(obs, critic_obs)
+    }
+    fn step(&mut self, actions: &[f32], out: &mut quadwheel_rl::StepResult) {
+        self.0.step(actions, out)
+    }
+}
