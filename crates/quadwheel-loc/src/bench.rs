@@ -38,16 +38,29 @@ pub struct RegistrationBench {
 /// Register `frames` noisy `width x height` frames of the [`BoxWorld::test_room`] from random poses
 /// in the room (depth noise 3 mm at 1 m growing with z^2, 2 % dropouts), each started from a
 /// 10 cm / 5 deg perturbation, and time them on the calling thread.
-pub fn registration_bench(frames: usize, width: usize, height: usize, cfg: &RegistrationConfig, seed: u64) -> RegistrationBench {
+pub fn registration_bench(
+    frames: usize,
+    width: usize,
+    height: usize,
+    cfg: &RegistrationConfig,
+    seed: u64,
+) -> RegistrationBench {
     use rand::Rng;
     let world = BoxWorld::test_room();
     let intr = CameraIntrinsics::from_hfov(width, height, 87f64.to_radians());
     let mount = CameraMount::default().body_cam();
-    let noise = DepthNoise { per_pixel_sigma_at_1m: 0.003, frame_scale_sigma: 0.0, dropout: 0.02 };
+    let noise = DepthNoise {
+        per_pixel_sigma_at_1m: 0.003,
+        frame_scale_sigma: 0.0,
+        dropout: 0.02,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut total, mut worst, mut pts, mut its, mut trusted, mut err, mut false_trusts) =
         (0.0, 0.0f64, 0.0, 0.0, 0usize, 0.0, 0usize);
-    let free_of_boxes = BoxWorld { floor: false, ..world.clone() };
+    let free_of_boxes = BoxWorld {
+        floor: false,
+        ..world.clone()
+    };
     for i in 0..frames {
         // A body pose at least 0.5 m from every wall and obstacle.
         let body = loop {
@@ -55,14 +68,23 @@ pub fn registration_bench(frames: usize, width: usize, height: usize, cfg: &Regi
                 Vector3::new(rng.gen_range(1.0..3.5), rng.gen_range(-1.5..1.5), 0.3).into(),
                 UnitQuaternion::from_euler_angles(0.0, 0.0, rng.gen_range(-0.8..0.8)),
             );
-            if free_of_boxes.sdf_grad_unbounded(&b.translation.vector.into()).0 > 0.5 {
+            if free_of_boxes
+                .sdf_grad_unbounded(&b.translation.vector.into())
+                .0
+                > 0.5
+            {
                 break b;
             }
         };
         let mut img = render_depth(&world, &intr, &(body * mount), 6.0, i as f64 / 30.0);
         noise.apply(&mut img, &mut rng);
         let dir = Vector3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, 0.0).normalize();
-        let axis = Vector3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5).normalize();
+        let axis = Vector3::new(
+            rng.gen::<f64>() - 0.5,
+            rng.gen::<f64>() - 0.5,
+            rng.gen::<f64>() - 0.5,
+        )
+        .normalize();
         let off = 0.1 * dir;
         let rot = 5f64.to_radians() * axis;
         let init = body * se3_exp(&Vector6::new(off.x, off.y, off.z, rot.x, rot.y, rot.z));

@@ -9,7 +9,9 @@
 //! `[dp, dv, dtheta, db_a, db_g]` (15) with a local (body) orientation error, `q = q_hat Exp(dtheta)`.
 
 use crate::se3::{skew, so3_exp, so3_log};
-use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, SMatrix, SVector, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 use quadwheel_map::ImuSample;
 use serde::{Deserialize, Serialize};
 
@@ -115,7 +117,11 @@ const IP: usize = 0;
 const IV: usize = 3;
 const ITH: usize = 6;
 
-fn pose_innovation(p: &Vector3<f64>, q: &UnitQuaternion<f64>, meas: &Isometry3<f64>) -> Vector6<f64> {
+fn pose_innovation(
+    p: &Vector3<f64>,
+    q: &UnitQuaternion<f64>,
+    meas: &Isometry3<f64>,
+) -> Vector6<f64> {
     let dp = meas.translation.vector - p;
     let dth = so3_log(&(q.inverse() * meas.rotation));
     Vector6::new(dp.x, dp.y, dp.z, dth.x, dth.y, dth.z)
@@ -137,7 +143,9 @@ fn pose_update<const N: usize>(
     let pht = *cov * h.transpose();
     let s = h * pht + rm;
     let s = 0.5 * (s + s.transpose());
-    let Some(s_inv) = s.try_inverse() else { return (None, f64::INFINITY) };
+    let Some(s_inv) = s.try_inverse() else {
+        return (None, f64::INFINITY);
+    };
     let d2 = (y.transpose() * s_inv * y)[(0, 0)];
     if !d2.is_finite() || gate.is_some_and(|g| d2 > g) {
         return (None, d2);
@@ -152,7 +160,8 @@ fn pose_update<const N: usize>(
 /// ESKF reset after injecting `dtheta`: `P <- G P G^T`, `G_theta = I - [dtheta / 2]x`.
 fn reset_jacobian<const N: usize>(cov: &mut SMatrix<f64, N, N>, dth: &Vector3<f64>) {
     let mut g = SMatrix::<f64, N, N>::identity();
-    g.fixed_view_mut::<3, 3>(ITH, ITH).copy_from(&(Matrix3::identity() - skew(&(0.5 * dth))));
+    g.fixed_view_mut::<3, 3>(ITH, ITH)
+        .copy_from(&(Matrix3::identity() - skew(&(0.5 * dth))));
     *cov = g * *cov * g.transpose();
 }
 
@@ -240,7 +249,10 @@ impl Eskf {
         }
         let (gyro, acc) = match &self.last_imu {
             Some(s) => (Vector3::from(s.gyro), Vector3::from(s.accel)),
-            None => (self.bg, self.q.inverse() * Vector3::new(0.0, 0.0, self.cfg.gravity) + self.ba),
+            None => (
+                self.bg,
+                self.q.inverse() * Vector3::new(0.0, 0.0, self.cfg.gravity) + self.ba,
+            ),
         };
         self.propagate_span(&gyro, &acc, dt);
         self.stamp = Some(t);
@@ -260,44 +272,76 @@ impl Eskf {
         let g = Vector3::new(0.0, 0.0, -self.cfg.gravity);
         let dq = so3_exp(&(w * dt));
         let r0 = self.q.to_rotation_matrix().into_inner();
-        let r_mid = (self.q * so3_exp(&(0.5 * w * dt))).to_rotation_matrix().into_inner();
+        let r_mid = (self.q * so3_exp(&(0.5 * w * dt)))
+            .to_rotation_matrix()
+            .into_inner();
         let a = r_mid * f + g;
         self.p += self.v * dt + 0.5 * a * dt * dt;
         self.v += a * dt;
-        self.q = self.q * dq;
+        self.q *= dq;
         self.q.renormalize();
 
         let mut fx = SMatrix::<f64, 15, 15>::identity();
         set_block3(&mut fx, IP, IV, &(Matrix3::identity() * dt));
         set_block3(&mut fx, IV, ITH, &(-r0 * skew(&f) * dt));
         set_block3(&mut fx, IV, IBA, &(-r0 * dt));
-        set_block3(&mut fx, ITH, ITH, &dq.to_rotation_matrix().into_inner().transpose());
+        set_block3(
+            &mut fx,
+            ITH,
+            ITH,
+            &dq.to_rotation_matrix().into_inner().transpose(),
+        );
         set_block3(&mut fx, ITH, IBG, &(-Matrix3::identity() * dt));
         let c = &self.cfg;
         let mut qd = SMatrix::<f64, 15, 15>::zeros();
         let i3 = Matrix3::identity();
         set_block3(&mut qd, IV, IV, &(i3 * c.accel_noise_density.powi(2) * dt));
         set_block3(&mut qd, ITH, ITH, &(i3 * c.gyro_noise_density.powi(2) * dt));
-        set_block3(&mut qd, IBA, IBA, &(i3 * c.accel_bias_random_walk.powi(2) * dt));
-        set_block3(&mut qd, IBG, IBG, &(i3 * c.gyro_bias_random_walk.powi(2) * dt));
+        set_block3(
+            &mut qd,
+            IBA,
+            IBA,
+            &(i3 * c.accel_bias_random_walk.powi(2) * dt),
+        );
+        set_block3(
+            &mut qd,
+            IBG,
+            IBG,
+            &(i3 * c.gyro_bias_random_walk.powi(2) * dt),
+        );
         let p = fx * self.cov * fx.transpose() + qd;
         self.cov = 0.5 * (p + p.transpose());
     }
 
     /// Correct with a measured pose `T_world_body` of covariance `cov` (over `[dp world, dtheta body]`).
     /// With `gate = Some(chi2)`, a measurement whose squared Mahalanobis distance exceeds it is refused.
-    pub fn correct_pose(&mut self, meas: &Isometry3<f64>, cov: &Matrix6<f64>, gate: Option<f64>) -> CorrectionOutcome {
+    pub fn correct_pose(
+        &mut self,
+        meas: &Isometry3<f64>,
+        cov: &Matrix6<f64>,
+        gate: Option<f64>,
+    ) -> CorrectionOutcome {
         let y = pose_innovation(&self.p, &self.q, meas);
         let (dx, d2) = pose_update(&mut self.cov, &y, cov, gate);
-        let Some(dx) = dx else { return CorrectionOutcome { applied: false, mahalanobis2: d2, innovation: y } };
+        let Some(dx) = dx else {
+            return CorrectionOutcome {
+                applied: false,
+                mahalanobis2: d2,
+                innovation: y,
+            };
+        };
         let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
         self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
         self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
-        self.q = self.q * so3_exp(&dth);
+        self.q *= so3_exp(&dth);
         self.ba += Vector3::new(dx[IBA], dx[IBA + 1], dx[IBA + 2]);
         self.bg += Vector3::new(dx[IBG], dx[IBG + 1], dx[IBG + 2]);
         reset_jacobian(&mut self.cov, &dth);
-        CorrectionOutcome { applied: true, mahalanobis2: d2, innovation: y }
+        CorrectionOutcome {
+            applied: true,
+            mahalanobis2: d2,
+            innovation: y,
+        }
     }
 
     /// Re-seed the pose (relocalisation): pose and its covariance replaced, velocity zeroed with
@@ -313,7 +357,12 @@ impl Eskf {
                 new[(idx[i], idx[j])] = cov[(i, j)];
             }
         }
-        set_block3(&mut new, IV, IV, &(Matrix3::identity() * velocity_std * velocity_std));
+        set_block3(
+            &mut new,
+            IV,
+            IV,
+            &(Matrix3::identity() * velocity_std * velocity_std),
+        );
         for r in IBA..15 {
             for c in IBA..15 {
                 new[(r, c)] = self.cov[(r, c)];
@@ -322,6 +371,10 @@ impl Eskf {
         self.cov = new;
     }
 
+    /// Set the velocity (world, m/s), e.g. when starting on a moving trajectory.
+    pub fn set_velocity(&mut self, v: Vector3<f64>) {
+        self.v = v;
+    }
     /// `T_world_body`.
     pub fn pose(&self) -> Isometry3<f64> {
         Isometry3::from_parts(Translation3::from(self.p), self.q)
@@ -379,7 +432,15 @@ impl ConstantVelocityFilter {
         ] {
             set_block3(&mut cov, i, i, &(Matrix3::identity() * s * s));
         }
-        Self { cfg, p: pose.translation.vector, v: Vector3::zeros(), q: pose.rotation, w: Vector3::zeros(), cov, stamp: None }
+        Self {
+            cfg,
+            p: pose.translation.vector,
+            v: Vector3::zeros(),
+            q: pose.rotation,
+            w: Vector3::zeros(),
+            cov,
+            stamp: None,
+        }
     }
 
     /// Predict to `t` with the constant-velocity model.
@@ -394,14 +455,22 @@ impl ConstantVelocityFilter {
         }
         let dq = so3_exp(&(self.w * dt));
         self.p += self.v * dt;
-        self.q = self.q * dq;
+        self.q *= dq;
         self.q.renormalize();
         let i3 = Matrix3::identity();
         let mut f = SMatrix::<f64, 12, 12>::identity();
         set_block3(&mut f, IP, IV, &(i3 * dt));
-        set_block3(&mut f, ITH, ITH, &dq.to_rotation_matrix().into_inner().transpose());
+        set_block3(
+            &mut f,
+            ITH,
+            ITH,
+            &dq.to_rotation_matrix().into_inner().transpose(),
+        );
         set_block3(&mut f, ITH, IW, &(i3 * dt));
-        let (sa, sw) = (self.cfg.accel_noise_density.powi(2), self.cfg.angular_accel_noise_density.powi(2));
+        let (sa, sw) = (
+            self.cfg.accel_noise_density.powi(2),
+            self.cfg.angular_accel_noise_density.powi(2),
+        );
         let mut qd = SMatrix::<f64, 12, 12>::zeros();
         for (a, b, s) in [(IP, IV, sa), (ITH, IW, sw)] {
             set_block3(&mut qd, a, a, &(i3 * s * dt.powi(3) / 3.0));
@@ -415,17 +484,32 @@ impl ConstantVelocityFilter {
     }
 
     /// Correct with a measured pose; see [`Eskf::correct_pose`].
-    pub fn correct_pose(&mut self, meas: &Isometry3<f64>, cov: &Matrix6<f64>, gate: Option<f64>) -> CorrectionOutcome {
+    pub fn correct_pose(
+        &mut self,
+        meas: &Isometry3<f64>,
+        cov: &Matrix6<f64>,
+        gate: Option<f64>,
+    ) -> CorrectionOutcome {
         let y = pose_innovation(&self.p, &self.q, meas);
         let (dx, d2) = pose_update(&mut self.cov, &y, cov, gate);
-        let Some(dx) = dx else { return CorrectionOutcome { applied: false, mahalanobis2: d2, innovation: y } };
+        let Some(dx) = dx else {
+            return CorrectionOutcome {
+                applied: false,
+                mahalanobis2: d2,
+                innovation: y,
+            };
+        };
         let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
         self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
         self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
-        self.q = self.q * so3_exp(&dth);
+        self.q *= so3_exp(&dth);
         self.w += Vector3::new(dx[IW], dx[IW + 1], dx[IW + 2]);
         reset_jacobian(&mut self.cov, &dth);
-        CorrectionOutcome { applied: true, mahalanobis2: d2, innovation: y }
+        CorrectionOutcome {
+            applied: true,
+            mahalanobis2: d2,
+            innovation: y,
+        }
     }
 
     /// Re-seed the pose; velocity and rates zeroed (`velocity_std`, initial rate std).
@@ -441,8 +525,18 @@ impl ConstantVelocityFilter {
                 new[(idx[i], idx[j])] = cov[(i, j)];
             }
         }
-        set_block3(&mut new, IV, IV, &(Matrix3::identity() * velocity_std * velocity_std));
-        set_block3(&mut new, IW, IW, &(Matrix3::identity() * self.cfg.initial_rate_std.powi(2)));
+        set_block3(
+            &mut new,
+            IV,
+            IV,
+            &(Matrix3::identity() * velocity_std * velocity_std),
+        );
+        set_block3(
+            &mut new,
+            IW,
+            IW,
+            &(Matrix3::identity() * self.cfg.initial_rate_std.powi(2)),
+        );
         self.cov = new;
     }
 
@@ -465,6 +559,8 @@ impl ConstantVelocityFilter {
 }
 
 /// One of the two filters behind a single API (what [`crate::Localizer`] holds).
+// One per localizer, never moved in a hot loop: the size difference is harmless.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum PoseFilter {
     /// IMU-propagated ESKF.
@@ -475,7 +571,12 @@ pub enum PoseFilter {
 
 impl PoseFilter {
     /// The filter for `mode`.
-    pub fn new(mode: FusionMode, eskf: EskfConfig, cv: ConstantVelocityConfig, pose: &Isometry3<f64>) -> Self {
+    pub fn new(
+        mode: FusionMode,
+        eskf: EskfConfig,
+        cv: ConstantVelocityConfig,
+        pose: &Isometry3<f64>,
+    ) -> Self {
         match mode {
             FusionMode::Inertial => PoseFilter::Inertial(Eskf::new(eskf, pose)),
             FusionMode::VisionOnly => PoseFilter::VisionOnly(ConstantVelocityFilter::new(cv, pose)),
@@ -495,7 +596,12 @@ impl PoseFilter {
         }
     }
     /// Correct with a measured pose.
-    pub fn correct_pose(&mut self, meas: &Isometry3<f64>, cov: &Matrix6<f64>, gate: Option<f64>) -> CorrectionOutcome {
+    pub fn correct_pose(
+        &mut self,
+        meas: &Isometry3<f64>,
+        cov: &Matrix6<f64>,
+        gate: Option<f64>,
+    ) -> CorrectionOutcome {
         match self {
             PoseFilter::Inertial(f) => f.correct_pose(meas, cov, gate),
             PoseFilter::VisionOnly(f) => f.correct_pose(meas, cov, gate),

@@ -16,7 +16,14 @@ pub mod se3;
 pub mod synthetic;
 
 pub use bench::{registration_bench, RegistrationBench};
-pub use eskf::{ConstantVelocityConfig, EskfConfig, FusionMode, PoseFilter};
+pub use eskf::{
+    ConstantVelocityConfig, ConstantVelocityFilter, CorrectionOutcome, Eskf, EskfConfig,
+    FusionMode, PoseFilter,
+};
+pub use localizer::{
+    LocalizationEvent, LocalizationStatus, LocalizationUpdate, Localizer, LocalizerConfig,
+    LocalizerStats, RelocalizationConfig,
+};
 pub use registration::{
     extract_points, register, register_points, Fitness, FitnessVerdict, RegistrationConfig,
     RegistrationResult, RobustLoss,
@@ -65,7 +72,10 @@ pub struct CameraMount {
 impl Default for CameraMount {
     /// A forward camera 0.3 m ahead and 0.1 m above the base origin, pitched 15 deg down.
     fn default() -> Self {
-        Self { translation: [0.3, 0.0, 0.1], rpy: [0.0, 15f64.to_radians(), 0.0] }
+        Self {
+            translation: [0.3, 0.0, 0.1],
+            rpy: [0.0, 15f64.to_radians(), 0.0],
+        }
     }
 }
 
@@ -73,7 +83,10 @@ impl CameraMount {
     /// The extrinsic `T_body_cam` (camera optical frame to body).
     pub fn body_cam(&self) -> Isometry3<f64> {
         let r = UnitQuaternion::from_euler_angles(self.rpy[0], self.rpy[1], self.rpy[2]);
-        Isometry3::from_parts(Translation3::from(Vector3::from(self.translation)), r * optical_to_body())
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.translation)),
+            r * optical_to_body(),
+        )
     }
 }
 
@@ -84,11 +97,27 @@ mod tests {
     #[test]
     fn optical_axes_map_to_body_axes() {
         let q = optical_to_body();
-        assert!((q * Vector3::z() - Vector3::x()).norm() < 1e-12, "optical z is body x");
-        assert!((q * Vector3::x() + Vector3::y()).norm() < 1e-12, "optical x is body -y");
-        assert!((q * Vector3::y() + Vector3::z()).norm() < 1e-12, "optical y is body -z");
-        let down = CameraMount { translation: [0.0; 3], rpy: [0.0, 0.3, 0.0] }.body_cam();
+        assert!(
+            (q * Vector3::z() - Vector3::x()).norm() < 1e-12,
+            "optical z is body x"
+        );
+        assert!(
+            (q * Vector3::x() + Vector3::y()).norm() < 1e-12,
+            "optical x is body -y"
+        );
+        assert!(
+            (q * Vector3::y() + Vector3::z()).norm() < 1e-12,
+            "optical y is body -z"
+        );
+        let down = CameraMount {
+            translation: [0.0; 3],
+            rpy: [0.0, 0.3, 0.0],
+        }
+        .body_cam();
         let fwd = down.rotation * Vector3::z();
-        assert!(fwd.z < -0.29 && fwd.x > 0.9, "positive pitch looks down: {fwd:?}");
+        assert!(
+            fwd.z < -0.29 && fwd.x > 0.9,
+            "positive pitch looks down: {fwd:?}"
+        );
     }
 }

@@ -1,1 +1,510 @@
-//! The top-level localizer (placeholder; filled in below).
+//! The top-level localizer: registration of each depth frame against the prior map, started from
+//! the filter's prediction; correction of the filter; loss detection (misaligned or gated frames in a
+//! row, too many untrusted frames, or the pose uncertainty growing past a bound) and relocalisation
+//! by a widening search around the prediction and the last good pose.
+
+use crate::eskf::{ConstantVelocityConfig, EskfConfig, FusionMode, PoseFilter};
+use crate::registration::{
+    register_points, Fitness, FitnessVerdict, RegistrationConfig, RegistrationResult,
+};
+use crate::{CameraMount, LocError};
+use nalgebra::{Isometry3, Matrix6, Point3, UnitQuaternion, Vector3};
+use quadwheel_map::{DepthImage, ImuSample, SignedDistanceField};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Relocalisation search settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RelocalizationConfig {
+    /// Search radius (x, y) of the first attempt (m).
+    pub initial_radius: f64,
+    /// Largest search radius (m).
+    pub max_radius: f64,
+    /// Yaw half-range of the first attempt (rad).
+    pub initial_yaw: f64,
+    /// Largest yaw half-range (rad).
+    pub max_yaw: f64,
+    /// Radius and yaw range multiply by this after each failed attempt (one attempt per frame).
+    pub growth: f64,
+    /// Random candidates per search centre and attempt (the centres themselves are always tried).
+    pub candidates: usize,
+    /// Points used to score a candidate.
+    pub coarse_points: usize,
+    /// LM iterations per candidate.
+    pub coarse_iterations: usize,
+    /// Best candidates refined with all points.
+    pub refine_best: usize,
+    /// A relocalisation is accepted only if trusted with at least this inlier ratio.
+    pub min_inlier_ratio: f64,
+    /// Velocity std after a relocalisation (velocity reset to zero), m/s.
+    pub velocity_std: f64,
+}
+
+impl Default for RelocalizationConfig {
+    fn default() -> Self {
+        Self {
+            initial_radius: 0.3,
+            max_radius: 2.5,
+            initial_yaw: 0.25,
+            max_yaw: std::f64::consts::PI,
+            growth: 1.6,
+            candidates: 40,
+            coarse_points: 300,
+            coarse_iterations: 8,
+            refine_best: 3,
+            min_inlier_ratio: 0.85,
+            velocity_std: 0.5,
+        }
+    }
+}
+
+/// Localizer settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LocalizerConfig {
+    /// Visual-inertial or vision-only.
+    pub mode: FusionMode,
+    /// Depth camera extrinsic.
+    pub camera: CameraMount,
+    /// Registration settings.
+    pub registration: RegistrationConfig,
+    /// ESKF settings (inertial mode).
+    pub eskf: EskfConfig,
+    /// Constant-velocity settings (vision-only mode).
+    pub constant_velocity: ConstantVelocityConfig,
+    /// Innovation gate: squared Mahalanobis distance (chi-square, 6 dof) above which a trusted
+    /// registration is refused as a jump. `None` = no gating.
+    pub gate_chi2: Option<f64>,
+    /// Lost after this many frames in a row that say the prior is wrong (a frame with enough
+    /// points and constraining geometry that still fits badly, or a gated registration).
+    pub lost_after_misaligned: usize,
+    /// Lost after this many untrusted or gated frames in a row of any kind (also empty ones).
+    pub lost_after_untrusted: usize,
+    /// Lost when the position standard deviation (largest axis) grows past this (m).
+    pub max_position_std: f64,
+    /// Relocalisation search.
+    pub relocalization: RelocalizationConfig,
+    /// Seed of the relocalisation sampler.
+    pub seed: u64,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        Self {
+            mode: FusionMode::Inertial,
+            camera: CameraMount::default(),
+            registration: RegistrationConfig::default(),
+            eskf: EskfConfig::default(),
+            constant_velocity: ConstantVelocityConfig::default(),
+            gate_chi2: Some(60.0),
+            lost_after_misaligned: 5,
+            lost_after_untrusted: 45,
+            max_position_std: 0.5,
+            relocalization: RelocalizationConfig::default(),
+            seed: 0,
+        }
+    }
+}
+
+impl LocalizerConfig {
+    /// Check ranges.
+    pub fn validate(&self) -> Result<(), LocError> {
+        let r = &self.registration;
+        let checks: [(&'static str, f64, bool, &'static str); 9] = [
+            (
+                "registration.max_points",
+                r.max_points as f64,
+                r.max_points >= 6,
+                ">= 6",
+            ),
+            (
+                "registration.max_range",
+                r.max_range,
+                r.max_range > r.min_range && r.min_range >= 0.0,
+                "> min_range >= 0",
+            ),
+            (
+                "registration.max_residual",
+                r.max_residual,
+                r.max_residual > 0.0,
+                "> 0",
+            ),
+            (
+                "registration.inlier_threshold",
+                r.inlier_threshold,
+                r.inlier_threshold > 0.0,
+                "> 0",
+            ),
+            (
+                "eskf.gravity",
+                self.eskf.gravity,
+                self.eskf.gravity > 0.0,
+                "> 0",
+            ),
+            (
+                "eskf.max_dt",
+                self.eskf.max_dt,
+                self.eskf.max_dt > 0.0,
+                "> 0",
+            ),
+            (
+                "max_position_std",
+                self.max_position_std,
+                self.max_position_std > 0.0,
+                "> 0",
+            ),
+            (
+                "relocalization.growth",
+                self.relocalization.growth,
+                self.relocalization.growth >= 1.0,
+                ">= 1",
+            ),
+            (
+                "relocalization.max_radius",
+                self.relocalization.max_radius,
+                self.relocalization.max_radius >= self.relocalization.initial_radius
+                    && self.relocalization.initial_radius > 0.0,
+                ">= initial_radius > 0",
+            ),
+        ];
+        for (field, value, ok, reason) in checks {
+            if !ok || !value.is_finite() {
+                return Err(LocError::InvalidConfig {
+                    field,
+                    value,
+                    reason,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Localization health.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LocalizationStatus {
+    /// The last frame corrected the pose.
+    Tracking,
+    /// The last frame could not be used (untrusted or gated); the pose is the prediction.
+    Coasting,
+    /// Localization is lost; each new frame tries a relocalisation.
+    Lost,
+}
+
+/// An event of this frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LocalizationEvent {
+    /// Localization was declared lost.
+    Lost,
+    /// A relocalisation succeeded.
+    Relocalized,
+}
+
+/// What one depth frame did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalizationUpdate {
+    /// Frame time (s).
+    pub stamp: f64,
+    /// `T_world_body` after this frame.
+    pub pose: Isometry3<f64>,
+    /// Pose covariance over `[dp world, dtheta body]`.
+    pub covariance: Matrix6<f64>,
+    /// Status after this frame.
+    pub status: LocalizationStatus,
+    /// Fitness of the registration used (the best candidate when relocalising).
+    pub fitness: Fitness,
+    /// Whether the filter was corrected (or re-seeded) by this frame.
+    pub corrected: bool,
+    /// Squared Mahalanobis distance of the innovation, when a trusted registration was tested.
+    pub mahalanobis2: Option<f64>,
+    /// Loss or relocalisation, if one happened on this frame.
+    pub event: Option<LocalizationEvent>,
+}
+
+/// Running counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct LocalizerStats {
+    /// Depth frames seen.
+    pub frames: usize,
+    /// Frames whose registration was trusted.
+    pub trusted_frames: usize,
+    /// Corrections applied.
+    pub corrections: usize,
+    /// Trusted registrations refused by the innovation gate.
+    pub gated: usize,
+    /// Times localization was declared lost.
+    pub losses: usize,
+    /// Successful relocalisations.
+    pub relocalizations: usize,
+    /// Relocalisation attempts (frames searched while lost).
+    pub relocalization_attempts: usize,
+}
+
+/// Depth + IMU localization in a prior map.
+#[derive(Debug, Clone)]
+pub struct Localizer {
+    cfg: LocalizerConfig,
+    body_cam: Isometry3<f64>,
+    filter: PoseFilter,
+    status: LocalizationStatus,
+    misaligned_run: usize,
+    untrusted_run: usize,
+    last_good: Isometry3<f64>,
+    attempt: usize,
+    rng: ChaCha8Rng,
+    stats: LocalizerStats,
+}
+
+impl Localizer {
+    /// A localizer at `initial_pose` (`T_world_body`), at rest.
+    pub fn new(cfg: LocalizerConfig, initial_pose: Isometry3<f64>) -> Result<Self, LocError> {
+        cfg.validate()?;
+        let finite = initial_pose
+            .translation
+            .vector
+            .iter()
+            .chain(initial_pose.rotation.coords.iter())
+            .all(|x| x.is_finite());
+        if !finite {
+            return Err(LocError::NonFinitePose);
+        }
+        Ok(Self {
+            body_cam: cfg.camera.body_cam(),
+            filter: PoseFilter::new(cfg.mode, cfg.eskf, cfg.constant_velocity, &initial_pose),
+            status: LocalizationStatus::Tracking,
+            misaligned_run: 0,
+            untrusted_run: 0,
+            last_good: initial_pose,
+            attempt: 0,
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            stats: LocalizerStats::default(),
+            cfg,
+        })
+    }
+
+    /// Feed one IMU sample (ignored in vision-only mode).
+    pub fn on_imu(&mut self, sample: &ImuSample) {
+        self.filter.on_imu(sample);
+    }
+
+    /// Process one depth frame against the prior map `sdf`.
+    pub fn on_depth(
+        &mut self,
+        depth: &DepthImage,
+        sdf: &dyn SignedDistanceField,
+    ) -> LocalizationUpdate {
+        self.stats.frames += 1;
+        self.filter.predict_to(depth.stamp);
+        let pts =
+            crate::registration::extract_points(depth, &self.body_cam, &self.cfg.registration);
+        let cam = Point3::from(self.body_cam.translation.vector);
+        let mut event = None;
+        let mut corrected = false;
+        let mut mahalanobis2 = None;
+        let fitness;
+        if self.status == LocalizationStatus::Lost {
+            self.stats.relocalization_attempts += 1;
+            let (best, accepted) = self.relocalize(&pts, &cam, sdf);
+            fitness = best.fitness;
+            if accepted {
+                self.filter.reset_pose(
+                    &best.pose,
+                    &best.covariance,
+                    self.cfg.relocalization.velocity_std,
+                );
+                self.status = LocalizationStatus::Tracking;
+                self.misaligned_run = 0;
+                self.untrusted_run = 0;
+                self.attempt = 0;
+                self.last_good = best.pose;
+                self.stats.relocalizations += 1;
+                self.stats.trusted_frames += 1;
+                corrected = true;
+                event = Some(LocalizationEvent::Relocalized);
+                tracing::info!(
+                    stamp = depth.stamp,
+                    inliers = fitness.inlier_ratio,
+                    "relocalized"
+                );
+            } else {
+                self.attempt += 1;
+            }
+        } else {
+            let prior = self.filter.pose();
+            let res = register_points(&pts, &cam, sdf, &prior, &self.cfg.registration);
+            fitness = res.fitness;
+            let mut misaligned = false;
+            if res.fitness.trusted {
+                self.stats.trusted_frames += 1;
+                let out = self
+                    .filter
+                    .correct_pose(&res.pose, &res.covariance, self.cfg.gate_chi2);
+                mahalanobis2 = Some(out.mahalanobis2);
+                if out.applied {
+                    corrected = true;
+                    self.stats.corrections += 1;
+                } else {
+                    self.stats.gated += 1;
+                    misaligned = true;
+                    tracing::debug!(
+                        stamp = depth.stamp,
+                        d2 = out.mahalanobis2,
+                        "registration gated"
+                    );
+                }
+            } else {
+                misaligned = matches!(
+                    res.fitness.verdict,
+                    FitnessVerdict::LowInlierRatio | FitnessVerdict::HighResidual
+                );
+            }
+            if corrected {
+                self.status = LocalizationStatus::Tracking;
+                self.misaligned_run = 0;
+                self.untrusted_run = 0;
+                self.last_good = self.filter.pose();
+            } else {
+                self.status = LocalizationStatus::Coasting;
+                self.untrusted_run += 1;
+                self.misaligned_run = if misaligned {
+                    self.misaligned_run + 1
+                } else {
+                    0
+                };
+            }
+            let cov = self.filter.pose_covariance();
+            let pos_std = (0..3).map(|i| cov[(i, i)]).fold(0.0f64, f64::max).sqrt();
+            if self.misaligned_run >= self.cfg.lost_after_misaligned.max(1)
+                || self.untrusted_run >= self.cfg.lost_after_untrusted.max(1)
+                || pos_std > self.cfg.max_position_std
+            {
+                self.status = LocalizationStatus::Lost;
+                self.stats.losses += 1;
+                self.attempt = 0;
+                event = Some(LocalizationEvent::Lost);
+                tracing::warn!(
+                    stamp = depth.stamp,
+                    misaligned = self.misaligned_run,
+                    untrusted = self.untrusted_run,
+                    pos_std,
+                    "localization lost"
+                );
+            }
+        }
+        LocalizationUpdate {
+            stamp: depth.stamp,
+            pose: self.filter.pose(),
+            covariance: self.filter.pose_covariance(),
+            status: self.status,
+            fitness,
+            corrected,
+            mahalanobis2,
+            event,
+        }
+    }
+
+    /// One relocalisation attempt: candidates around the prediction and the last good pose within
+    /// the current (widening) radius and yaw range, scored by a coarse registration; the best few are
+    /// refined. Returns the best result and whether it is accepted.
+    fn relocalize(
+        &mut self,
+        pts: &[Point3<f64>],
+        cam: &Point3<f64>,
+        sdf: &dyn SignedDistanceField,
+    ) -> (RegistrationResult, bool) {
+        let rc = self.cfg.relocalization;
+        let grow = rc.growth.powi(self.attempt.min(64) as i32);
+        let radius = (rc.initial_radius * grow).min(rc.max_radius);
+        let yaw_range = (rc.initial_yaw * grow).min(rc.max_yaw);
+        let step = (pts.len() / rc.coarse_points.max(1)).max(1);
+        let coarse: Vec<Point3<f64>> = pts.iter().step_by(step).copied().collect();
+        let coarse_cfg = RegistrationConfig {
+            max_iterations: rc.coarse_iterations,
+            min_valid_points: self
+                .cfg
+                .registration
+                .min_valid_points
+                .min(coarse.len() / 2)
+                .max(6),
+            ..self.cfg.registration
+        };
+        let centres = [self.filter.pose(), self.last_good];
+        let mut scored: Vec<(f64, Isometry3<f64>)> = Vec::new();
+        for c in centres {
+            let mut seeds = vec![c];
+            for _ in 0..rc.candidates {
+                let r = radius * self.rng.gen::<f64>().sqrt();
+                let a = self
+                    .rng
+                    .gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+                let dyaw = self.rng.gen_range(-yaw_range..=yaw_range);
+                let t = c.translation.vector + Vector3::new(r * a.cos(), r * a.sin(), 0.0);
+                let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), dyaw) * c.rotation;
+                seeds.push(Isometry3::from_parts(t.into(), q));
+            }
+            for s in seeds {
+                let res = register_points(&coarse, cam, sdf, &s, &coarse_cfg);
+                let f = res.fitness;
+                let coverage = if f.points > 0 {
+                    f.valid_points as f64 / f.points as f64
+                } else {
+                    0.0
+                };
+                let score = f.inlier_ratio * coverage - f.rms_residual.min(1.0);
+                scored.push((score, res.pose));
+            }
+        }
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut best: Option<RegistrationResult> = None;
+        for (_, pose) in scored.iter().take(rc.refine_best.max(1)) {
+            let res = register_points(pts, cam, sdf, pose, &self.cfg.registration);
+            let better = match &best {
+                None => true,
+                Some(b) => {
+                    (res.fitness.trusted && !b.fitness.trusted)
+                        || (res.fitness.trusted == b.fitness.trusted
+                            && res.fitness.inlier_ratio > b.fitness.inlier_ratio)
+                }
+            };
+            if better {
+                best = Some(res);
+            }
+        }
+        let best = best.unwrap_or_else(|| {
+            register_points(pts, cam, sdf, &self.filter.pose(), &self.cfg.registration)
+        });
+        let ok = best.fitness.trusted && best.fitness.inlier_ratio >= rc.min_inlier_ratio;
+        (best, ok)
+    }
+
+    /// Current `T_world_body` (the filter's state at its last input).
+    pub fn pose(&self) -> Isometry3<f64> {
+        self.filter.pose()
+    }
+    /// Current pose covariance over `[dp world, dtheta body]`.
+    pub fn covariance(&self) -> Matrix6<f64> {
+        self.filter.pose_covariance()
+    }
+    /// World-frame velocity estimate (m/s).
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.filter.velocity()
+    }
+    /// Current status.
+    pub fn status(&self) -> LocalizationStatus {
+        self.status
+    }
+    /// Running counts (losses, relocalisations, ...).
+    pub fn stats(&self) -> LocalizerStats {
+        self.stats
+    }
+    /// The filter (biases of the inertial one, etc.).
+    pub fn filter(&self) -> &PoseFilter {
+        &self.filter
+    }
+    /// The configuration.
+    pub fn config(&self) -> &LocalizerConfig {
+        &self.cfg
+    }
+}

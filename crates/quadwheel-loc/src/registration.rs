@@ -227,7 +227,11 @@ pub fn extract_points(
             let z = row[u];
             if ok(z) {
                 let z = z as f64;
-                let pc = Point3::new((u as f64 - intr.cx) / intr.fx * z, (v as f64 - intr.cy) / intr.fy * z, z);
+                let pc = Point3::new(
+                    (u as f64 - intr.cx) / intr.fx * z,
+                    (v as f64 - intr.cy) / intr.fy * z,
+                    z,
+                );
                 pts.push(body_cam * pc);
             }
         }
@@ -407,8 +411,16 @@ fn finish(
     converged: bool,
     cfg: &RegistrationConfig,
 ) -> RegistrationResult {
-    let inlier_ratio = if acc.valid > 0 { acc.inliers as f64 / acc.valid as f64 } else { 0.0 };
-    let rms = if acc.inliers > 0 { (acc.sum_sq_inliers / acc.inliers as f64).sqrt() } else { f64::INFINITY };
+    let inlier_ratio = if acc.valid > 0 {
+        acc.inliers as f64 / acc.valid as f64
+    } else {
+        0.0
+    };
+    let rms = if acc.inliers > 0 {
+        (acc.sum_sq_inliers / acc.inliers as f64).sqrt()
+    } else {
+        f64::INFINITY
+    };
     // Range-scaled Hessian: rotation rows/columns divided by the points' RMS lever arm, so the
     // condition number compares metres with metres.
     let (cond, min_eig) = {
@@ -421,7 +433,11 @@ fn finish(
         let e = SymmetricEigen::new(dm * acc.h * dm);
         let max = e.eigenvalues.max();
         let min = e.eigenvalues.min();
-        let cond = if min > max * 1e-15 && min > 0.0 { max / min } else { f64::INFINITY };
+        let cond = if min > max * 1e-15 && min > 0.0 {
+            max / min
+        } else {
+            f64::INFINITY
+        };
         (cond, min.max(0.0) / acc.valid.max(1) as f64)
     };
     let finite = pose.translation.vector.iter().all(|x| x.is_finite())
@@ -434,14 +450,18 @@ fn finish(
         FitnessVerdict::LowInlierRatio
     } else if rms > cfg.max_rms {
         FitnessVerdict::HighResidual
-    } else if !(cond <= cfg.max_condition) {
+    } else if cond.is_nan() || cond > cfg.max_condition {
         FitnessVerdict::Degenerate
     } else {
         FitnessVerdict::Trusted
     };
     let trusted = verdict == FitnessVerdict::Trusted;
     let pose = if finite { pose } else { *initial };
-    let covariance = if trusted { covariance_from(acc, &pose, cfg) } else { Matrix6::identity() * 1e6 };
+    let covariance = if trusted {
+        covariance_from(acc, &pose, cfg)
+    } else {
+        Matrix6::identity() * 1e6
+    };
     RegistrationResult {
         pose,
         fitness: Fitness {
@@ -464,11 +484,13 @@ fn finish(
 
 fn covariance_from(acc: &Accum, pose: &Isometry3<f64>, cfg: &RegistrationConfig) -> Matrix6<f64> {
     let dof = (acc.sum_w - 6.0).max(1.0);
-    let sigma2 = (acc.sum_wr2 / dof).max(cfg.point_sigma * cfg.point_sigma) * cfg.covariance_inflation;
+    let sigma2 =
+        (acc.sum_wr2 / dof).max(cfg.point_sigma * cfg.point_sigma) * cfg.covariance_inflation;
     let e = SymmetricEigen::new(acc.h);
     let max = e.eigenvalues.max().max(1e-12);
     let inv = e.eigenvalues.map(|l| 1.0 / l.max(max * 1e-9));
-    let cov_rho = e.eigenvectors * Matrix6::from_diagonal(&inv) * e.eigenvectors.transpose() * sigma2;
+    let cov_rho =
+        e.eigenvectors * Matrix6::from_diagonal(&inv) * e.eigenvectors.transpose() * sigma2;
     // Right increment (rho, phi) -> [dp world, dtheta body]: dp = R rho (first order).
     let r: Matrix3<f64> = pose.rotation.to_rotation_matrix().into_inner();
     let mut a = Matrix6::identity();

@@ -37,18 +37,26 @@ impl OrientedBox {
     }
 
     #[inline]
-    fn to_local(&self, v: &Vector3<f64>) -> Vector3<f64> {
-        Vector3::new(self.cos * v.x + self.sin * v.y, -self.sin * v.x + self.cos * v.y, v.z)
+    fn world_to_box(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(
+            self.cos * v.x + self.sin * v.y,
+            -self.sin * v.x + self.cos * v.y,
+            v.z,
+        )
     }
 
     #[inline]
-    fn to_world(&self, v: &Vector3<f64>) -> Vector3<f64> {
-        Vector3::new(self.cos * v.x - self.sin * v.y, self.sin * v.x + self.cos * v.y, v.z)
+    fn box_to_world(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(
+            self.cos * v.x - self.sin * v.y,
+            self.sin * v.x + self.cos * v.y,
+            v.z,
+        )
     }
 
     /// Exact signed distance and its gradient (unit) at a world point.
     pub fn sdf_grad(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
-        let l = self.to_local(&(p.coords - self.center));
+        let l = self.world_to_box(&(p.coords - self.center));
         let q = l.abs() - self.half;
         let outside = Vector3::new(q.x.max(0.0), q.y.max(0.0), q.z.max(0.0));
         let on = outside.norm();
@@ -58,7 +66,7 @@ impl OrientedBox {
                 outside.y * l.y.signum(),
                 outside.z * l.z.signum(),
             ) / on;
-            (on, self.to_world(&g))
+            (on, self.box_to_world(&g))
         } else {
             // Inside: the nearest face is the axis with the largest (least negative) q.
             let (axis, d) = if q.x >= q.y && q.x >= q.z {
@@ -70,14 +78,14 @@ impl OrientedBox {
             };
             let mut g = Vector3::zeros();
             g[axis] = if l[axis] >= 0.0 { 1.0 } else { -1.0 };
-            (d, self.to_world(&g))
+            (d, self.box_to_world(&g))
         }
     }
 
     /// Ray parameter of the first hit of `o + t d` with the box (t > t_min), slab method.
     pub fn ray_hit(&self, o: &Vector3<f64>, d: &Vector3<f64>, t_min: f64) -> Option<f64> {
-        let lo = self.to_local(&(o - self.center));
-        let ld = self.to_local(d);
+        let lo = self.world_to_box(&(o - self.center));
+        let ld = self.world_to_box(d);
         let mut t0 = f64::NEG_INFINITY;
         let mut t1 = f64::INFINITY;
         for i in 0..3 {
@@ -121,8 +129,9 @@ pub struct BoxWorld {
 }
 
 impl BoxWorld {
-    /// The default test world: an 8 x 6 m room (walls 1.2 m high) with floor and five asymmetric
-    /// obstacles, so a pose is observable from most views inside it.
+    /// The default test world: an 8 x 6 m room (x 0..8, y -3..3, walls 0.1 m thick, 1.2 m high) with
+    /// a floor and six asymmetric obstacles, all outside 1.6 m of the centre (4, 0), so a 1 m circle
+    /// around it is free and a pose is observable from most views.
     pub fn test_room() -> Self {
         let h = 1.2;
         let t = 0.1;
@@ -131,18 +140,27 @@ impl BoxWorld {
             OrientedBox::new([4.0, 3.0, h / 2.0], [8.0 + t, t, h], 0.0),
             OrientedBox::new([0.0, 0.0, h / 2.0], [t, 6.0 + t, h], 0.0),
             OrientedBox::new([8.0, 0.0, h / 2.0], [t, 6.0 + t, h], 0.0),
-            OrientedBox::new([2.5, 1.2, 0.4], [0.6, 0.6, 0.8], 0.785),
-            OrientedBox::new([5.5, -1.0, 0.25], [0.8, 0.4, 0.5], 0.3),
-            OrientedBox::new([6.3, 1.8, 0.5], [0.5, 1.0, 1.0], -0.4),
+            OrientedBox::new([2.0, 1.7, 0.4], [0.6, 0.6, 0.8], 0.785),
+            OrientedBox::new([5.6, -1.7, 0.25], [0.8, 0.4, 0.5], 0.3),
+            OrientedBox::new([6.6, 1.5, 0.5], [0.5, 1.0, 1.0], -0.4),
             OrientedBox::new([1.5, -1.8, 0.15], [0.5, 0.5, 0.3], 0.0),
-            OrientedBox::new([4.2, 0.2, 0.3], [0.3, 0.3, 0.6], 0.2),
+            OrientedBox::new([4.0, 2.3, 0.3], [0.3, 0.3, 0.6], 0.2),
+            OrientedBox::new([6.8, -0.5, 0.2], [0.4, 0.6, 0.4], 0.5),
         ];
-        Self { floor: true, boxes, known_bounds: Some((Vector3::new(-0.5, -3.5, -0.5), Vector3::new(8.5, 3.5, 2.0))) }
+        Self {
+            floor: true,
+            boxes,
+            known_bounds: Some((Vector3::new(-0.5, -3.5, -0.5), Vector3::new(8.5, 3.5, 2.0))),
+        }
     }
 
     /// Exact signed distance and gradient of the union, ignoring `known_bounds`.
     pub fn sdf_grad_unbounded(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
-        let mut best = if self.floor { (p.z, Vector3::z()) } else { (f64::INFINITY, Vector3::z()) };
+        let mut best = if self.floor {
+            (p.z, Vector3::z())
+        } else {
+            (f64::INFINITY, Vector3::z())
+        };
         for b in &self.boxes {
             let (d, g) = b.sdf_grad(p);
             if d < best.0 {
@@ -156,7 +174,12 @@ impl BoxWorld {
         match &self.known_bounds {
             None => true,
             Some((lo, hi)) => {
-                p.x >= lo.x && p.y >= lo.y && p.z >= lo.z && p.x <= hi.x && p.y <= hi.y && p.z <= hi.z
+                p.x >= lo.x
+                    && p.y >= lo.y
+                    && p.z >= lo.z
+                    && p.x <= hi.x
+                    && p.y <= hi.y
+                    && p.z <= hi.z
             }
         }
     }
@@ -203,7 +226,11 @@ pub fn render_depth(
     for v in 0..intr.height {
         for u in 0..intr.width {
             // Unnormalised direction with unit optical-axis component: the ray parameter is the depth.
-            let dc = Vector3::new((u as f64 - intr.cx) / intr.fx, (v as f64 - intr.cy) / intr.fy, 1.0);
+            let dc = Vector3::new(
+                (u as f64 - intr.cx) / intr.fx,
+                (v as f64 - intr.cy) / intr.fy,
+                1.0,
+            );
             let dw = r * dc;
             if let Some(t) = world.ray_cast(&o, &dw) {
                 if t <= max_range {
@@ -212,7 +239,11 @@ pub fn render_depth(
             }
         }
     }
-    DepthImage { intrinsics: *intr, depth, stamp }
+    DepthImage {
+        intrinsics: *intr,
+        depth,
+        stamp,
+    }
 }
 
 /// A depth-camera noise model: per-pixel Gaussian `sigma = per_pixel_sigma_at_1m * z^2` (stereo-like),
@@ -264,7 +295,12 @@ pub struct ImuNoise {
 impl ImuNoise {
     /// No noise, no bias.
     pub fn perfect() -> Self {
-        Self { accel_sigma: 0.0, gyro_sigma: 0.0, accel_bias: Vector3::zeros(), gyro_bias: Vector3::zeros() }
+        Self {
+            accel_sigma: 0.0,
+            gyro_sigma: 0.0,
+            accel_bias: Vector3::zeros(),
+            gyro_bias: Vector3::zeros(),
+        }
     }
 
     /// Corrupt a perfect sample.
@@ -315,7 +351,15 @@ pub struct ShakingCircle {
 impl ShakingCircle {
     /// A circle without shake.
     pub fn smooth(center: Vector3<f64>, radius: f64, yaw_rate: f64) -> Self {
-        Self { center, radius, yaw_rate, phase: 0.0, roll: (0.0, 0.0), pitch: (0.0, 0.0), heave: (0.0, 0.0) }
+        Self {
+            center,
+            radius,
+            yaw_rate,
+            phase: 0.0,
+            roll: (0.0, 0.0),
+            pitch: (0.0, 0.0),
+            heave: (0.0, 0.0),
+        }
     }
 
     /// The same circle with a trotting-like shake: roll 3 deg at 4.3 Hz, pitch 2.5 deg at 6.1 Hz, z 6 mm at 8.2 Hz.
@@ -364,7 +408,11 @@ impl ShakingCircle {
     pub fn imu(&self, t: f64) -> ImuSample {
         let s = self.state(t);
         let f = s.pose.rotation.inverse() * (s.acceleration + Vector3::new(0.0, 0.0, GRAVITY));
-        ImuSample { stamp: t, gyro: s.omega_body.into(), accel: f.into() }
+        ImuSample {
+            stamp: t,
+            gyro: s.omega_body.into(),
+            accel: f.into(),
+        }
     }
 }
 
@@ -376,7 +424,10 @@ mod tests {
     fn box_sdf_matches_ray_cast_depth() {
         let world = BoxWorld::test_room();
         let intr = CameraIntrinsics::from_hfov(64, 48, 1.5);
-        let body = Isometry3::from_parts(Vector3::new(1.0, 0.3, 0.3).into(), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2));
+        let body = Isometry3::from_parts(
+            Vector3::new(1.0, 0.3, 0.3).into(),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2),
+        );
         let cam = body * crate::CameraMount::default().body_cam();
         let img = render_depth(&world, &intr, &cam, 10.0, 0.0);
         let mut n = 0;
@@ -385,7 +436,11 @@ mod tests {
             for u in 0..intr.width {
                 let z = img.depth[v * intr.width + u] as f64;
                 if z > 0.0 {
-                    let pc = Vector3::new((u as f64 - intr.cx) / intr.fx * z, (v as f64 - intr.cy) / intr.fy * z, z);
+                    let pc = Vector3::new(
+                        (u as f64 - intr.cx) / intr.fx * z,
+                        (v as f64 - intr.cy) / intr.fy * z,
+                        z,
+                    );
                     let pw = cam * Point3::from(pc);
                     worst = worst.max(world.sdf_grad_unbounded(&pw).0.abs());
                     n += 1;
@@ -393,7 +448,10 @@ mod tests {
             }
         }
         assert!(n > 1000, "only {n} returns");
-        assert!(worst < 1e-5, "surface points (f32 depth) off the zero level set by {worst}");
+        assert!(
+            worst < 1e-5,
+            "surface points (f32 depth) off the zero level set by {worst}"
+        );
     }
 
     #[test]

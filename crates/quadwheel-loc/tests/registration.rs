@@ -10,11 +10,17 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn body_pose(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Vector3::new(x, y, 0.3).into(), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+    Isometry3::from_parts(
+        Vector3::new(x, y, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
 }
 
 fn errors(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    ((a.translation.vector - b.translation.vector).norm(), a.rotation.angle_to(&b.rotation))
+    (
+        (a.translation.vector - b.translation.vector).norm(),
+        a.rotation.angle_to(&b.rotation),
+    )
 }
 
 #[test]
@@ -24,8 +30,19 @@ fn recovers_10cm_5deg_offset() {
     let mount = CameraMount::default().body_cam();
     let cfg = RegistrationConfig::default();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let noise = DepthNoise { per_pixel_sigma_at_1m: 0.003, frame_scale_sigma: 0.0, dropout: 0.02 };
-    for (i, truth) in [body_pose(1.0, 0.2, 0.1), body_pose(3.0, -1.0, 0.6), body_pose(5.0, 1.0, -0.5)].iter().enumerate() {
+    let noise = DepthNoise {
+        per_pixel_sigma_at_1m: 0.003,
+        frame_scale_sigma: 0.0,
+        dropout: 0.02,
+    };
+    for (i, truth) in [
+        body_pose(1.0, 0.2, 0.1),
+        body_pose(3.0, -1.0, 0.6),
+        body_pose(5.0, 1.0, -0.5),
+    ]
+    .iter()
+    .enumerate()
+    {
         let mut img = render_depth(&world, &intr, &(truth * mount), 6.0, 0.0);
         noise.apply(&mut img, &mut rng);
         // 10 cm along a diagonal, 5 deg about a tilted axis.
@@ -36,7 +53,12 @@ fn recovers_10cm_5deg_offset() {
         assert!((e0t - 0.10).abs() < 0.02 && (e0r.to_degrees() - 5.0).abs() < 0.1);
         let res = register(&img, &world, &init, &mount, &cfg);
         let (et, er) = errors(&res.pose, truth);
-        eprintln!("view {i}: {:?} err {:.2} mm {:.3} deg", res.fitness, et * 1e3, er.to_degrees());
+        eprintln!(
+            "view {i}: {:?} err {:.2} mm {:.3} deg",
+            res.fitness,
+            et * 1e3,
+            er.to_degrees()
+        );
         assert!(res.fitness.trusted, "view {i}: {:?}", res.fitness);
         // Depth noise reaches 5-7 cm at 4-5 m: sub-1.5 cm / 0.5 deg is what one frame gives.
         assert!(et < 0.015, "view {i}: translation error {et}");
@@ -52,14 +74,28 @@ fn empty_frames_are_untrusted_and_do_not_move() {
     let cfg = RegistrationConfig::default();
     let init = body_pose(2.0, 0.0, 0.0);
     // No returns at all.
-    let empty = DepthImage { intrinsics: intr, depth: vec![0.0; 320 * 240], stamp: 0.0 };
+    let empty = DepthImage {
+        intrinsics: intr,
+        depth: vec![0.0; 320 * 240],
+        stamp: 0.0,
+    };
     let res = register(&empty, &world, &init, &mount, &cfg);
     assert_eq!(res.fitness.verdict, FitnessVerdict::TooFewPoints);
     assert!(!res.fitness.trusted);
     assert_eq!(res.pose, init);
     // Returns, but all in unknown space (outside the map's known region).
     let far = body_pose(20.0, 20.0, 0.0);
-    let img = render_depth(&BoxWorld { floor: true, boxes: vec![], known_bounds: None }, &intr, &(far * mount), 6.0, 0.0);
+    let img = render_depth(
+        &BoxWorld {
+            floor: true,
+            boxes: vec![],
+            known_bounds: None,
+        },
+        &intr,
+        &(far * mount),
+        6.0,
+        0.0,
+    );
     assert!(!extract_points(&img, &mount, &cfg).is_empty());
     let res = register(&img, &world, &far, &mount, &cfg);
     assert!(!res.fitness.trusted, "{:?}", res.fitness);
@@ -70,14 +106,36 @@ fn empty_frames_are_untrusted_and_do_not_move() {
 #[test]
 fn floor_only_view_is_degenerate() {
     // A bare floor constrains z, roll and pitch only: x, y and yaw are free.
-    let world = BoxWorld { floor: true, boxes: vec![], known_bounds: None };
+    let world = BoxWorld {
+        floor: true,
+        boxes: vec![],
+        known_bounds: None,
+    };
     let intr = CameraIntrinsics::from_hfov(160, 120, 87f64.to_radians());
-    let mount = CameraMount { translation: [0.3, 0.0, 0.1], rpy: [0.0, 0.6, 0.0] }.body_cam();
+    let mount = CameraMount {
+        translation: [0.3, 0.0, 0.1],
+        rpy: [0.0, 0.6, 0.0],
+    }
+    .body_cam();
     let truth = body_pose(0.0, 0.0, 0.0);
     let img = render_depth(&world, &intr, &(truth * mount), 6.0, 0.0);
     let init = truth * se3_exp(&Vector6::new(0.05, 0.05, 0.02, 0.0, 0.01, 0.02));
-    let res = register(&img, &world, &init, &mount, &RegistrationConfig { max_points: 800, ..Default::default() });
-    assert_eq!(res.fitness.verdict, FitnessVerdict::Degenerate, "{:?}", res.fitness);
+    let res = register(
+        &img,
+        &world,
+        &init,
+        &mount,
+        &RegistrationConfig {
+            max_points: 800,
+            ..Default::default()
+        },
+    );
+    assert_eq!(
+        res.fitness.verdict,
+        FitnessVerdict::Degenerate,
+        "{:?}",
+        res.fitness
+    );
 }
 
 #[test]
