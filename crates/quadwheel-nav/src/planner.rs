@@ -94,7 +94,10 @@ impl Eq for Node {}
 impl Ord for Node {
     fn cmp(&self, other: &Self) -> Ordering {
         // Min-heap on f, ties broken by index for determinism.
-        other.f.total_cmp(&self.f).then_with(|| other.idx.cmp(&self.idx))
+        other
+            .f
+            .total_cmp(&self.f)
+            .then_with(|| other.idx.cmp(&self.idx))
     }
 }
 impl PartialOrd for Node {
@@ -138,7 +141,10 @@ pub fn plan(
     goal: (f64, f64),
     cfg: &PlannerConfig,
 ) -> Result<Vec<(f64, f64)>, PlanError> {
-    if costmap.width == 0 || costmap.height == 0 || costmap.data.len() != costmap.width * costmap.height {
+    if costmap.width == 0
+        || costmap.height == 0
+        || costmap.data.len() != costmap.width * costmap.height
+    {
         return Err(PlanError::InvalidCostmap(format!(
             "{} x {} with {} cells",
             costmap.width,
@@ -146,26 +152,46 @@ pub fn plan(
             costmap.data.len()
         )));
     }
-    if !(costmap.resolution > 0.0) {
-        return Err(PlanError::InvalidCostmap(format!("resolution {}", costmap.resolution)));
+    if costmap.resolution.is_nan() || costmap.resolution <= 0.0 {
+        return Err(PlanError::InvalidCostmap(format!(
+            "resolution {}",
+            costmap.resolution
+        )));
     }
     let grid = Grid { cm: costmap, cfg };
     let (sx, sy) = costmap
         .world_to_cell(start.0, start.1)
-        .ok_or(PlanError::StartOutsideMap { x: start.0, y: start.1 })?;
+        .ok_or(PlanError::StartOutsideMap {
+            x: start.0,
+            y: start.1,
+        })?;
     let (gx, gy) = costmap
         .world_to_cell(goal.0, goal.1)
-        .ok_or(PlanError::GoalOutsideMap { x: goal.0, y: goal.1 })?;
+        .ok_or(PlanError::GoalOutsideMap {
+            x: goal.0,
+            y: goal.1,
+        })?;
     let s_cost = costmap.get(sx, sy);
     if s_cost == LETHAL || (s_cost == UNKNOWN && !cfg.allow_unknown) {
-        return Err(PlanError::StartInObstacle { x: start.0, y: start.1, cost: s_cost });
+        return Err(PlanError::StartInObstacle {
+            x: start.0,
+            y: start.1,
+            cost: s_cost,
+        });
     }
     let g_cost = costmap.get(gx, gy);
     if grid.cost(g_cost).is_none() {
-        return Err(PlanError::GoalInObstacle { x: goal.0, y: goal.1, cost: g_cost });
+        return Err(PlanError::GoalInObstacle {
+            x: goal.0,
+            y: goal.1,
+            cost: g_cost,
+        });
     }
     let cells = astar(&grid, (sx, sy), (gx, gy))?;
-    let mut pts: Vec<(f64, f64)> = cells.iter().map(|&(cx, cy)| costmap.cell_center(cx, cy)).collect();
+    let mut pts: Vec<(f64, f64)> = cells
+        .iter()
+        .map(|&(cx, cy)| costmap.cell_center(cx, cy))
+        .collect();
     // Exact endpoints.
     if let Some(p) = pts.first_mut() {
         *p = start;
@@ -185,11 +211,19 @@ pub fn plan(
         smooth(&grid, &mut path);
         path = resample(&path, res);
     }
-    tracing::debug!(points = path.len(), length_m = path_length(&path), "planned path");
+    tracing::debug!(
+        points = path.len(),
+        length_m = path_length(&path),
+        "planned path"
+    );
     Ok(path)
 }
 
-fn astar(grid: &Grid<'_>, s: (usize, usize), g: (usize, usize)) -> Result<Vec<(usize, usize)>, PlanError> {
+fn astar(
+    grid: &Grid<'_>,
+    s: (usize, usize),
+    g: (usize, usize),
+) -> Result<Vec<(usize, usize)>, PlanError> {
     let cm = grid.cm;
     let (w, h) = (cm.width, cm.height);
     let n = w * h;
@@ -207,9 +241,21 @@ fn astar(grid: &Grid<'_>, s: (usize, usize), g: (usize, usize)) -> Result<Vec<(u
     let gi = idx(g.0, g.1);
     gcost[si] = 0.0;
     let mut open = BinaryHeap::new();
-    open.push(Node { f: heur(s.0, s.1), idx: si as u32 });
+    open.push(Node {
+        f: heur(s.0, s.1),
+        idx: si as u32,
+    });
     let mut expanded = 0usize;
-    const NB: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
+    const NB: [(i64, i64); 8] = [
+        (1, 0),
+        (-1, 0),
+        (0, 1),
+        (0, -1),
+        (1, 1),
+        (1, -1),
+        (-1, 1),
+        (-1, -1),
+    ];
     while let Some(Node { idx: ci, .. }) = open.pop() {
         let ci = ci as usize;
         if closed[ci] {
@@ -229,7 +275,9 @@ fn astar(grid: &Grid<'_>, s: (usize, usize), g: (usize, usize)) -> Result<Vec<(u
         }
         expanded += 1;
         if expanded > grid.cfg.max_expansions {
-            return Err(PlanError::SearchLimit { limit: grid.cfg.max_expansions });
+            return Err(PlanError::SearchLimit {
+                limit: grid.cfg.max_expansions,
+            });
         }
         let (cx, cy) = (ci % w, ci / w);
         let cur_raw = cm.data[ci];
@@ -259,12 +307,19 @@ fn astar(grid: &Grid<'_>, s: (usize, usize), g: (usize, usize)) -> Result<Vec<(u
             if diag && (passable(idx(nx, cy)).is_none() || passable(idx(cx, ny)).is_none()) {
                 continue; // no corner cutting
             }
-            let step = if diag { res * std::f64::consts::SQRT_2 } else { res };
+            let step = if diag {
+                res * std::f64::consts::SQRT_2
+            } else {
+                res
+            };
             let ng = gcost[ci] + step * grid.factor(c);
             if ng < gcost[ni] {
                 gcost[ni] = ng;
                 parent[ni] = ci as u32;
-                open.push(Node { f: ng + heur(nx, ny), idx: ni as u32 });
+                open.push(Node {
+                    f: ng + heur(nx, ny),
+                    idx: ni as u32,
+                });
             }
         }
     }
@@ -315,7 +370,9 @@ fn shortcut(grid: &Grid<'_>, pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
 /// Resamples a polyline at about `spacing` (keeps both ends).
 fn resample(pts: &[(f64, f64)], spacing: f64) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(pts.len());
-    let Some(&first) = pts.first() else { return out };
+    let Some(&first) = pts.first() else {
+        return out;
+    };
     out.push(first);
     for w in pts.windows(2) {
         let (a, b) = (w[0], w[1]);
@@ -339,11 +396,14 @@ fn smooth(grid: &Grid<'_>, path: &mut [(f64, f64)]) {
     for _ in 0..grid.cfg.smooth_iterations {
         for i in 1..n - 1 {
             let p = path[i];
-            let nx = p.0 + wd * (orig[i].0 - p.0) + ws * (path[i - 1].0 + path[i + 1].0 - 2.0 * p.0);
-            let ny = p.1 + wd * (orig[i].1 - p.1) + ws * (path[i - 1].1 + path[i + 1].1 - 2.0 * p.1);
+            let nx =
+                p.0 + wd * (orig[i].0 - p.0) + ws * (path[i - 1].0 + path[i + 1].0 - 2.0 * p.0);
+            let ny =
+                p.1 + wd * (orig[i].1 - p.1) + ws * (path[i - 1].1 + path[i + 1].1 - 2.0 * p.1);
             let old = grid.raw_at(p.0, p.1);
             let new = grid.raw_at(nx, ny);
-            let ok = grid.factor_at(nx, ny).is_some() && u16::from(new) <= u16::from(old) + u16::from(grid.cfg.smooth_cost_slack);
+            let ok = grid.factor_at(nx, ny).is_some()
+                && u16::from(new) <= u16::from(old) + u16::from(grid.cfg.smooth_cost_slack);
             if ok {
                 path[i] = (nx, ny);
             }
@@ -353,7 +413,9 @@ fn smooth(grid: &Grid<'_>, path: &mut [(f64, f64)]) {
 
 /// Length of a polyline, metres.
 pub fn path_length(path: &[(f64, f64)]) -> f64 {
-    path.windows(2).map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).sum()
+    path.windows(2)
+        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+        .sum()
 }
 
 #[cfg(test)]
@@ -377,16 +439,25 @@ mod tests {
     fn astar_goes_around_a_wall_near_optimally() {
         let scene = wall_scene();
         let cm = inflate(&scene.distance_map(0.05), 0.3, 0.8, 3.0);
-        let cfg = PlannerConfig { cost_weight: 0.0, ..Default::default() };
+        let cfg = PlannerConfig {
+            cost_weight: 0.0,
+            ..Default::default()
+        };
         let path = plan(&cm, (2.0, 0.0), (8.0, 0.0), &cfg).expect("path");
         // Shortest path for a disc of radius 0.3 around the wall tip (5, 1.5): via (5, 1.85) or so.
         let tip = (5.0, 1.5 + 0.1 + 0.3);
         let opt = 2.0 * (3.0f64).hypot(tip.1);
         let len = path_length(&path);
-        assert!(len >= opt * 0.98 && len <= opt * 1.06, "length {len:.3} vs optimal {opt:.3}");
+        assert!(
+            len >= opt * 0.98 && len <= opt * 1.06,
+            "length {len:.3} vs optimal {opt:.3}"
+        );
         // Never inside the inscribed band.
         for &(x, y) in &path {
-            assert!(scene.distance(x, y) > 0.3 - 0.05, "({x:.2},{y:.2}) too close");
+            assert!(
+                scene.distance(x, y) > 0.3 - 0.05,
+                "({x:.2},{y:.2}) too close"
+            );
         }
         // Spacing ~ resolution.
         for w in path.windows(2) {
@@ -395,8 +466,17 @@ mod tests {
         }
         // With the cost term the path keeps more clearance for a small length penalty.
         let path_c = plan(&cm, (2.0, 0.0), (8.0, 0.0), &PlannerConfig::default()).expect("path");
-        let min_clear = |p: &[(f64, f64)]| p.iter().map(|&(x, y)| scene.distance(x, y)).fold(f64::INFINITY, f64::min);
-        assert!(min_clear(&path_c) > min_clear(&path) + 0.05, "{} vs {}", min_clear(&path_c), min_clear(&path));
+        let min_clear = |p: &[(f64, f64)]| {
+            p.iter()
+                .map(|&(x, y)| scene.distance(x, y))
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(
+            min_clear(&path_c) > min_clear(&path) + 0.05,
+            "{} vs {}",
+            min_clear(&path_c),
+            min_clear(&path)
+        );
         assert!(path_length(&path_c) < opt * 1.3);
     }
 
@@ -414,13 +494,22 @@ mod tests {
         assert!(matches!(e, PlanError::GoalOutsideMap { .. }), "{e}");
         // A closed box around the goal: unreachable, after searching the free space only.
         let mut walled = scene.clone();
-        walled.boxes.push(BoxObstacle::new([13.0, 0.0], [0.2, 6.4], 0.0));
+        walled
+            .boxes
+            .push(BoxObstacle::new([13.0, 0.0], [0.2, 6.4], 0.0));
         let cm2 = inflate(&walled.distance_map(0.05), 0.3, 0.8, 3.0);
         let t1 = Instant::now();
         let e = plan(&cm2, (0.0, 0.0), (14.0, 0.0), &cfg).unwrap_err();
         assert!(matches!(e, PlanError::Unreachable { .. }), "{e}");
-        assert!(t1.elapsed().as_secs_f64() < 1.0, "unreachable took {:?}", t1.elapsed());
-        let lim = PlannerConfig { max_expansions: 1000, ..Default::default() };
+        assert!(
+            t1.elapsed().as_secs_f64() < 1.0,
+            "unreachable took {:?}",
+            t1.elapsed()
+        );
+        let lim = PlannerConfig {
+            max_expansions: 1000,
+            ..Default::default()
+        };
         let e = plan(&cm2, (0.0, 0.0), (14.0, 0.0), &lim).unwrap_err();
         assert_eq!(e, PlanError::SearchLimit { limit: 1000 });
         assert!(t0.elapsed().as_secs_f64() < 2.0);
@@ -433,7 +522,10 @@ mod tests {
         let path = plan(&cm, (0.0, 0.0), (14.0, 0.0), &PlannerConfig::default()).expect("path");
         let len = path_length(&path);
         assert!(len > 14.0 && len < 15.5, "length {len}");
-        let clear = path.iter().map(|&(x, y)| scene.distance(x, y)).fold(f64::INFINITY, f64::min);
+        let clear = path
+            .iter()
+            .map(|&(x, y)| scene.distance(x, y))
+            .fold(f64::INFINITY, f64::min);
         assert!(clear > 0.45, "min clearance {clear}");
     }
 

@@ -116,7 +116,10 @@ impl IndoorScene {
     /// A local ESDF slice of `size` metres square centred on (x, y).
     pub fn local_distance_map(&self, x: f64, y: f64, size: f64, resolution: f64) -> DistanceMap2D {
         let n = (size / resolution).round().max(1.0) as usize;
-        let origin = [x - 0.5 * n as f64 * resolution, y - 0.5 * n as f64 * resolution];
+        let origin = [
+            x - 0.5 * n as f64 * resolution,
+            y - 0.5 * n as f64 * resolution,
+        ];
         self.distance_map_window(origin, resolution, n, n)
     }
 }
@@ -142,7 +145,8 @@ pub fn inflate(
         } else if d <= inscribed_radius {
             INSCRIBED
         } else if d <= inflation_radius {
-            let v = f64::from(MAX_NON_OBSTACLE) * (-cost_scaling_factor * (d - inscribed_radius)).exp();
+            let v =
+                f64::from(MAX_NON_OBSTACLE) * (-cost_scaling_factor * (d - inscribed_radius)).exp();
             v.floor().clamp(0.0, f64::from(MAX_NON_OBSTACLE)) as u8
         } else {
             FREE

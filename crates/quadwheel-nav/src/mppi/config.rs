@@ -50,14 +50,6 @@ impl CriticKind {
     }
 }
 
-/// Weight and power shared by the simple critics: cost += (weight * term)^power.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct WeightPower {
-    pub cost_weight: f32,
-    pub cost_power: u32,
-}
-
 /// ConstraintCritic.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -67,7 +59,10 @@ pub struct ConstraintCriticConfig {
 }
 impl Default for ConstraintCriticConfig {
     fn default() -> Self {
-        Self { cost_weight: 4.0, cost_power: 1 }
+        Self {
+            cost_weight: 4.0,
+            cost_power: 1,
+        }
     }
 }
 
@@ -119,7 +114,11 @@ pub struct GoalCriticConfig {
 }
 impl Default for GoalCriticConfig {
     fn default() -> Self {
-        Self { cost_weight: 5.0, cost_power: 1, threshold_to_consider: 1.4 }
+        Self {
+            cost_weight: 5.0,
+            cost_power: 1,
+            threshold_to_consider: 1.4,
+        }
     }
 }
 
@@ -133,7 +132,11 @@ pub struct GoalAngleCriticConfig {
 }
 impl Default for GoalAngleCriticConfig {
     fn default() -> Self {
-        Self { cost_weight: 3.0, cost_power: 1, threshold_to_consider: 0.5 }
+        Self {
+            cost_weight: 3.0,
+            cost_power: 1,
+            threshold_to_consider: 0.5,
+        }
     }
 }
 
@@ -175,7 +178,12 @@ pub struct PathFollowCriticConfig {
 }
 impl Default for PathFollowCriticConfig {
     fn default() -> Self {
-        Self { cost_weight: 5.0, cost_power: 1, offset_from_furthest: 6, threshold_to_consider: 1.4 }
+        Self {
+            cost_weight: 5.0,
+            cost_power: 1,
+            offset_from_furthest: 6,
+            threshold_to_consider: 1.4,
+        }
     }
 }
 
@@ -197,7 +205,7 @@ impl Default for PathAngleCriticConfig {
             cost_power: 1,
             offset_from_furthest: 4,
             threshold_to_consider: 0.5,
-            max_angle_to_furthest: 0.785_398,
+            max_angle_to_furthest: std::f32::consts::FRAC_PI_4,
         }
     }
 }
@@ -212,7 +220,11 @@ pub struct PreferForwardCriticConfig {
 }
 impl Default for PreferForwardCriticConfig {
     fn default() -> Self {
-        Self { cost_weight: 5.0, cost_power: 1, threshold_to_consider: 0.5 }
+        Self {
+            cost_weight: 5.0,
+            cost_power: 1,
+            threshold_to_consider: 0.5,
+        }
     }
 }
 
@@ -227,7 +239,11 @@ pub struct TwirlingCriticConfig {
 }
 impl Default for TwirlingCriticConfig {
     fn default() -> Self {
-        Self { cost_weight: 10.0, cost_power: 1, goal_tolerance: 0.25 }
+        Self {
+            cost_weight: 10.0,
+            cost_power: 1,
+            goal_tolerance: 0.25,
+        }
     }
 }
 
@@ -242,7 +258,11 @@ pub struct PeerCriticConfig {
 }
 impl Default for PeerCriticConfig {
     fn default() -> Self {
-        Self { goal_weight: 1.0, costmap_weight: 1.0, lethal_cost: 1000.0 }
+        Self {
+            goal_weight: 1.0,
+            costmap_weight: 1.0,
+            lethal_cost: 1000.0,
+        }
     }
 }
 
@@ -330,7 +350,17 @@ impl MppiConfig {
     /// The full NAV2 critic set for an omni robot.
     pub fn nav2_critics() -> Vec<CriticKind> {
         use CriticKind::*;
-        vec![Constraint, Obstacles, Goal, GoalAngle, PathAlign, PathFollow, PathAngle, PreferForward, Twirling]
+        vec![
+            Constraint,
+            Obstacles,
+            Goal,
+            GoalAngle,
+            PathAlign,
+            PathFollow,
+            PathAngle,
+            PreferForward,
+            Twirling,
+        ]
     }
 
     /// The peer problem's config: same sampler, cost = distance to goal + 2D costmap lookup.
@@ -344,7 +374,13 @@ impl MppiConfig {
 
     /// Checks the parameters; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
-        let pos = |name: &str, v: f32| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{name} must be > 0, got {v}")) };
+        let pos = |name: &str, v: f32| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{name} must be > 0, got {v}"))
+            }
+        };
         if self.batch_size == 0 {
             return Err("batch_size must be > 0".into());
         }

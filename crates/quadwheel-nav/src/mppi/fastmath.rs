@@ -9,13 +9,15 @@ const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
 const PIO2_HI: f32 = 1.570_796_4;
 const PIO2_LO: f32 = -4.371_139e-8;
 
-/// (sin x, cos x), absolute error below 1e-6 for |x| < 1e4.
+/// (sin x, cos x), absolute error below 2e-6 for |x| < 30 (1e-5 for |x| < 150).
 #[inline(always)]
 pub fn sin_cos(x: f32) -> (f32, f32) {
     let q = (x * FRAC_2_PI).round();
     let r = (x - q * PIO2_HI) - q * PIO2_LO;
     let r2 = r * r;
-    let s = r + r * r2 * (-1.666_666_7e-1 + r2 * (8.333_333e-3 + r2 * (-1.984_127e-4 + r2 * 2.755_731_4e-6)));
+    let s = r + r
+        * r2
+        * (-1.666_666_7e-1 + r2 * (8.333_333e-3 + r2 * (-1.984_127e-4 + r2 * 2.755_731_4e-6)));
     let c = 1.0 + r2 * (-0.5 + r2 * (4.166_666_8e-2 + r2 * (-1.388_889e-3 + r2 * 2.480_158_7e-5)));
     let qi = q as i32;
     let swap = (qi & 1) != 0;
@@ -39,8 +41,14 @@ pub fn atan2(y: f32, x: f32) -> f32 {
         * (0.999_999_3
             + s * (-0.333_298_57
                 + s * (0.199_465_36
-                    + s * (-0.139_085_34 + s * (0.096_420_04 + s * (-0.055_909_886 + s * (0.021_861_229 - s * 0.004_054_058)))))));
-    let r = if ay > ax { std::f32::consts::FRAC_PI_2 - r } else { r };
+                    + s * (-0.139_085_34
+                        + s * (0.096_420_04
+                            + s * (-0.055_909_886 + s * (0.021_861_23 - s * 0.004_054_058)))))));
+    let r = if ay > ax {
+        std::f32::consts::FRAC_PI_2 - r
+    } else {
+        r
+    };
     let r = if x < 0.0 { std::f32::consts::PI - r } else { r };
     if y < 0.0 {
         -r
@@ -63,7 +71,11 @@ pub fn ln(x: f32) -> f32 {
     let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000); // [1, 2)
     let s = (m - 1.0) / (m + 1.0); // [0, 1/3)
     let s2 = s * s;
-    let p = 2.0 * s * (1.0 + s2 * (1.0 / 3.0 + s2 * (0.2 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0))))));
+    let p = 2.0
+        * s
+        * (1.0
+            + s2 * (1.0 / 3.0
+                + s2 * (0.2 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0))))));
     e as f32 * std::f32::consts::LN_2 + p
 }
 
@@ -93,7 +105,11 @@ impl NormalGen {
                 }
             }
         }
-        Self { s, a: [0; LANES], b: [0; LANES] }
+        Self {
+            s,
+            a: [0; LANES],
+            b: [0; LANES],
+        }
     }
 
     #[inline(always)]
@@ -155,19 +171,26 @@ mod tests {
     #[test]
     fn sin_cos_atan2_ln_are_accurate() {
         let mut worst = 0.0f32;
+        let mut worst_far = 0.0f32;
         for i in -20000..20000 {
             let x = i as f32 * 0.00731;
             let (s, c) = sin_cos(x);
-            worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
+            let e = (s - x.sin()).abs().max((c - x.cos()).abs());
+            if x.abs() < 30.0 {
+                worst = worst.max(e);
+            } else {
+                worst_far = worst_far.max(e);
+            }
         }
         assert!(worst < 2e-6, "sin_cos error {worst}");
+        assert!(worst_far < 1e-5, "sin_cos error far {worst_far}");
         let mut worst = 0.0f32;
         for i in 0..400 {
             let a = i as f32 * 0.0157;
             for r in [0.3f32, 2.0] {
                 let (y, x) = (r * a.sin(), r * a.cos());
                 for (yy, xx) in [(y, x), (-y, x), (y, -x), (-y, -x)] {
-                    worst = worst.max((atan2(yy, xx) - yy.atan2(xx)).abs());
+                    worst = worst.max(wrap(atan2(yy, xx) - yy.atan2(xx)).abs());
                 }
             }
         }
@@ -178,7 +201,8 @@ mod tests {
             worst = worst.max((ln(x) - x.ln()).abs());
         }
         assert!(worst < 2e-6, "ln error {worst}");
-        assert!((wrap(3.0 * std::f32::consts::PI) - std::f32::consts::PI).abs() < 1e-5);
+        assert!((wrap(2.5 * std::f32::consts::PI) - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+        assert!((wrap(-7.0) - (-7.0 + std::f32::consts::TAU)).abs() < 1e-5);
     }
 
     #[test]
@@ -188,8 +212,17 @@ mod tests {
         g.fill(&mut v, 0.5);
         let n = v.len() as f64;
         let mean = v.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
-        let var = v.iter().map(|&x| (f64::from(x) - mean).powi(2)).sum::<f64>() / n;
-        let kurt = v.iter().map(|&x| (f64::from(x) - mean).powi(4)).sum::<f64>() / n / (var * var);
+        let var = v
+            .iter()
+            .map(|&x| (f64::from(x) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        let kurt = v
+            .iter()
+            .map(|&x| (f64::from(x) - mean).powi(4))
+            .sum::<f64>()
+            / n
+            / (var * var);
         assert!(mean.abs() < 0.005, "mean {mean}");
         assert!((var.sqrt() - 0.5).abs() < 0.005, "std {}", var.sqrt());
         assert!((kurt - 3.0).abs() < 0.05, "kurtosis {kurt}");

@@ -1,0 +1,625 @@
+//! The recovery-aware supervisor: pure logic, one [`Supervisor::tick`] per policy step (50 Hz).
+//!
+//! - NAVIGATE forwards MPPI's (vx, vy, wz) to the locomotion policy and raises `replan` at
+//!   `replan_hz`; it ends in SUCCEEDED within `goal_tolerance` of the goal.
+//! - A fall (`g_b.z > fall_gravity_z`, upright being -1, or trunk contact) switches any mode to
+//!   RECOVER, which runs the recovery policy until the caller's clearance test
+//!   (`recovery_success`) passes, then RELOCALIZE: stand still until localization is ok (turning
+//!   slowly after `relocalize_spin_after_s` to show the camera more), then NAVIGATE with a replan.
+//! - Lost localization while navigating goes to RELOCALIZE.
+//! - No progress towards the goal (`progress_min_m` within `stuck_timeout_s`) runs NAV2's
+//!   recovery behaviours round-robin: CLEAR_COSTMAPS, SPIN, WAIT, BACK_UP, then NAVIGATE again;
+//!   after `max_behaviours` without progress, ABORTED.
+//! - Every switch is logged (`tracing::info!`) and kept in [`Supervisor::events`].
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::types::Twist;
+
+/// Supervisor modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum Mode {
+    Navigate,
+    Recover,
+    Relocalize,
+    ClearCostmaps,
+    Spin,
+    Wait,
+    BackUp,
+    Succeeded,
+    Aborted,
+}
+
+impl fmt::Display for Mode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = match self {
+            Mode::Navigate => "NAVIGATE",
+            Mode::Recover => "RECOVER",
+            Mode::Relocalize => "RELOCALIZE",
+            Mode::ClearCostmaps => "CLEAR_COSTMAPS",
+            Mode::Spin => "SPIN",
+            Mode::Wait => "WAIT",
+            Mode::BackUp => "BACK_UP",
+            Mode::Succeeded => "SUCCEEDED",
+            Mode::Aborted => "ABORTED",
+        };
+        f.write_str(s)
+    }
+}
+
+/// Localization status reported by the caller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LocalizationStatus {
+    Ok,
+    Lost,
+    /// Relocalised since the last tick (treated as ok).
+    Relocalized,
+}
+
+/// Which policy the caller runs this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum PolicyCommand {
+    /// The locomotion policy, tracking this body velocity command.
+    Locomotion(Twist),
+    /// The recovery policy.
+    Recovery,
+}
+
+/// Why the supervisor gave up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AbortCause {
+    /// RECOVER ran past `recover_timeout_s`.
+    FallUnrecovered,
+    /// RELOCALIZE ran past `relocalize_timeout_s`.
+    LocalizationLost,
+    /// `max_behaviours` recovery behaviours without progress.
+    Stuck,
+}
+
+/// Supervisor parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// A fall: projected gravity z above this (upright is -1).
+    pub fall_gravity_z: f64,
+    pub goal_tolerance: f64,
+    pub replan_hz: f64,
+    /// No progress for this long is "stuck".
+    pub stuck_timeout_s: f64,
+    /// Progress = distance to goal down by at least this.
+    pub progress_min_m: f64,
+    /// Recovery behaviours tried before aborting (NAV2's number_of_retries).
+    pub max_behaviours: usize,
+    pub spin_angle: f64,
+    pub spin_speed: f64,
+    pub wait_s: f64,
+    pub backup_distance: f64,
+    pub backup_speed: f64,
+    /// Time limit of one behaviour (spin, back up).
+    pub behaviour_timeout_s: f64,
+    pub recover_timeout_s: f64,
+    pub relocalize_timeout_s: f64,
+    /// Turn slowly after this long in RELOCALIZE.
+    pub relocalize_spin_after_s: f64,
+    pub relocalize_spin_speed: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            fall_gravity_z: -0.5,
+            goal_tolerance: 0.3,
+            replan_hz: 1.0,
+            stuck_timeout_s: 5.0,
+            progress_min_m: 0.1,
+            max_behaviours: 6,
+            spin_angle: std::f64::consts::FRAC_PI_2,
+            spin_speed: 1.0,
+            wait_s: 5.0,
+            backup_distance: 0.3,
+            backup_speed: 0.15,
+            behaviour_timeout_s: 10.0,
+            recover_timeout_s: 10.0,
+            relocalize_timeout_s: 15.0,
+            relocalize_spin_after_s: 2.0,
+            relocalize_spin_speed: 0.4,
+        }
+    }
+}
+
+/// One tick's inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SupervisorInput {
+    /// Time, s (monotonic).
+    pub time_s: f64,
+    /// Projected gravity in the base frame (unit; upright (0, 0, -1)).
+    pub gravity_b: [f64; 3],
+    /// The trunk touches something.
+    pub trunk_contact: bool,
+    /// The recovery task's success test passed this tick (computed by the caller).
+    pub recovery_success: bool,
+    pub localization: LocalizationStatus,
+    pub distance_to_goal: f64,
+    /// Measured body velocity.
+    pub velocity: Twist,
+    /// MPPI's command for this tick.
+    pub nav_command: Twist,
+}
+
+/// One tick's outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SupervisorOutput {
+    pub mode: Mode,
+    pub policy: PolicyCommand,
+    /// Replan the global path now (1 Hz in NAVIGATE, and on resuming it).
+    pub replan: bool,
+    /// Clear the costmaps now (CLEAR_COSTMAPS behaviour).
+    pub clear_costmaps: bool,
+    /// Reset MPPI's control sequence (on resuming NAVIGATE).
+    pub reset_controller: bool,
+    /// Set once ABORTED.
+    pub abort_cause: Option<AbortCause>,
+}
+
+/// A logged mode switch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    pub time_s: f64,
+    pub from: Mode,
+    pub to: Mode,
+    pub reason: String,
+}
+
+/// The state machine.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: SupervisorConfig,
+    mode: Mode,
+    mode_since: f64,
+    last_replan: f64,
+    best_dist: f64,
+    best_dist_time: f64,
+    behaviours_without_progress: usize,
+    next_behaviour: usize,
+    backed_up: f64,
+    last_time: Option<f64>,
+    abort_cause: Option<AbortCause>,
+    pending_replan: bool,
+    events: Vec<Transition>,
+}
+
+const BEHAVIOURS: [Mode; 4] = [Mode::ClearCostmaps, Mode::Spin, Mode::Wait, Mode::BackUp];
+
+impl Supervisor {
+    /// A supervisor starting in NAVIGATE.
+    pub fn new(cfg: SupervisorConfig) -> Self {
+        Self {
+            cfg,
+            mode: Mode::Navigate,
+            mode_since: 0.0,
+            last_replan: f64::NEG_INFINITY,
+            best_dist: f64::INFINITY,
+            best_dist_time: 0.0,
+            behaviours_without_progress: 0,
+            next_behaviour: 0,
+            backed_up: 0.0,
+            last_time: None,
+            abort_cause: None,
+            pending_replan: true,
+            events: Vec::new(),
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Every switch so far: (time, from, to, reason).
+    pub fn events(&self) -> &[Transition] {
+        &self.events
+    }
+
+    /// Whether the input says the robot has fallen.
+    pub fn is_fallen(&self, inp: &SupervisorInput) -> bool {
+        inp.gravity_b[2] > self.cfg.fall_gravity_z || inp.trunk_contact
+    }
+
+    fn switch(&mut self, t: f64, to: Mode, reason: String) {
+        let from = self.mode;
+        tracing::info!(time_s = t, %from, %to, %reason, "supervisor switch");
+        self.events.push(Transition {
+            time_s: t,
+            from,
+            to,
+            reason,
+        });
+        self.mode = to;
+        self.mode_since = t;
+        if to == Mode::Navigate {
+            self.pending_replan = true;
+            self.best_dist_time = t;
+            if from == Mode::Relocalize {
+                // After a fall the robot may be anywhere: progress is measured afresh.
+                self.best_dist = f64::INFINITY;
+                self.behaviours_without_progress = 0;
+            }
+        }
+        if to == Mode::BackUp {
+            self.backed_up = 0.0;
+        }
+    }
+
+    /// Advances one tick.
+    pub fn tick(&mut self, inp: &SupervisorInput) -> SupervisorOutput {
+        let t = inp.time_s;
+        let dt = self.last_time.map_or(0.0, |lt| (t - lt).max(0.0));
+        self.last_time = Some(t);
+        let loc_ok = inp.localization != LocalizationStatus::Lost;
+        let mut clear = false;
+        let mut reset = false;
+
+        // Falls pre-empt everything but RECOVER itself and the terminal modes.
+        if !matches!(self.mode, Mode::Recover | Mode::Succeeded | Mode::Aborted)
+            && self.is_fallen(inp)
+        {
+            let why = if inp.trunk_contact {
+                "fall: trunk contact".to_string()
+            } else {
+                format!(
+                    "fall: g_b.z = {:.2} > {:.2}",
+                    inp.gravity_b[2], self.cfg.fall_gravity_z
+                )
+            };
+            self.switch(t, Mode::Recover, why);
+        }
+
+        match self.mode {
+            Mode::Navigate => {
+                if !loc_ok {
+                    self.switch(t, Mode::Relocalize, "localization lost".into());
+                } else if inp.distance_to_goal <= self.cfg.goal_tolerance {
+                    self.switch(
+                        t,
+                        Mode::Succeeded,
+                        format!("goal reached ({:.2} m)", inp.distance_to_goal),
+                    );
+                } else {
+                    if inp.distance_to_goal < self.best_dist - self.cfg.progress_min_m
+                        || self.best_dist.is_infinite()
+                    {
+                        if self.best_dist.is_finite() {
+                            self.behaviours_without_progress = 0;
+                        }
+                        self.best_dist = inp.distance_to_goal;
+                        self.best_dist_time = t;
+                    }
+                    if t - self.best_dist_time >= self.cfg.stuck_timeout_s {
+                        if self.behaviours_without_progress >= self.cfg.max_behaviours {
+                            self.abort_cause = Some(AbortCause::Stuck);
+                            self.switch(
+                                t,
+                                Mode::Aborted,
+                                format!(
+                                    "stuck after {} behaviours",
+                                    self.behaviours_without_progress
+                                ),
+                            );
+                        } else {
+                            let b = BEHAVIOURS[self.next_behaviour % BEHAVIOURS.len()];
+                            self.next_behaviour += 1;
+                            self.behaviours_without_progress += 1;
+                            let why =
+                                format!("stuck: no progress for {:.1} s", t - self.best_dist_time);
+                            self.switch(t, b, why);
+                        }
+                    }
+                }
+            }
+            Mode::Recover => {
+                if inp.recovery_success {
+                    self.switch(t, Mode::Relocalize, "recovery success test passed".into());
+                } else if t - self.mode_since > self.cfg.recover_timeout_s {
+                    self.abort_cause = Some(AbortCause::FallUnrecovered);
+                    self.switch(
+                        t,
+                        Mode::Aborted,
+                        format!("recovery not done in {:.1} s", self.cfg.recover_timeout_s),
+                    );
+                }
+            }
+            Mode::Relocalize => {
+                if loc_ok && !self.is_fallen(inp) {
+                    reset = true;
+                    self.switch(
+                        t,
+                        Mode::Navigate,
+                        format!("localization {:?}", inp.localization).to_lowercase(),
+                    );
+                } else if t - self.mode_since > self.cfg.relocalize_timeout_s {
+                    self.abort_cause = Some(AbortCause::LocalizationLost);
+                    self.switch(
+                        t,
+                        Mode::Aborted,
+                        format!("not relocalised in {:.1} s", self.cfg.relocalize_timeout_s),
+                    );
+                }
+            }
+            Mode::ClearCostmaps => {
+                clear = true;
+                self.switch(t, Mode::Navigate, "costmaps cleared".into());
+            }
+            Mode::Spin => {
+                let need = self.cfg.spin_angle / self.cfg.spin_speed.abs().max(1e-6);
+                if t - self.mode_since >= need.min(self.cfg.behaviour_timeout_s) {
+                    reset = true;
+                    self.switch(t, Mode::Navigate, "spin done".into());
+                }
+            }
+            Mode::Wait => {
+                if t - self.mode_since >= self.cfg.wait_s {
+                    reset = true;
+                    self.switch(t, Mode::Navigate, "wait done".into());
+                }
+            }
+            Mode::BackUp => {
+                self.backed_up += inp.velocity.vx.hypot(inp.velocity.vy) * dt;
+                if self.backed_up >= self.cfg.backup_distance
+                    || t - self.mode_since >= self.cfg.behaviour_timeout_s
+                {
+                    reset = true;
+                    let why = format!("backed up {:.2} m", self.backed_up);
+                    self.switch(t, Mode::Navigate, why);
+                }
+            }
+            Mode::Succeeded | Mode::Aborted => {}
+        }
+
+        let policy = match self.mode {
+            Mode::Navigate => PolicyCommand::Locomotion(inp.nav_command),
+            Mode::Recover => PolicyCommand::Recovery,
+            Mode::Relocalize => {
+                let wz = if t - self.mode_since > self.cfg.relocalize_spin_after_s {
+                    self.cfg.relocalize_spin_speed
+                } else {
+                    0.0
+                };
+                PolicyCommand::Locomotion(Twist::new(0.0, 0.0, wz))
+            }
+            Mode::Spin => PolicyCommand::Locomotion(Twist::new(0.0, 0.0, self.cfg.spin_speed)),
+            Mode::BackUp => PolicyCommand::Locomotion(Twist::new(-self.cfg.backup_speed, 0.0, 0.0)),
+            Mode::ClearCostmaps | Mode::Wait | Mode::Succeeded | Mode::Aborted => {
+                PolicyCommand::Locomotion(Twist::ZERO)
+            }
+        };
+        let mut replan = false;
+        if self.mode == Mode::Navigate {
+            let period = 1.0 / self.cfg.replan_hz.max(1e-6);
+            if self.pending_replan || t - self.last_replan >= period - 1e-9 {
+                replan = true;
+                self.pending_replan = false;
+                self.last_replan = t;
+            }
+        }
+        SupervisorOutput {
+            mode: self.mode,
+            policy,
+            replan,
+            clear_costmaps: clear,
+            reset_controller: reset,
+            abort_cause: self.abort_cause,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn input(t: f64) -> SupervisorInput {
+        SupervisorInput {
+            time_s: t,
+            gravity_b: [0.0, 0.0, -1.0],
+            trunk_contact: false,
+            recovery_success: false,
+            localization: LocalizationStatus::Ok,
+            distance_to_goal: 10.0,
+            velocity: Twist::new(0.5, 0.0, 0.0),
+            nav_command: Twist::new(0.6, 0.1, 0.2),
+        }
+    }
+
+    #[test]
+    fn fall_recover_relocalize_navigate() {
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        let dt = 0.02;
+        let mut t = 0.0;
+        let mut dist = 10.0;
+        let mut replans = 0;
+        for _ in 0..150 {
+            dist -= 0.01;
+            let out = s.tick(&SupervisorInput {
+                distance_to_goal: dist,
+                ..input(t)
+            });
+            assert_eq!(
+                out.policy,
+                PolicyCommand::Locomotion(Twist::new(0.6, 0.1, 0.2))
+            );
+            replans += usize::from(out.replan);
+            t += dt;
+        }
+        // 3 s of NAVIGATE at 1 Hz: replans at 0, 1, 2 s.
+        assert_eq!(replans, 3);
+        // Tipped over.
+        let out = s.tick(&SupervisorInput {
+            gravity_b: [0.9, 0.0, -0.3],
+            ..input(t)
+        });
+        assert_eq!(out.mode, Mode::Recover);
+        assert_eq!(out.policy, PolicyCommand::Recovery);
+        t += dt;
+        // Trunk contact during recovery does not re-trigger; success moves on.
+        let out = s.tick(&SupervisorInput {
+            trunk_contact: true,
+            ..input(t)
+        });
+        assert_eq!(out.mode, Mode::Recover);
+        t += dt;
+        let out = s.tick(&SupervisorInput {
+            recovery_success: true,
+            localization: LocalizationStatus::Lost,
+            ..input(t)
+        });
+        assert_eq!(out.mode, Mode::Relocalize);
+        assert_eq!(out.policy, PolicyCommand::Locomotion(Twist::ZERO));
+        t += dt;
+        let out = s.tick(&SupervisorInput {
+            localization: LocalizationStatus::Lost,
+            ..input(t)
+        });
+        assert_eq!(out.mode, Mode::Relocalize);
+        t += dt;
+        let out = s.tick(&SupervisorInput {
+            localization: LocalizationStatus::Relocalized,
+            ..input(t)
+        });
+        assert_eq!(out.mode, Mode::Navigate);
+        assert!(out.replan && out.reset_controller);
+        let modes: Vec<(Mode, Mode)> = s.events().iter().map(|e| (e.from, e.to)).collect();
+        assert_eq!(
+            modes,
+            vec![
+                (Mode::Navigate, Mode::Recover),
+                (Mode::Recover, Mode::Relocalize),
+                (Mode::Relocalize, Mode::Navigate)
+            ]
+        );
+        assert!(s.events()[0].reason.contains("g_b.z"));
+        // Goal.
+        let out = s.tick(&SupervisorInput {
+            distance_to_goal: 0.2,
+            ..input(t + dt)
+        });
+        assert_eq!(out.mode, Mode::Succeeded);
+    }
+
+    #[test]
+    fn stuck_runs_behaviours_then_aborts() {
+        let cfg = SupervisorConfig {
+            max_behaviours: 4,
+            ..Default::default()
+        };
+        let mut s = Supervisor::new(cfg.clone());
+        let dt = 0.02;
+        let mut t = 0.0;
+        let mut seen = Vec::new();
+        let mut backup_cmd = None;
+        let mut spin_cmd = None;
+        let mut cleared = false;
+        // Never any progress: distance stays at 10 m.
+        while t < 60.0 && s.mode() != Mode::Aborted {
+            let vel = match s.mode() {
+                Mode::BackUp => Twist::new(-0.15, 0.0, 0.0),
+                _ => Twist::ZERO,
+            };
+            let out = s.tick(&SupervisorInput {
+                velocity: vel,
+                ..input(t)
+            });
+            if seen.last() != Some(&out.mode) {
+                seen.push(out.mode);
+            }
+            match out.mode {
+                Mode::BackUp => backup_cmd = Some(out.policy),
+                Mode::Spin => spin_cmd = Some(out.policy),
+                _ => {}
+            }
+            cleared |= out.clear_costmaps;
+            t += dt;
+        }
+        assert!(cleared);
+        assert_eq!(seen.first(), Some(&Mode::Navigate));
+        let behaviours: Vec<Mode> = s
+            .events()
+            .iter()
+            .map(|e| e.to)
+            .filter(|m| *m != Mode::Navigate)
+            .collect();
+        assert_eq!(
+            behaviours,
+            vec![
+                Mode::ClearCostmaps,
+                Mode::Spin,
+                Mode::Wait,
+                Mode::BackUp,
+                Mode::Aborted
+            ]
+        );
+        assert_eq!(
+            backup_cmd,
+            Some(PolicyCommand::Locomotion(Twist::new(-0.15, 0.0, 0.0)))
+        );
+        assert_eq!(
+            spin_cmd,
+            Some(PolicyCommand::Locomotion(Twist::new(0.0, 0.0, 1.0)))
+        );
+        // First stuck after 5 s of no progress.
+        let first = &s.events()[0];
+        assert!(
+            (first.time_s - 5.0).abs() < 0.05,
+            "stuck at {}",
+            first.time_s
+        );
+        // Back-up ended on distance (0.3 m at 0.15 m/s: 2 s).
+        let bu = s
+            .events()
+            .iter()
+            .position(|e| e.to == Mode::BackUp)
+            .expect("backup");
+        let dur = s.events()[bu + 1].time_s - s.events()[bu].time_s;
+        assert!((dur - 2.0).abs() < 0.1, "backup {dur} s");
+        assert!(s
+            .events()
+            .last()
+            .is_some_and(|e| e.reason.contains("stuck")));
+        let out = s.tick(&input(t));
+        assert_eq!(out.abort_cause, Some(AbortCause::Stuck));
+    }
+
+    #[test]
+    fn unrecovered_fall_and_lost_localization_abort() {
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        s.tick(&SupervisorInput {
+            trunk_contact: true,
+            ..input(0.0)
+        });
+        assert_eq!(s.mode(), Mode::Recover);
+        let out = s.tick(&input(10.5));
+        assert_eq!(out.abort_cause, Some(AbortCause::FallUnrecovered));
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        s.tick(&SupervisorInput {
+            localization: LocalizationStatus::Lost,
+            ..input(0.0)
+        });
+        assert_eq!(s.mode(), Mode::Relocalize);
+        let out = s.tick(&SupervisorInput {
+            localization: LocalizationStatus::Lost,
+            ..input(3.0)
+        });
+        assert_eq!(
+            out.policy,
+            PolicyCommand::Locomotion(Twist::new(0.0, 0.0, 0.4))
+        );
+        let out = s.tick(&SupervisorInput {
+            localization: LocalizationStatus::Lost,
+            ..input(15.5)
+        });
+        assert_eq!(out.abort_cause, Some(AbortCause::LocalizationLost));
+    }
+}
