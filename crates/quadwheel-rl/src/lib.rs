@@ -8,6 +8,7 @@
 // Index loops over several parallel arrays read better in numeric code.
 #![allow(clippy::needless_range_loop)]
 
+pub mod bench;
 pub mod config;
 pub mod env;
 mod files;

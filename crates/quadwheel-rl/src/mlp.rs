@@ -78,6 +78,8 @@ pub trait MlpBackend: Send {
     fn spec(&self) -> &MlpSpec;
     /// A boxed copy (parameters included).
     fn clone_box(&self) -> Box<dyn MlpBackend>;
+    /// Performance hint: rows pushed through all layers at once (backends may ignore it).
+    fn set_row_block(&mut self, _rows: usize) {}
     /// Flat parameters (layout in the module docs).
     fn params(&self) -> &[f32];
     /// Mutable flat parameters.
@@ -270,16 +272,27 @@ fn bias_act_rows(y: &mut [f32], b: &[f32], act: Option<Activation>) {
     }
 }
 
-fn mul_act_grad(d: &mut [f32], y: &[f32], a: Activation) {
+/// `d *= act'(y)` row by row, and `db (+)= column sums of the result`.
+fn mul_act_grad_colsum(d: &mut [f32], y: &[f32], a: Activation, db: &mut [f32], accumulate: bool) {
+    let n = db.len();
+    if !accumulate {
+        db.fill(0.0);
+    }
     match a {
         Activation::Elu => {
-            for (g, &yy) in d.iter_mut().zip(y) {
-                *g *= act_grad_from_output(Activation::Elu, yy);
+            for (dr, yr) in d.chunks_exact_mut(n).zip(y.chunks_exact(n)) {
+                for ((g, &yy), b) in dr.iter_mut().zip(yr).zip(db.iter_mut()) {
+                    *g *= act_grad_from_output(Activation::Elu, yy);
+                    *b += *g;
+                }
             }
         }
         _ => {
-            for (g, &yy) in d.iter_mut().zip(y) {
-                *g *= act_grad_from_output(a, yy);
+            for (dr, yr) in d.chunks_exact_mut(n).zip(y.chunks_exact(n)) {
+                for ((g, &yy), b) in dr.iter_mut().zip(yr).zip(db.iter_mut()) {
+                    *g *= act_grad_from_output(a, yy);
+                    *b += *g;
+                }
             }
         }
     }
@@ -367,15 +380,6 @@ impl CpuMlp {
         }
     }
 
-    /// Set the row-block size (rows pushed through all layers before the next block; results depend on it
-    /// only through floating-point summation order in the backward pass).
-    pub fn set_row_block(&mut self, rows: usize) {
-        self.row_block = rows.max(1);
-        self.buf_a.clear();
-        self.buf_b.clear();
-        self.cap = 0;
-    }
-
     /// Make sure the buffers hold `batch` rows (allocates only when growing).
     pub fn reserve(&mut self, batch: usize) {
         if batch <= self.cap {
@@ -398,6 +402,14 @@ impl MlpBackend for CpuMlp {
     }
     fn clone_box(&self) -> Box<dyn MlpBackend> {
         Box::new(self.clone())
+    }
+    /// Rows pushed through all layers before the next block (results depend on it only through the
+    /// floating-point summation order of the weight gradients).
+    fn set_row_block(&mut self, rows: usize) {
+        self.row_block = rows.max(1);
+        self.buf_a.clear();
+        self.buf_b.clear();
+        self.cap = 0;
     }
     fn params(&self) -> &[f32] {
         &self.params
@@ -492,15 +504,26 @@ impl MlpBackend for CpuMlp {
                 } else {
                     &acts[l - 1][r0 * fi..(r0 + rows) * fi]
                 };
-                let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
-                // dW (+)= X^T dZ, db (+)= colsum dZ
-                matmul_acc(gw, x, cur, fi, fo, rows, true, false, acc);
-                col_sum_acc(gb, cur, acc);
+                {
+                    let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
+                    // dW (+)= X^T dZ; the bias gradient of hidden layers was summed in the activation pass.
+                    matmul_acc(gw, x, cur, fi, fo, rows, true, false, acc);
+                    if l + 1 == nl {
+                        col_sum_acc(gb, cur, acc);
+                    }
+                }
                 if l > 0 {
-                    // dX = dZ W^T, then through the activation of layer l-1.
+                    // dX = dZ W^T, then through the activation of layer l-1, summing its bias gradient.
                     let dx = &mut next[..rows * fi];
                     matmul(dx, cur, &params[wo..bo], rows, fi, fo, false, true);
-                    mul_act_grad(dx, &acts[l - 1][r0 * fi..(r0 + rows) * fi], spec.activation);
+                    let (_, pbo) = spec.layer_offsets(l - 1);
+                    mul_act_grad_colsum(
+                        dx,
+                        &acts[l - 1][r0 * fi..(r0 + rows) * fi],
+                        spec.activation,
+                        &mut grads[pbo..pbo + fi],
+                        acc,
+                    );
                     if l + 1 != nl {
                         use_a = !use_a;
                     }
@@ -690,6 +713,37 @@ mod tests {
     fn deep_net_gradients_match_finite_differences() {
         let e = fd_check(MlpSpec::new(6, &[9, 7, 5], 3, Activation::Elu), 11);
         assert!(e < 1e-2, "deep rel err {e}");
+    }
+
+    #[test]
+    fn row_blocked_pass_equals_whole_batch() {
+        let spec = MlpSpec::new(6, &[9, 7], 3, Activation::Elu);
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mut a = CpuMlp::new(spec.clone(), &mut rng);
+        let mut b = a.clone();
+        b.set_row_block(4);
+        let batch = 11;
+        let x: Vec<f32> = (0..batch * 6).map(|_| rng.gen_range(-2.0..2.0)).collect();
+        let w: Vec<f32> = (0..batch * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let ya = a.forward(&x, batch).to_vec();
+        let yb = b.forward(&x, batch).to_vec();
+        a.backward(&x, &w, batch);
+        b.backward(&x, &w, batch);
+        let dy = ya
+            .iter()
+            .zip(&yb)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max);
+        let dg = a
+            .grads()
+            .iter()
+            .zip(b.grads())
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            dy < 1e-6 && dg < 1e-5,
+            "blocked differs: out {dy}, grads {dg}"
+        );
     }
 
     #[test]

@@ -1,0 +1,189 @@
+//! `quadwheel bench ppo`: timings of the paper's network (actor 57->512->256->128->16, critic
+//! 244->512->256->128->1) on this machine.
+
+use crate::config::PpoConfig;
+use crate::mlp::MlpBackend;
+use crate::ppo::Ppo;
+use crate::RlError;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// Paper's actor observation width.
+pub const BENCH_OBS: usize = 57;
+/// Paper's critic observation width.
+pub const BENCH_CRITIC_OBS: usize = 244;
+/// Paper's action width.
+pub const BENCH_ACTIONS: usize = 16;
+/// Envs of the benchmark rollout: 1,024 x 24 steps = 24,576 samples = 4 minibatches of 6,144.
+pub const BENCH_ENVS: usize = 1024;
+
+/// Result, serialised as `{"step_ms":{"1":x,"2":x},"actor_fwd_ms":{"1":x,"2":x},"update_s":x}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PpoBench {
+    /// Milliseconds per 6,144-sample minibatch training step (gather, actor+critic forward, losses, backward,
+    /// grad-norm clipping, Adam), by thread count.
+    pub step_ms: BTreeMap<String, f64>,
+    /// Milliseconds per 1,024-row actor forward (deterministic inference), by thread count (2 threads: two
+    /// halves of the batch on two network copies).
+    pub actor_fwd_ms: BTreeMap<String, f64>,
+    /// Seconds of a full PPO update (5 epochs x 4 minibatches over 24,576 samples) on the largest thread count.
+    pub update_s: f64,
+}
+
+/// Benchmark knobs.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Thread counts to time (each in its own rayon pool).
+    pub threads: Vec<usize>,
+    /// Timed minibatch steps per thread count (after one warm-up).
+    pub step_reps: usize,
+    /// Timed actor forwards per thread count (after warm-up).
+    pub fwd_reps: usize,
+    /// Time a full update.
+    pub full_update: bool,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self {
+            threads: vec![1, 2],
+            step_reps: 5,
+            fwd_reps: 30,
+            full_update: true,
+        }
+    }
+}
+
+fn pool(threads: usize) -> Result<rayon::ThreadPool, RlError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| RlError::Config(format!("thread pool: {e}")))
+}
+
+/// A PPO learner with the paper's network and a filled rollout (24 steps of 1,024 envs, random data).
+pub fn bench_learner() -> Result<Ppo, RlError> {
+    let mut ppo = Ppo::new(
+        PpoConfig::default(),
+        BENCH_OBS,
+        BENCH_CRITIC_OBS,
+        BENCH_ACTIONS,
+        BENCH_ENVS,
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let n = BENCH_ENVS;
+    let mut obs = vec![0.0f32; n * BENCH_OBS];
+    let mut cobs = vec![0.0f32; n * BENCH_CRITIC_OBS];
+    let mut act = vec![0.0f32; n * BENCH_ACTIONS];
+    let mut rew = vec![0.0f32; n];
+    let mut dones = vec![false; n];
+    let timeouts = vec![false; n];
+    for _ in 0..ppo.cfg.num_steps_per_env {
+        obs.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+        cobs.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+        ppo.act(&obs, &cobs, &mut act);
+        rew.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+        dones.iter_mut().for_each(|d| *d = rng.gen_bool(0.02));
+        ppo.process_env_step(&rew, &dones, &timeouts);
+    }
+    ppo.compute_returns(&cobs);
+    Ok(ppo)
+}
+
+/// Run the benchmark (about 5-10 s with the defaults).
+pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
+    let mut ppo = bench_learner()?;
+    let total = ppo.storage.len();
+    let mb = total / ppo.cfg.num_mini_batches;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut idx: Vec<usize> = (0..total).collect();
+    rand::seq::SliceRandom::shuffle(idx.as_mut_slice(), &mut rng);
+    let idx = &idx[..mb];
+    let mut obs = vec![0.0f32; BENCH_ENVS * BENCH_OBS];
+    obs.iter_mut().for_each(|v| *v = rng.gen_range(-1.0..1.0));
+    let mut out = vec![0.0f32; BENCH_ENVS * BENCH_ACTIONS];
+    let mut res = PpoBench {
+        step_ms: BTreeMap::new(),
+        actor_fwd_ms: BTreeMap::new(),
+        update_s: 0.0,
+    };
+    for &t in &opts.threads {
+        let p = pool(t)?;
+        let step_ms = p.install(|| {
+            ppo.train_minibatch(idx);
+            let t0 = Instant::now();
+            for _ in 0..opts.step_reps {
+                ppo.train_minibatch(idx);
+            }
+            t0.elapsed().as_secs_f64() * 1e3 / opts.step_reps.max(1) as f64
+        });
+        res.step_ms.insert(t.to_string(), step_ms);
+        // Actor forward: `t` network copies, each on its share of the rows.
+        let mut nets: Vec<Box<dyn MlpBackend>> =
+            (0..t.max(1)).map(|_| ppo.actor.clone_box()).collect();
+        let fwd_ms = p.install(|| {
+            let once = |nets: &mut [Box<dyn MlpBackend>], out: &mut [f32]| {
+                let parts = nets.len();
+                let rows = BENCH_ENVS.div_ceil(parts);
+                rayon::scope(|s| {
+                    for ((net, o), x) in nets
+                        .iter_mut()
+                        .zip(out.chunks_mut(rows * BENCH_ACTIONS))
+                        .zip(obs.chunks(rows * BENCH_OBS))
+                    {
+                        s.spawn(move |_| {
+                            let r = x.len() / BENCH_OBS;
+                            o.copy_from_slice(&net.forward(x, r)[..r * BENCH_ACTIONS]);
+                        });
+                    }
+                });
+            };
+            for _ in 0..3 {
+                once(&mut nets, &mut out);
+            }
+            let t0 = Instant::now();
+            for _ in 0..opts.fwd_reps {
+                once(&mut nets, &mut out);
+            }
+            t0.elapsed().as_secs_f64() * 1e3 / opts.fwd_reps.max(1) as f64
+        });
+        res.actor_fwd_ms.insert(t.to_string(), fwd_ms);
+    }
+    if opts.full_update {
+        let t = opts.threads.iter().copied().max().unwrap_or(1);
+        let p = pool(t)?;
+        res.update_s = p.install(|| {
+            let t0 = Instant::now();
+            ppo.update();
+            t0.elapsed().as_secs_f64()
+        });
+    }
+    Ok(res)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bench_json_shape() {
+        let opts = BenchOptions {
+            threads: vec![1, 2],
+            step_reps: 1,
+            fwd_reps: 1,
+            full_update: false,
+        };
+        let r = bench_ppo(&opts).unwrap();
+        let j = serde_json::to_value(&r).unwrap();
+        for k in ["step_ms", "actor_fwd_ms"] {
+            for t in ["1", "2"] {
+                let v = j[k][t].as_f64().unwrap();
+                assert!(v > 0.0 && v < 10_000.0, "{k}.{t} = {v}");
+            }
+        }
+        assert!(j["update_s"].is_number());
+    }
+}
