@@ -50,4 +50,30 @@ fn main() {
     );
     b26.update(&map.tsdf, &map.tsdf.sorted_block_indices());
     stats("batch26", &scene, &map, &b26);
+    classify(&scene, &map);
+}
+#[allow(dead_code)]
+pub fn classify(scene: &Scene, map: &VoxelMap) {
+    let mut counts = vec![0usize; scene.boxes.len() + 1];
+    let mut zs = [0usize; 10];
+    for (v, d) in map.esdf.observed_voxels() {
+        let c = map.tsdf.voxel_center(v);
+        let t = scene.signed_distance(&c);
+        if !(t > 0.0 && t <= 1.0) || d <= 0.0 || d - t < 0.1 {
+            continue;
+        }
+        let mut best = (c.z, 0usize);
+        for (i, b) in scene.boxes.iter().enumerate() {
+            let s = b.signed_distance(&c);
+            if s < best.0 {
+                best = (s, i + 1);
+            }
+        }
+        counts[best.1] += 1;
+        zs[((c.z / 0.1) as usize).min(9)] += 1;
+    }
+    println!(
+        "over>2vox by nearest primitive (0=floor): {:?} by z/0.1: {:?}",
+        counts, zs
+    );
 }

@@ -127,6 +127,7 @@ fn encode_payload(tsdf: &TsdfLayer) -> Vec<u8> {
         TsdfWeighting::InverseSquare => 1,
     });
     p.extend_from_slice(&c.free_space_carving.to_le_bytes());
+    p.push(c.silhouette_check as u8);
     p.extend_from_slice(&c.allocation_ray_spacing.to_le_bytes());
     p.extend_from_slice(&(idx.len() as u64).to_le_bytes());
     for bi in &idx {
@@ -331,6 +332,7 @@ pub fn decode(
         }
     };
     let free_space_carving = p.f64("free space carving")?;
+    let silhouette_check = p.arr::<1>("silhouette check")?[0] != 0;
     let allocation_ray_spacing = p.f64("allocation ray spacing")?;
     let config = TsdfConfig {
         voxel_size,
@@ -340,6 +342,7 @@ pub fn decode(
         min_integration_distance,
         weighting,
         free_space_carving,
+        silhouette_check,
         allocation_ray_spacing,
     };
     let n = p.u64("block count")?;

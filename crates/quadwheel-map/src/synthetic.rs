@@ -34,7 +34,7 @@ impl SceneBox {
 
     /// World point into the box frame (centred, unrotated).
     #[inline]
-    fn to_local(&self, p: &Vector3<f64>) -> Vector3<f64> {
+    fn world_to_local(&self, p: &Vector3<f64>) -> Vector3<f64> {
         let d = p - Vector3::from(self.center);
         let (s, c) = self.yaw.sin_cos();
         Vector3::new(c * d.x + s * d.y, -s * d.x + c * d.y, d.z)
@@ -47,7 +47,7 @@ impl SceneBox {
 
     /// Exact signed distance (m) from `p` to the box surface (negative inside).
     pub fn signed_distance(&self, p: &Point3<f64>) -> f64 {
-        let q = self.to_local(&p.coords);
+        let q = self.world_to_local(&p.coords);
         let h = Vector3::new(self.size[0] / 2.0, self.size[1] / 2.0, self.size[2] / 2.0);
         let d = q.abs() - h;
         let outside = Vector3::new(d.x.max(0.0), d.y.max(0.0), d.z.max(0.0)).norm();
@@ -57,7 +57,7 @@ impl SceneBox {
 
     /// Entry parameter `t >= t_min` of the ray `o + t v`, if it hits (slab method).
     pub fn ray_hit(&self, o: &Vector3<f64>, v: &Vector3<f64>, t_min: f64) -> Option<f64> {
-        let lo = self.to_local(o);
+        let lo = self.world_to_local(o);
         let lv = self.dir_to_local(v);
         let mut t0 = t_min;
         let mut t1 = f64::INFINITY;

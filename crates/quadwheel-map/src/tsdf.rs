@@ -81,6 +81,9 @@ pub struct TsdfConfig {
     /// Extra distance (m) in front of the truncation band whose blocks are allocated and carved as
     /// free space. 0 = allocate the truncation band only (Open3D's VoxelBlockGrid behaviour).
     pub free_space_carving: f64,
+    /// Skip behind-surface updates in the shadow of depth discontinuities (silhouette edges),
+    /// which otherwise fatten objects sideways by up to the truncation distance.
+    pub silhouette_check: bool,
     /// Block allocation casts rays from a pixel subset spaced so that neighbouring rays are at most
     /// this far apart (m) at the maximum integration distance; every voxel of an allocated block is
     /// still integrated against the full image.
@@ -97,6 +100,7 @@ impl Default for TsdfConfig {
             min_integration_distance: 0.1,
             weighting: TsdfWeighting::InverseSquare,
             free_space_carving: 0.0,
+            silhouette_check: false,
             allocation_ray_spacing: 0.15,
         }
     }
@@ -355,6 +359,7 @@ impl TsdfLayer {
             vs: vs as f32,
             max_weight: cfg.max_weight,
             weighting: cfg.weighting,
+            silhouette_check: cfg.silhouette_check,
             dx: [
                 (rm[(0, 0)] * vs) as f32,
                 (rm[(1, 0)] * vs) as f32,
@@ -485,9 +490,43 @@ struct ProjParams {
     vs: f32,
     max_weight: f32,
     weighting: TsdfWeighting,
+    silhouette_check: bool,
     dx: [f32; 3],
     dy: [f32; 3],
     dz: [f32; 3],
+}
+
+/// Whether pixel (u, v) of depth `d` lies within a truncation footprint of a depth discontinuity
+/// (second difference of inverse depth along u or v at that radius above half the jump a
+/// truncation distance would cause, with the farther neighbour beyond the truncation band).
+#[inline]
+fn silhouette(depth: &[f32], q: &ProjParams, u: usize, v: usize, d: f32) -> bool {
+    let r = ((q.trunc * q.fx / d).ceil() as usize).clamp(1, 16);
+    let inv = |x: f32| {
+        if x >= q.dmin && x <= q.dmax {
+            1.0 / x
+        } else {
+            0.0
+        }
+    };
+    let id = 1.0 / d;
+    let tau = 0.5 * q.trunc / (d * (d + q.trunc));
+    let far = 1.0 / (d + q.trunc);
+    if u >= r && u + r < q.w {
+        let a = inv(depth[v * q.w + u - r]);
+        let b = inv(depth[v * q.w + u + r]);
+        if (a + b - 2.0 * id).abs() > tau && a.min(b) < far {
+            return true;
+        }
+    }
+    if v >= r && v + r < q.h {
+        let a = inv(depth[(v - r) * q.w + u]);
+        let b = inv(depth[(v + r) * q.w + u]);
+        if (a + b - 2.0 * id).abs() > tau && a.min(b) < far {
+            return true;
+        }
+    }
+    false
 }
 
 /// Project every voxel of one block; returns the number of voxels updated.
@@ -518,7 +557,13 @@ fn integrate_block(blk: &mut TsdfBlock, p0: [f32; 3], q: &ProjParams, depth: &[f
                         let d = depth[vi * q.w + ui];
                         if d >= q.dmin && d <= q.dmax {
                             let sdf = d - z;
-                            if sdf >= -q.trunc {
+                            // Behind the surface: skip voxels in the shadow of a depth
+                            // discontinuity (silhouette edge), where "occluded" does not mean
+                            // "inside": the inverse depth is affine in (u, v) on any plane, so
+                            // its second difference is ~0 except at discontinuities.
+                            let shadow =
+                                sdf < 0.0 && q.silhouette_check && silhouette(depth, q, ui, vi, d);
+                            if sdf >= -q.trunc && !shadow {
                                 let mut wt = match q.weighting {
                                     TsdfWeighting::Constant => 1.0,
                                     TsdfWeighting::InverseSquare => 1.0 / (d * d),
