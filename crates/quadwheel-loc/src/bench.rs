@@ -45,15 +45,34 @@ pub fn registration_bench(
     cfg: &RegistrationConfig,
     seed: u64,
 ) -> RegistrationBench {
+    registration_bench_in(
+        &BoxWorld::test_room(),
+        &DepthNoise::default(),
+        (0.10, 5f64.to_radians()),
+        frames,
+        width,
+        height,
+        cfg,
+        seed,
+    )
+}
+
+/// [`registration_bench`] in another world (poses drawn in x 1..3.5, y -1.5..1.5 m) with another
+/// depth noise and initial offset `(translation m, rotation rad)` (random directions).
+#[allow(clippy::too_many_arguments)]
+pub fn registration_bench_in(
+    world: &BoxWorld,
+    noise: &DepthNoise,
+    offset: (f64, f64),
+    frames: usize,
+    width: usize,
+    height: usize,
+    cfg: &RegistrationConfig,
+    seed: u64,
+) -> RegistrationBench {
     use rand::Rng;
-    let world = BoxWorld::test_room();
     let intr = CameraIntrinsics::from_hfov(width, height, 87f64.to_radians());
     let mount = CameraMount::default().body_cam();
-    let noise = DepthNoise {
-        per_pixel_sigma_at_1m: 0.003,
-        frame_scale_sigma: 0.0,
-        dropout: 0.02,
-    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut total, mut worst, mut pts, mut its, mut trusted, mut err, mut false_trusts) =
         (0.0, 0.0f64, 0.0, 0.0, 0usize, 0.0, 0usize);
@@ -76,7 +95,7 @@ pub fn registration_bench(
                 break b;
             }
         };
-        let mut img = render_depth(&world, &intr, &(body * mount), 6.0, i as f64 / 30.0);
+        let mut img = render_depth(world, &intr, &(body * mount), 6.0, i as f64 / 30.0);
         noise.apply(&mut img, &mut rng);
         let dir = Vector3::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5, 0.0).normalize();
         let axis = Vector3::new(
@@ -85,11 +104,11 @@ pub fn registration_bench(
             rng.gen::<f64>() - 0.5,
         )
         .normalize();
-        let off = 0.1 * dir;
-        let rot = 5f64.to_radians() * axis;
+        let off = offset.0 * dir;
+        let rot = offset.1 * axis;
         let init = body * se3_exp(&Vector6::new(off.x, off.y, off.z, rot.x, rot.y, rot.z));
         let t0 = Instant::now();
-        let res = register(&img, &world, &init, &mount, cfg);
+        let res = register(&img, world, &init, &mount, cfg);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         total += ms;
         worst = worst.max(ms);
@@ -101,6 +120,15 @@ pub fn registration_bench(
             err += e;
             if e > 0.05 || res.pose.rotation.angle_to(&body.rotation) > 2f64.to_radians() {
                 false_trusts += 1;
+                tracing::warn!(?body, err = e, fitness = ?res.fitness, "false trust");
+                if std::env::var_os("QW_LOC_DEBUG").is_some() {
+                    eprintln!(
+                        "false trust at {:?} yaw {:.3}: err {e:.4} {:?}",
+                        body.translation.vector.as_slice(),
+                        body.rotation.euler_angles().2,
+                        res.fitness
+                    );
+                }
             }
         }
     }

@@ -130,7 +130,7 @@ impl Default for RegistrationConfig {
             lm_accept_test: true,
             convergence_step: 5e-5,
             min_valid_points: 100,
-            min_inlier_ratio: 0.7,
+            min_inlier_ratio: 0.8,
             max_rms: 0.03,
             max_condition: 2e3,
             min_facing_cosine: -0.2,
@@ -353,6 +353,17 @@ fn evaluate(
     a
 }
 
+/// The robust cost the registration minimises, at `pose` (for scoring and diagnostics).
+pub fn robust_cost(
+    pts: &[Point3<f64>],
+    cam_body: &Point3<f64>,
+    sdf: &dyn SignedDistanceField,
+    pose: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> f64 {
+    evaluate(pts, cam_body, sdf, pose, cfg).cost
+}
+
 /// Register body-frame points (from [`extract_points`]) against `sdf`, starting from `initial`.
 /// `cam_body` is the camera centre in the body frame (the translation of `T_body_cam`), used to
 /// refuse associations with back faces.
@@ -384,8 +395,11 @@ pub fn register_points(
             if !cfg.lm_accept_test || cand_acc.cost <= acc.cost {
                 pose = cand;
                 acc = cand_acc;
+                // A heavily damped step is small without being at a minimum: judge convergence
+                // on the (approximately) undamped step.
+                let undamped = step.norm() * (1.0 + lambda);
                 lambda = (lambda / 3.0).max(1e-9);
-                if step.norm() < cfg.convergence_step {
+                if undamped < cfg.convergence_step {
                     converged = true;
                     break;
                 }

@@ -259,6 +259,17 @@ pub struct DepthNoise {
     pub dropout: f64,
 }
 
+impl Default for DepthNoise {
+    /// 3 mm at 1 m (12 mm at 2 m, 48 mm at 4 m), no per-frame scale error, 2 % dropouts.
+    fn default() -> Self {
+        Self {
+            per_pixel_sigma_at_1m: 0.003,
+            frame_scale_sigma: 0.0,
+            dropout: 0.02,
+        }
+    }
+}
+
 impl DepthNoise {
     /// Apply the noise in place.
     pub fn apply<R: Rng>(&self, img: &mut DepthImage, rng: &mut R) {
