@@ -1,1 +1,102 @@
-fn main() {}
+//! `quadwheel`: the command line. Thin: every command parses its arguments, calls the library
+//! crates and prints a human table (or, with `--json`, one JSON object on stdout; logs go to stderr).
+
+mod bench;
+mod poses;
+mod recovery;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "quadwheel", version, about = "Stand, walk, navigate: a wheeled-quadruped autonomy stack on MuJoCo")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The main job: for now, drop the robot on each terrain and report what happened.
+    Demo {
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Drop the robot from 1-2 m onto every terrain and keep the settled fallen poses.
+    CollectPoses {
+        #[arg(long, default_value_t = 100_000)]
+        count: usize,
+        #[arg(long, default_value = "out/poses.qwposes")]
+        out: PathBuf,
+        /// Training config whose [terrain] the poses are made on.
+        #[arg(long, default_value = "configs/recovery.toml")]
+        config: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Train a policy with PPO.
+    Train {
+        #[command(subcommand)]
+        task: TrainTask,
+    },
+    /// The paper's experiments.
+    Eval {
+        #[command(subcommand)]
+        what: EvalWhat,
+    },
+    /// Speed benchmarks (JSON with --json).
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum TrainTask {
+    /// The fall-recovery policy (paper Sec. II-A).
+    Recovery(recovery::TrainArgs),
+}
+
+#[derive(Subcommand)]
+pub enum EvalWhat {
+    /// Recovery success rate and time per terrain (paper Table II).
+    Recovery(recovery::EvalArgs),
+}
+
+#[derive(Subcommand)]
+pub enum BenchWhat {
+    /// Vectorised env vs bare mj_step, flat and rough.
+    Sim(bench::SimArgs),
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Demo { out, seed } => poses::demo_drop(&out, seed),
+        Command::CollectPoses { count, out, config, seed, threads } => poses::collect(count, &out, &config, seed, threads),
+        Command::Train { task: TrainTask::Recovery(a) } => recovery::train(a),
+        Command::Eval { what: EvalWhat::Recovery(a) } => recovery::eval(a),
+        Command::Bench { what: BenchWhat::Sim(a) } => bench::sim(a),
+    }
+}
+
+/// Progress bar on stderr in the project's style.
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let pb = indicatif::ProgressBar::new(len);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta}) {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    pb.set_prefix(what.to_string());
+    pb
+}

@@ -1,0 +1,423 @@
+//! The fall-recovery task (paper Sec. II-A, Table I).
+//!
+//! - actor observations (57): base linear velocity, base angular velocity, projected gravity g_b,
+//!   joint positions, joint velocities, last action, with the paper's uniform noise;
+//! - critic observations (244): the same without noise plus the 187 privileged terrain heights;
+//! - actions (16): leg position targets (default + 0.5 a), wheel velocity targets (1.0 a);
+//! - rewards: r_dof_torq, r_dof_acc, r_action_rate, r_wheel_vel, r_orientation, r_joint_track,
+//!   r_standing, weighted as the paper, scaled by the control dt as Isaac Lab does;
+//! - success: the clearance test c = z + g_bz h* - mean z of feet in contact, |c| < eps, four
+//!   feet in contact and g_bz <= -1 + eps/2; an episode ends on success or timeout;
+//! - resets sample the fallen-pose dataset.
+
+use crate::obs::{put, ObsNoise, ObsScales, Proprio};
+use crate::poses::PoseDataset;
+use crate::TaskError;
+use quadwheel_rl::{EpisodeStats, PolicyLayout, StepResult, Term, VecEnv};
+use quadwheel_robot::{NUM_JOINTS, NUM_LEG_JOINTS};
+use quadwheel_sim::sensors::{height_scan, HeightScanConfig};
+use quadwheel_sim::{JointTargets, RobotSim, SimWorld};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Reward weights (paper Table I).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecoveryRewards {
+    pub dof_torq: f64,
+    pub dof_acc: f64,
+    pub action_rate: f64,
+    pub wheel_vel: f64,
+    pub orientation: f64,
+    pub joint_track: f64,
+    pub standing: f64,
+    /// Multiply every term by the control dt (Isaac Lab's convention).
+    pub scale_by_dt: bool,
+}
+
+impl Default for RecoveryRewards {
+    fn default() -> Self {
+        RecoveryRewards {
+            dof_torq: -1e-5,
+            dof_acc: -2.5e-7,
+            action_rate: -0.1,
+            wheel_vel: -0.01,
+            orientation: 0.5,
+            joint_track: 1.0,
+            standing: 50.0,
+            scale_by_dt: true,
+        }
+    }
+}
+
+/// Names of the reward terms, in the order of [`reward_terms`].
+pub const REWARD_TERMS: [&str; 7] =
+    ["r_dof_torq", "r_dof_acc", "r_action_rate", "r_wheel_vel", "r_orientation", "r_joint_track", "r_standing"];
+
+/// The recovery task's settings (everything the paper leaves open is chosen here, in one place).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecoveryConfig {
+    pub episode_s: f64,
+    /// Leg action scale around the default pose (paper: 0.5).
+    pub leg_action_scale: f64,
+    /// Wheel velocity action scale, rad/s per unit (paper: unit-scaled).
+    pub wheel_action_scale: f64,
+    pub action_clip: f64,
+    /// Clearance tolerance epsilon (paper: 0.1).
+    pub epsilon: f64,
+    pub rewards: RecoveryRewards,
+    pub noise: ObsNoise,
+    pub scales: ObsScales,
+    pub height_scan: HeightScanConfig,
+    /// PPO bootstraps the value through a success end (a success is not the end of the robot's
+    /// life: standing on would keep earning). Without it the agent is paid to avoid success.
+    pub bootstrap_on_success: bool,
+}
+
+impl Default for RecoveryConfig {
+    fn default() -> Self {
+        RecoveryConfig {
+            episode_s: 4.0,
+            leg_action_scale: 0.5,
+            wheel_action_scale: 1.0,
+            action_clip: 5.0,
+            epsilon: 0.1,
+            rewards: RecoveryRewards::default(),
+            noise: ObsNoise::default(),
+            scales: ObsScales::default(),
+            height_scan: HeightScanConfig::default(),
+            bootstrap_on_success: true,
+        }
+    }
+}
+
+/// The paper's clearance metric and success test. Returns (c, success).
+pub fn clearance(sim: &RobotSim, h_star: f64, epsilon: f64) -> (Option<f64>, bool) {
+    let z = sim.base_pos()[2];
+    let gz = sim.projected_gravity()[2];
+    let Some(zf) = sim.contacts.mean_contact_foot_z() else { return (None, false) };
+    let c = z + gz * h_star - zf;
+    let ok = c.is_finite() && c.abs() < epsilon && sim.contacts.feet_in_contact() == 4 && gz <= -1.0 + epsilon / 2.0;
+    (Some(c), ok)
+}
+
+/// Per-env state.
+pub struct RecoveryEnvState {
+    pub sim: RobotSim,
+    pub rng: ChaCha8Rng,
+    pub last_action: [f32; NUM_JOINTS],
+    pub step: u32,
+    pub ret: f32,
+    pub term_sums: [f32; 7],
+    pub pose_index: usize,
+}
+
+/// Reward terms of one step, unweighted (paper formulas).
+pub fn reward_terms(sim: &RobotSim, action: &[f32], last: &[f32], h_star: f64, eps: f64, default_q: &[f64; NUM_JOINTS]) -> [f64; 7] {
+    let tau2: f64 = sim.torques.iter().map(|t| t * t).sum();
+    let acc2: f64 = sim.joint_acc().iter().map(|a| a * a).sum();
+    let rate: f64 = action.iter().zip(last).map(|(a, b)| ((a - b) as f64).powi(2)).sum();
+    let qd = sim.joint_vel();
+    let wheel: f64 = qd[NUM_LEG_JOINTS..].iter().map(|v| v.abs()).sum();
+    let gz = sim.projected_gravity()[2].clamp(-1.0, 1.0);
+    let orientation = (-gz - 1.0).exp();
+    let q = sim.joint_pos();
+    let l1: f64 = (0..NUM_LEG_JOINTS).map(|i| (q[i] - default_q[i]).abs()).sum();
+    let joint_track = if gz < -0.75 { (-l1).exp() } else { 0.0 };
+    // r_standing: |z + g_bz h* - z_feet| < eps, 4 contacts, g_bz < -1 + eps.
+    let standing = match sim.contacts.mean_contact_foot_z() {
+        Some(zf) => {
+            let c = sim.base_pos()[2] + gz * h_star - zf;
+            (c.abs() < eps && sim.contacts.feet_in_contact() == 4 && gz < -1.0 + eps) as u8 as f64
+        }
+        None => 0.0,
+    };
+    [tau2, acc2, rate, wheel, orientation, joint_track, standing]
+}
+
+/// The vectorised recovery environment.
+pub struct RecoveryEnv {
+    pub cfg: RecoveryConfig,
+    pub world: SimWorld,
+    pub poses: Arc<PoseDataset>,
+    pub envs: Vec<RecoveryEnvState>,
+    pool: rayon::ThreadPool,
+    h_star: f64,
+    default_q: [f64; NUM_JOINTS],
+    max_steps: u32,
+    /// Results of the last step per env: (reward, done, time_out, success, episode stats).
+    scratch: Vec<StepScratch>,
+    pub unstable_resets: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct StepScratch {
+    reward: f32,
+    done: bool,
+    time_out: bool,
+    episode: Option<EpisodeStats>,
+}
+
+pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
+    let proprio = vec![
+        Term::new("base_lin_vel", 3),
+        Term::new("base_ang_vel", 3),
+        Term::new("projected_gravity", 3),
+        Term::new("joint_pos", NUM_JOINTS),
+        Term::new("joint_vel", NUM_JOINTS),
+        Term::new("last_action", NUM_JOINTS),
+    ];
+    let mut critic = proprio.clone();
+    critic.push(Term::new("height_scan", cfg.height_scan.len()));
+    PolicyLayout {
+        obs_terms: proprio,
+        critic_obs_terms: critic,
+        action_terms: vec![Term::new("leg_pos", NUM_LEG_JOINTS), Term::new("wheel_vel", 4)],
+    }
+}
+
+impl RecoveryEnv {
+    pub fn new(cfg: RecoveryConfig, world: SimWorld, poses: Arc<PoseDataset>, num_envs: usize, threads: usize, seed: u64) -> Result<Self, TaskError> {
+        if poses.poses.is_empty() {
+            return Err(TaskError::Config { origin: "recovery".into(), msg: "the pose dataset is empty".into() });
+        }
+        let h_star = world.robot.nominal_base_height();
+        let default_q = world.robot.default_joint_pos();
+        let max_steps = (cfg.episode_s / world.physics.control_dt()).round() as u32;
+        let mut envs = Vec::with_capacity(num_envs);
+        for i in 0..num_envs {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            rng.set_stream(i as u64 + 1);
+            envs.push(RecoveryEnvState {
+                sim: world.make_sim()?,
+                rng,
+                last_action: [0.0; NUM_JOINTS],
+                step: 0,
+                ret: 0.0,
+                term_sums: [0.0; 7],
+                pose_index: 0,
+            });
+        }
+        let mut env = RecoveryEnv {
+            cfg,
+            world,
+            poses,
+            envs,
+            pool: quadwheel_sim::vec::thread_pool(threads),
+            h_star,
+            default_q,
+            max_steps,
+            scratch: vec![StepScratch::default(); num_envs],
+            unstable_resets: 0,
+        };
+        let poses = env.poses.clone();
+        for e in env.envs.iter_mut() {
+            reset_env(e, &poses);
+        }
+        Ok(env)
+    }
+
+    pub fn h_star(&self) -> f64 {
+        self.h_star
+    }
+}
+
+fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset) {
+    let i = e.rng.gen_range(0..poses.poses.len());
+    let p = &poses.poses[i];
+    // Poses were validated against this model when loaded; a size mismatch cannot happen here.
+    let _ = e.sim.set_state(&p.qpos, &p.qvel);
+    e.pose_index = i;
+    e.last_action = [0.0; NUM_JOINTS];
+    e.step = 0;
+    e.ret = 0.0;
+    e.term_sums = [0.0; 7];
+}
+
+/// Writes the actor (noisy) and critic (clean + height scan) observations of one env.
+#[allow(clippy::too_many_arguments)]
+pub fn write_obs(e: &mut RecoveryEnvState, cfg: &RecoveryConfig, world: &SimWorld, default_q: &[f64; NUM_JOINTS], obs: &mut [f32], critic: &mut [f32]) {
+    let p = Proprio::read(&e.sim, default_q);
+    let n = &cfg.noise;
+    let s = &cfg.scales;
+    let mut k = 0;
+    let rng = if n.enabled { Some(&mut e.rng) } else { None };
+    if let Some(rng) = rng {
+        put(obs, &mut k, &p.base_lin_vel, n.base_lin_vel, s.base_lin_vel, Some(&mut *rng));
+        put(obs, &mut k, &p.base_ang_vel, n.base_ang_vel, s.base_ang_vel, Some(&mut *rng));
+        put(obs, &mut k, &p.projected_gravity, n.projected_gravity, 1.0, Some(&mut *rng));
+        put(obs, &mut k, &p.joint_pos_rel, n.joint_pos, 1.0, Some(&mut *rng));
+        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, Some(&mut *rng));
+    } else {
+        let none: Option<&mut ChaCha8Rng> = None;
+        put(obs, &mut k, &p.base_lin_vel, 0.0, s.base_lin_vel, none);
+        put::<ChaCha8Rng>(obs, &mut k, &p.base_ang_vel, 0.0, s.base_ang_vel, None);
+        put::<ChaCha8Rng>(obs, &mut k, &p.projected_gravity, 0.0, 1.0, None);
+        put::<ChaCha8Rng>(obs, &mut k, &p.joint_pos_rel, 0.0, 1.0, None);
+        put::<ChaCha8Rng>(obs, &mut k, &p.joint_vel, 0.0, s.joint_vel, None);
+    }
+    obs[k..k + NUM_JOINTS].copy_from_slice(&e.last_action);
+    // Critic: the same terms without noise, then the privileged height scan.
+    let mut c = 0;
+    put::<ChaCha8Rng>(critic, &mut c, &p.base_lin_vel, 0.0, s.base_lin_vel, None);
+    put::<ChaCha8Rng>(critic, &mut c, &p.base_ang_vel, 0.0, s.base_ang_vel, None);
+    put::<ChaCha8Rng>(critic, &mut c, &p.projected_gravity, 0.0, 1.0, None);
+    put::<ChaCha8Rng>(critic, &mut c, &p.joint_pos_rel, 0.0, 1.0, None);
+    put::<ChaCha8Rng>(critic, &mut c, &p.joint_vel, 0.0, s.joint_vel, None);
+    critic[c..c + NUM_JOINTS].copy_from_slice(&e.last_action);
+    c += NUM_JOINTS;
+    let scan = &mut critic[c..c + cfg.height_scan.len()];
+    height_scan(&cfg.height_scan, &world.ground, e.sim.base_pos(), e.sim.yaw(), scan);
+    if n.enabled && n.height_scan > 0.0 {
+        for v in scan.iter_mut() {
+            *v += e.rng.gen_range(-n.height_scan..=n.height_scan);
+        }
+    }
+}
+
+/// Maps a policy action to joint targets (clipped to the action clip and the joint limits).
+pub fn action_to_targets(action: &[f32], clip: f64, leg_scale: f64, wheel_scale: f64, default_q: &[f64; NUM_JOINTS], limits: &[[f64; 2]; NUM_JOINTS]) -> JointTargets {
+    let a = |i: usize| (action[i] as f64).clamp(-clip, clip);
+    JointTargets {
+        leg_pos: std::array::from_fn(|i| (default_q[i] + leg_scale * a(i)).clamp(limits[i][0], limits[i][1])),
+        wheel_vel: std::array::from_fn(|w| wheel_scale * a(NUM_LEG_JOINTS + w)),
+        wheel_hold: None,
+    }
+}
+
+impl VecEnv for RecoveryEnv {
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn layout(&self) -> PolicyLayout {
+        recovery_layout(&self.cfg)
+    }
+
+    fn episode_extra_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = REWARD_TERMS.iter().map(|s| s.to_string()).collect();
+        v.push("time_to_success_s".into());
+        v
+    }
+
+    fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
+        let layout = recovery_layout(&self.cfg);
+        let (od, cd) = (layout.obs_dim(), layout.critic_obs_dim());
+        let (cfg, world, dq) = (&self.cfg, &self.world, &self.default_q);
+        self.pool.install(|| {
+            use rayon::prelude::*;
+            self.envs
+                .par_iter_mut()
+                .zip(obs.par_chunks_mut(od).zip(critic_obs.par_chunks_mut(cd)))
+                .for_each(|(e, (o, c))| write_obs(e, cfg, world, dq, o, c));
+        });
+    }
+
+    fn step(&mut self, actions: &[f32], out: &mut StepResult) {
+        let ad = NUM_JOINTS;
+        let cfg = &self.cfg;
+        let (h_star, dq, max_steps) = (self.h_star, self.default_q, self.max_steps);
+        let limits = self.world.robot.joint_limits();
+        let dt = self.world.physics.control_dt();
+        let poses = self.poses.clone();
+        let w = &cfg.rewards;
+        let weights = [w.dof_torq, w.dof_acc, w.action_rate, w.wheel_vel, w.orientation, w.joint_track, w.standing];
+        let scale = if w.scale_by_dt { dt } else { 1.0 };
+        self.pool.install(|| {
+            use rayon::prelude::*;
+            self.envs
+                .par_iter_mut()
+                .zip(actions.par_chunks(ad))
+                .zip(self.scratch.par_iter_mut())
+                .for_each(|((e, a), s)| {
+                    let targets = action_to_targets(a, cfg.action_clip, cfg.leg_action_scale, cfg.wheel_action_scale, &dq, &limits);
+                    let stable = e.sim.control_step(&targets);
+                    e.step += 1;
+                    if !stable {
+                        // Unstable physics: end the episode (as a timeout, no blame), reset, count it.
+                        e.sim.unstable_resets += 1;
+                        *s = StepScratch { reward: 0.0, done: true, time_out: true, episode: None };
+                        reset_env(e, &poses);
+                        return;
+                    }
+                    let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
+                    let mut r = 0.0;
+                    for k in 0..7 {
+                        let v = weights[k] * terms[k] * scale;
+                        e.term_sums[k] += v as f32;
+                        r += v;
+                    }
+                    e.last_action.copy_from_slice(a);
+                    let (_, success) = clearance(&e.sim, h_star, cfg.epsilon);
+                    let time_out = e.step >= max_steps;
+                    let done = success || time_out;
+                    e.ret += r as f32;
+                    let mut episode = None;
+                    if done {
+                        let mut extras = e.term_sums.to_vec();
+                        extras.push(if success { e.step as f32 * dt as f32 } else { f32::NAN });
+                        episode = Some(EpisodeStats { ret: e.ret, length: e.step, success: Some(success), extras });
+                        reset_env(e, &poses);
+                    }
+                    *s = StepScratch {
+                        reward: r as f32,
+                        done,
+                        time_out: time_out || (success && cfg.bootstrap_on_success),
+                        episode,
+                    };
+                });
+        });
+        out.episodes.clear();
+        for (i, s) in self.scratch.iter_mut().enumerate() {
+            out.rewards[i] = s.reward;
+            out.dones[i] = s.done;
+            out.time_outs[i] = s.time_out;
+            if let Some(ep) = s.episode.take() {
+                out.episodes.push(ep);
+            }
+        }
+        self.unstable_resets = self.envs.iter().map(|e| e.sim.unstable_resets).sum();
+    }
+}
+
+/// Everything `quadwheel train recovery` needs, in one TOML file (`configs/recovery.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecoveryTrainConfig {
+    pub num_envs: usize,
+    pub terrain: quadwheel_sim::TerrainConfig,
+    pub physics: quadwheel_sim::PhysicsConfig,
+    pub task: RecoveryConfig,
+    pub drop: crate::poses::DropConfig,
+    pub ppo: quadwheel_rl::PpoConfig,
+}
+
+impl Default for RecoveryTrainConfig {
+    fn default() -> Self {
+        RecoveryTrainConfig {
+            num_envs: 256,
+            terrain: quadwheel_sim::TerrainConfig::default(),
+            physics: quadwheel_sim::PhysicsConfig::default(),
+            task: RecoveryConfig::default(),
+            drop: crate::poses::DropConfig::default(),
+            ppo: quadwheel_rl::PpoConfig::default(),
+        }
+    }
+}
+
+impl RecoveryTrainConfig {
+    pub fn from_file(path: &std::path::Path) -> Result<Self, TaskError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io { path: origin.clone(), source })?;
+        toml::from_str(&text).map_err(|e| TaskError::Config { origin, msg: e.to_string() })
+    }
+
+    /// The terrain world the task runs on.
+    pub fn world(&self, robot: quadwheel_robot::RobotConfig) -> Result<SimWorld, TaskError> {
+        let terrain = quadwheel_sim::Terrain::generate(&self.terrain);
+        Ok(SimWorld::new(robot, quadwheel_sim::Ground::Terrain(terrain), self.physics.clone())?)
+    }
+}
