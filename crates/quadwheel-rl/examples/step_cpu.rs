@@ -14,7 +14,8 @@ fn main() {
         .build()
         .unwrap();
     pool.install(|| {
-        for rb in [8192usize, 2048, 1024, 512, 256, 8192, 2048, 1024, 512, 256] {
+        let rbs: Vec<usize> = std::env::var("RB").ok().map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect()).unwrap_or_else(|| vec![8192]);
+        for rb in rbs {
             ppo.actor.set_row_block(rb);
             ppo.critic.set_row_block(rb);
             ppo.train_minibatch(&idx);

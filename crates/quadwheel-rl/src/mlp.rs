@@ -342,7 +342,7 @@ pub struct CpuMlp {
 }
 
 /// Default number of batch rows processed through all layers at once (keeps activations in L2 cache).
-pub const DEFAULT_ROW_BLOCK: usize = 8192;
+pub const DEFAULT_ROW_BLOCK: usize = 256;
 
 impl CpuMlp {
     /// New network with torch's default `nn.Linear` initialisation: weights and biases
