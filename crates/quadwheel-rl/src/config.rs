@@ -59,7 +59,8 @@ pub struct PpoConfig {
     pub max_grad_norm: f32,
     /// Rollout length per env per iteration.
     pub num_steps_per_env: usize,
-    /// Normalise advantages per minibatch (mean 0, unbiased std 1).
+    /// Normalise advantages per minibatch (mean 0, unbiased std 1); `false`: over the whole rollout once
+    /// (rsl_rl's default).
     pub normalize_advantage_per_mini_batch: bool,
     /// Empirical (running mean/std) observation normalisation for actor and critic inputs.
     pub empirical_normalization: bool,

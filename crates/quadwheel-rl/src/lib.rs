@@ -4,6 +4,30 @@
 //! - [`ppo`]: the PPO learner; [`config::PpoConfig`]: every hyperparameter;
 //! - [`env::VecEnv`]: what a task implements; [`trainer::Trainer`]: rollouts, updates, logs, checkpoints;
 //! - [`policy::Policy`]: loading a trained policy and deterministic inference; [`bench`]: `quadwheel bench ppo`.
+//!
+//! Training a task (the env implements [`VecEnv`]; see its module docs for the step contract):
+//! ```no_run
+//! use quadwheel_rl::trainer::{Trainer, TrainerOptions};
+//! use quadwheel_rl::{PolicyLayout, PpoConfig, StepResult, Term, VecEnv};
+//! # struct MyEnv;
+//! # impl VecEnv for MyEnv {
+//! #     fn num_envs(&self) -> usize { 1 }
+//! #     fn layout(&self) -> PolicyLayout {
+//! #         PolicyLayout { obs_terms: vec![Term::new("x", 1)], critic_obs_terms: vec![Term::new("x", 1)],
+//! #                        action_terms: vec![Term::new("u", 1)] }
+//! #     }
+//! #     fn observe(&mut self, _o: &mut [f32], _c: &mut [f32]) {}
+//! #     fn step(&mut self, _a: &[f32], _out: &mut StepResult) {}
+//! # }
+//! # fn main() -> Result<(), quadwheel_rl::RlError> {
+//! let cfg = PpoConfig::from_toml_file("configs/ppo.toml".as_ref())?;
+//! let opts = TrainerOptions { out_dir: Some("runs/walk".into()) };
+//! let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
+//! let mut trainer = Trainer::new(MyEnv, cfg.clone(), opts)?;
+//! // or: Trainer::resume(MyEnv, "runs/walk/model_100.safetensors".as_ref(), Some(cfg.clone()), opts)?
+//! pool.install(|| trainer.run(cfg.max_iterations, |s| println!("{} {:?}", s.iteration, s.mean_reward)))?;
+//! # Ok(()) }
+//! ```
 #![deny(unsafe_code)]
 // Index loops over several parallel arrays read better in numeric code.
 #![allow(clippy::needless_range_loop)]

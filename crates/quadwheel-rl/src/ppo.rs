@@ -124,6 +124,18 @@ pub fn compute_gae(
     }
 }
 
+/// `x = (x - mean) / (std + 1e-8)` with the unbiased std (torch's `std()`); no-op for fewer than 2 values.
+pub fn normalize(x: &mut [f32]) {
+    let n = x.len();
+    if n < 2 {
+        return;
+    }
+    let mean = x.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
+    let var = x.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let (mean, inv) = (mean as f32, 1.0 / (var.sqrt() as f32 + 1e-8));
+    x.iter_mut().for_each(|a| *a = (*a - mean) * inv);
+}
+
 /// Losses of one minibatch.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MinibatchStats {
@@ -476,6 +488,10 @@ impl Ppo {
             &mut st.returns,
             &mut st.advantages,
         );
+        if !self.cfg.normalize_advantage_per_mini_batch {
+            // rsl_rl's default: normalise over the whole rollout.
+            normalize(&mut st.advantages);
+        }
         self.old_log_std.copy_from_slice(&self.log_std);
     }
 
