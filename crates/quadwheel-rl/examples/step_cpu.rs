@@ -14,7 +14,10 @@ fn main() {
         .build()
         .unwrap();
     pool.install(|| {
-        let rbs: Vec<usize> = std::env::var("RB").ok().map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect()).unwrap_or_else(|| vec![8192]);
+        let rbs: Vec<usize> = std::env::var("RB")
+            .ok()
+            .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
+            .unwrap_or_else(|| vec![8192]);
         for rb in rbs {
             ppo.actor.set_row_block(rb);
             ppo.critic.set_row_block(rb);

@@ -439,7 +439,7 @@ impl<E: VecEnv> Trainer<E> {
             }
         };
         let layout = env.layout();
-        if let Some(d) = state.layout.diff(&layout, true) {
+        if let Some(d) = layout.diff(&state.layout, true) {
             return Err(r.err(format!(
                 "observation/action layout differs from the task: {d}"
             )));

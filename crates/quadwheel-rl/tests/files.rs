@@ -25,7 +25,10 @@ fn trained(dir: &std::path::Path, hidden: Vec<usize>) -> Trainer<PointMass> {
 fn err_of<T>(r: Result<T, quadwheel_rl::RlError>) -> String {
     match r {
         Ok(_) => panic!("expected an error"),
-        Err(e) => e.to_string(),
+        Err(e) => {
+            eprintln!("refused: {e}");
+            e.to_string()
+        }
     }
 }
 
