@@ -26,12 +26,14 @@ pub struct MappingBench {
     pub tsdf_ms: TsdfBenchMs,
     /// Mean ms per incremental ESDF update (every frame but the first, 320 x 240 sequence).
     pub esdf_ms: f64,
-    /// Mean ms per 2D slice (distance transform included) of the whole map.
+    /// ms per 2D slice (distance transform included) of the whole map (minimum over replays).
     pub slice_ms: f64,
     /// ms of the first ESDF update (from an empty ESDF).
     pub esdf_first_ms: f64,
     /// Frames per sequence.
     pub frames: usize,
+    /// Replays per sequence (per-frame minimum taken).
+    pub repeats: usize,
     /// TSDF blocks after the 320 x 240 sequence.
     pub blocks: usize,
     /// Voxel size (m).
@@ -61,49 +63,48 @@ fn render_sequence(
 }
 
 /// Run the mapping benchmark over `frames` frames per resolution (hfov 1.5 rad), one thread.
-pub fn run_mapping_bench(frames: usize) -> MappingBench {
+/// Each sequence is replayed `repeats` times from an empty map; every frame's time is the
+/// minimum over the replays (robust to preemption on a shared machine), then averaged over frames.
+pub fn run_mapping_bench(frames: usize, repeats: usize) -> MappingBench {
     let frames = frames.max(2);
+    let repeats = repeats.max(1);
     let scene = Scene::indoor_room(4);
     let poses = bench_trajectory(frames);
     let config = MapConfig::default();
     let mut tsdf_ms = [0.0f64; 2];
     let mut esdf_ms = 0.0;
     let mut esdf_first_ms = 0.0;
-    let mut slice_ms = 0.0;
+    let mut slice_ms = f64::INFINITY;
     let mut blocks = 0;
     for (k, (w, h)) in [(160usize, 120usize), (320, 240)].into_iter().enumerate() {
         let intr = CameraIntrinsics::from_hfov(w, h, 1.5);
         let seq = render_sequence(&scene, &intr, &poses);
-        let mut map = VoxelMap::new(config);
-        let mut t_tsdf = 0.0;
-        let mut t_esdf = 0.0;
-        for (i, (img, pose)) in seq.iter().zip(&poses).enumerate() {
-            let t0 = Instant::now();
-            map.integrate(img, pose);
-            t_tsdf += t0.elapsed().as_secs_f64();
-            if k == 1 {
-                let t1 = Instant::now();
-                map.update_esdf();
-                let dt = t1.elapsed().as_secs_f64();
-                if i == 0 {
-                    esdf_first_ms = dt * 1e3;
-                } else {
-                    t_esdf += dt;
+        let mut t_tsdf = vec![f64::INFINITY; frames];
+        let mut t_esdf = vec![f64::INFINITY; frames];
+        for _ in 0..repeats {
+            let mut map = VoxelMap::new(config);
+            for (i, (img, pose)) in seq.iter().zip(&poses).enumerate() {
+                let t0 = Instant::now();
+                map.integrate(img, pose);
+                t_tsdf[i] = t_tsdf[i].min(t0.elapsed().as_secs_f64());
+                if k == 1 {
+                    let t1 = Instant::now();
+                    map.update_esdf();
+                    t_esdf[i] = t_esdf[i].min(t1.elapsed().as_secs_f64());
                 }
             }
-        }
-        tsdf_ms[k] = t_tsdf * 1e3 / frames as f64;
-        if k == 1 {
-            esdf_ms = t_esdf * 1e3 / (frames - 1) as f64;
-            let reps = 5;
-            let t2 = Instant::now();
-            let mut cells = 0usize;
-            for _ in 0..reps {
-                cells += std::hint::black_box(map.slice()).known.len();
+            if k == 1 {
+                let t2 = Instant::now();
+                let cells = std::hint::black_box(map.slice()).known.len();
+                slice_ms = slice_ms.min(t2.elapsed().as_secs_f64() * 1e3);
+                tracing::debug!(cells, "slice cells");
+                blocks = map.tsdf.num_blocks();
             }
-            slice_ms = t2.elapsed().as_secs_f64() * 1e3 / reps as f64;
-            tracing::debug!(cells, "slice cells");
-            blocks = map.tsdf.num_blocks();
+        }
+        tsdf_ms[k] = t_tsdf.iter().sum::<f64>() * 1e3 / frames as f64;
+        if k == 1 {
+            esdf_first_ms = t_esdf[0] * 1e3;
+            esdf_ms = t_esdf[1..].iter().sum::<f64>() * 1e3 / (frames - 1) as f64;
         }
     }
     MappingBench {
@@ -115,6 +116,7 @@ pub fn run_mapping_bench(frames: usize) -> MappingBench {
         slice_ms,
         esdf_first_ms,
         frames,
+        repeats,
         blocks,
         voxel_size: config.tsdf.voxel_size,
     }

@@ -4,28 +4,42 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Free space.
 pub const FREE: u8 = 0;
+/// Within the robot's inscribed radius of an obstacle: certain collision.
 pub const INSCRIBED: u8 = 253;
+/// An obstacle cell.
 pub const LETHAL: u8 = 254;
+/// Never observed (NAV2's NO_INFORMATION).
 pub const UNKNOWN: u8 = 255;
 
 /// An 8-bit cost grid (NAV2 conventions).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Costmap2D {
+    /// World (x, y) of cell (0, 0)'s lower-left corner (m).
     pub origin: [f64; 2],
+    /// Cell edge (m).
     pub resolution: f64,
+    /// Cells along x.
     pub width: usize,
+    /// Cells along y.
     pub height: usize,
+    /// Costs, row-major (row = y).
     pub data: Vec<u8>,
 }
 
 /// A metric distance grid (the ESDF's 2D slice): metres to the nearest obstacle, `f32::INFINITY` far away.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DistanceMap2D {
+    /// World (x, y) of cell (0, 0)'s lower-left corner (m).
     pub origin: [f64; 2],
+    /// Cell edge (m).
     pub resolution: f64,
+    /// Cells along x.
     pub width: usize,
+    /// Cells along y.
     pub height: usize,
+    /// Distances (m), row-major (row = y).
     pub data: Vec<f32>,
 }
 
@@ -48,6 +62,7 @@ macro_rules! grid_common {
                     self.origin[1] + (cy as f64 + 0.5) * self.resolution,
                 )
             }
+            /// Value of cell (cx, cy) (panics outside the grid).
             pub fn get(&self, cx: usize, cy: usize) -> $v {
                 self.data[cy * self.width + cx]
             }
@@ -65,6 +80,7 @@ grid_common!(Costmap2D, u8, UNKNOWN);
 grid_common!(DistanceMap2D, f32, 0.0);
 
 impl Costmap2D {
+    /// A grid filled with `fill`.
     pub fn new(origin: [f64; 2], resolution: f64, width: usize, height: usize, fill: u8) -> Self {
         Self {
             origin,
@@ -77,6 +93,7 @@ impl Costmap2D {
 }
 
 impl DistanceMap2D {
+    /// A grid filled with `fill`.
     pub fn new(origin: [f64; 2], resolution: f64, width: usize, height: usize, fill: f32) -> Self {
         Self {
             origin,

@@ -1,8 +1,10 @@
 //! Euclidean signed distance field (ESDF) from the TSDF, updated incrementally.
 //!
-//! Sites are observed TSDF voxels on the surface: the closer voxel of every observed 6-neighbour
-//! pair whose TSDF changes sign (robust to the projective TSDF's overestimate at grazing angles),
-//! or with `|tsdf| <= site_threshold_voxels * voxel_size`. Every ESDF
+//! Sites are the free-side voxels (TSDF > 0) of every observed 6-neighbour pair whose TSDF changes
+//! sign: robust to the projective TSDF's overestimate at grazing angles, and stable from frame to
+//! frame (a site changes only when the zero crossing moves past a voxel centre), which keeps the
+//! incremental update cheap. A site is on average half a voxel in front of the surface, so
+//! reported distances add half a voxel on the free side and subtract it inside. Every ESDF
 //! voxel stores a handle to its nearest site and the squared distance to it in voxel units; a
 //! dynamic brushfire over a bucket queue (Lau, Sprunk & Burgard 2013, "Efficient grid-based
 //! spatial representations for robot navigation in dynamic environments", extended to 3D and to
@@ -12,7 +14,7 @@
 
 use crate::hash::FxHashMap;
 use crate::tsdf::{
-    local_linear, trilinear, BlockIndex, TsdfLayer, VoxelIndex, BLOCK_SIDE, BLOCK_VOXELS,
+    local_linear, trilinear, BlockIndex, TsdfBlock, TsdfLayer, VoxelIndex, BLOCK_SIDE, BLOCK_VOXELS,
 };
 use crate::SignedDistanceField;
 use nalgebra::{Point3, Vector3};
@@ -38,9 +40,6 @@ pub struct EsdfConfig {
     pub max_distance: f64,
     /// TSDF weight at or above which a voxel counts as observed.
     pub min_weight: f32,
-    /// A voxel is a surface site if observed and either `|tsdf| <= site_threshold_voxels *
-    /// voxel_size` or it is the closer voxel of an observed zero-crossing pair.
-    pub site_threshold_voxels: f32,
     /// Propagate over the 26-neighbourhood (more exact) instead of the 6-neighbourhood (faster).
     pub connectivity_26: bool,
 }
@@ -50,10 +49,62 @@ impl Default for EsdfConfig {
         Self {
             max_distance: 2.0,
             min_weight: 1e-4,
-            site_threshold_voxels: 0.5,
             connectivity_26: false,
         }
     }
+}
+
+/// Sites of one TSDF block: observed voxels with TSDF > 0 that have an observed 6-neighbour with
+/// TSDF <= 0 (`nb` = neighbour blocks in [`N6`] order).
+fn site_mask(tb: &TsdfBlock, nb: &[Option<&TsdfBlock>; 6], min_w: f32) -> [bool; BLOCK_VOXELS] {
+    let mut neg = [false; BLOCK_VOXELS];
+    let mut pos = [false; BLOCK_VOXELS];
+    for l in 0..BLOCK_VOXELS {
+        let o = tb.weight[l] >= min_w;
+        let d = tb.distance[l];
+        neg[l] = o && d <= 0.0;
+        pos[l] = o && d > 0.0;
+    }
+    let ext_neg =
+        |k: usize, l: usize| nb[k].is_some_and(|b| b.weight[l] >= min_w && b.distance[l] <= 0.0);
+    let s = BLOCK_SIDE;
+    let mut site = [false; BLOCK_VOXELS];
+    for z in 0..s {
+        for y in 0..s {
+            for x in 0..s {
+                let l = local_linear(x, y, z);
+                if !pos[l] {
+                    continue;
+                }
+                site[l] = (if x + 1 < s {
+                    neg[l + 1]
+                } else {
+                    ext_neg(0, local_linear(0, y, z))
+                }) || (if x > 0 {
+                    neg[l - 1]
+                } else {
+                    ext_neg(1, local_linear(s - 1, y, z))
+                }) || (if y + 1 < s {
+                    neg[l + s]
+                } else {
+                    ext_neg(2, local_linear(x, 0, z))
+                }) || (if y > 0 {
+                    neg[l - s]
+                } else {
+                    ext_neg(3, local_linear(x, s - 1, z))
+                }) || (if z + 1 < s {
+                    neg[l + s * s]
+                } else {
+                    ext_neg(4, local_linear(x, y, 0))
+                }) || (if z > 0 {
+                    neg[l - s * s]
+                } else {
+                    ext_neg(5, local_linear(x, y, s - 1))
+                });
+            }
+        }
+    }
+    site
 }
 
 /// Per-block ESDF state (structure of arrays, x fastest).
@@ -141,6 +192,10 @@ pub struct EsdfUpdateStats {
     pub sites_removed: usize,
     /// Queue entries processed.
     pub processed: usize,
+    /// Microseconds spent scanning blocks for site changes.
+    pub scan_us: u64,
+    /// Microseconds spent propagating.
+    pub propagate_us: u64,
 }
 
 /// The incremental ESDF layer.
@@ -287,11 +342,24 @@ impl EsdfLayer {
     /// [`TsdfLayer::take_updated_blocks`]).
     pub fn update(&mut self, tsdf: &TsdfLayer, changed: &[BlockIndex]) -> EsdfUpdateStats {
         let mut stats = EsdfUpdateStats::default();
+        let t0 = std::time::Instant::now();
         self.queue.reset(self.max_d2 as usize);
-        let thr = self.config.site_threshold_voxels * tsdf.voxel_size() as f32;
         let min_w = self.config.min_weight;
         let mut new_ids = Vec::new();
+        // A voxel's site status depends on its face neighbours, so blocks next to a changed
+        // block are rescanned too.
+        let mut scan: crate::hash::FxHashSet<BlockIndex> = changed.iter().copied().collect();
         for bi in changed {
+            for d in N6 {
+                let nb = [bi[0] + d[0], bi[1] + d[1], bi[2] + d[2]];
+                if self.index.contains_key(&nb) {
+                    scan.insert(nb);
+                }
+            }
+        }
+        let mut scan: Vec<BlockIndex> = scan.into_iter().collect();
+        scan.sort_unstable();
+        for bi in &scan {
             let Some(tb) = tsdf.block(bi) else { continue };
             stats.scanned_blocks += 1;
             let (id, fresh) = self.alloc(*bi);
@@ -300,53 +368,16 @@ impl EsdfLayer {
                 new_ids.push(id);
             }
             // Face-neighbour TSDF blocks for zero-crossing tests across block borders.
-            let nbr_blocks: [Option<&crate::tsdf::TsdfBlock>; 6] = std::array::from_fn(|k| {
+            let nbr_blocks: [Option<&TsdfBlock>; 6] = std::array::from_fn(|k| {
                 let d = N6[k];
                 tsdf.block(&[bi[0] + d[0], bi[1] + d[1], bi[2] + d[2]])
             });
+            let mask = site_mask(tb, &nbr_blocks, min_w);
             let eb = &mut self.blocks[id as usize];
-            for l in 0..BLOCK_VOXELS {
+            for (l, &site) in mask.iter().enumerate() {
                 let w = tb.weight[l];
                 let d = tb.distance[l];
                 let observed = w >= min_w;
-                let site = observed && {
-                    let c = local_coords(l as u16);
-                    let mut s = d == 0.0 || d.abs() <= thr;
-                    let mut k = 0;
-                    while !s && k < 6 {
-                        let dd = N6[k];
-                        let n = [c[0] + dd[0], c[1] + dd[1], c[2] + dd[2]];
-                        let side = BLOCK_SIDE as i32;
-                        let inside = n.iter().all(|&x| (0..side).contains(&x));
-                        let (blk, nl) = if inside {
-                            (
-                                Some(tb),
-                                local_linear(n[0] as usize, n[1] as usize, n[2] as usize),
-                            )
-                        } else {
-                            let m = [
-                                n[0].rem_euclid(side),
-                                n[1].rem_euclid(side),
-                                n[2].rem_euclid(side),
-                            ];
-                            (
-                                nbr_blocks[k],
-                                local_linear(m[0] as usize, m[1] as usize, m[2] as usize),
-                            )
-                        };
-                        if let Some(b) = blk {
-                            let nd = b.distance[nl];
-                            if b.weight[nl] >= min_w
-                                && ((d > 0.0) != (nd > 0.0))
-                                && d.abs() <= nd.abs()
-                            {
-                                s = true;
-                            }
-                        }
-                        k += 1;
-                    }
-                    s
-                };
                 let f = eb.flags[l];
                 let mut nf = f & !(F_OBSERVED | F_INSIDE);
                 if observed {
@@ -408,7 +439,10 @@ impl EsdfLayer {
                 }
             }
         }
+        let t1 = std::time::Instant::now();
         stats.processed = self.propagate();
+        stats.scan_us = (t1 - t0).as_micros() as u64;
+        stats.propagate_us = t1.elapsed().as_micros() as u64;
         stats
     }
 
@@ -527,11 +561,16 @@ impl EsdfLayer {
         if !obs {
             return None;
         }
+        let half = 0.5 * self.voxel_size;
         let d = match d2 {
-            Some(d2) => ((d2 as f64).sqrt() * self.voxel_size).min(self.config.max_distance),
+            Some(d2) => (d2 as f64).sqrt() * self.voxel_size,
             None => self.config.max_distance,
         };
-        Some(if inside { -d } else { d })
+        Some(if inside {
+            -(d - half).max(0.0)
+        } else {
+            (d + half).min(self.config.max_distance)
+        })
     }
 
     /// Signed ESDF value of the voxel containing `p` (nearest voxel, no interpolation).

@@ -6,11 +6,17 @@ use serde::{Deserialize, Serialize};
 /// Pinhole intrinsics of a depth camera (optical frame: z forward, x right, y down).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CameraIntrinsics {
+    /// Image width (pixels).
     pub width: usize,
+    /// Image height (pixels).
     pub height: usize,
+    /// Focal length along x (pixels).
     pub fx: f64,
+    /// Focal length along y (pixels).
     pub fy: f64,
+    /// Principal point x (pixels; pixel centres at integers).
     pub cx: f64,
+    /// Principal point y (pixels).
     pub cy: f64,
 }
 
@@ -32,7 +38,9 @@ impl CameraIntrinsics {
 /// A depth frame: metres along the optical axis (z), row-major, `0.0` or non-finite = no return.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DepthImage {
+    /// The camera's intrinsics (and the image size).
     pub intrinsics: CameraIntrinsics,
+    /// Depth (m) per pixel, row-major.
     pub depth: Vec<f32>,
     /// Capture time (s).
     pub stamp: f64,
@@ -41,7 +49,10 @@ pub struct DepthImage {
 /// One IMU sample in the body (`base`) frame: gyro (rad/s) and specific force (m/s^2, reads +9.81 z at rest upright).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ImuSample {
+    /// Sample time (s).
     pub stamp: f64,
+    /// Angular velocity (rad/s), body frame.
     pub gyro: [f64; 3],
+    /// Specific force (m/s^2), body frame.
     pub accel: [f64; 3],
 }

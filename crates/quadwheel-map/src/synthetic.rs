@@ -215,3 +215,34 @@ pub fn render_depth(
         stamp: 0.0,
     }
 }
+
+/// A scripted survey: camera poses on a grid over `[min_x, min_y, max_x, max_y]` (m) at
+/// `spacing` (m), camera height `height` (m), each position looking in `headings` directions
+/// evenly spread over 360 degrees, pitched down by `pitch` (rad). For `map build`: feed each
+/// pose's depth frame (simulated or [`render_depth`]) to [`crate::VoxelMap::integrate`].
+pub fn survey_poses(
+    bounds: [f64; 4],
+    spacing: f64,
+    height: f64,
+    headings: usize,
+    pitch: f64,
+) -> Vec<Isometry3<f64>> {
+    let spacing = spacing.max(1e-3);
+    let nx = (((bounds[2] - bounds[0]) / spacing).floor().max(0.0) as usize) + 1;
+    let ny = (((bounds[3] - bounds[1]) / spacing).floor().max(0.0) as usize) + 1;
+    let headings = headings.max(1);
+    let mut out = Vec::with_capacity(nx * ny * headings);
+    for j in 0..ny {
+        for i in 0..nx {
+            // Serpentine order keeps consecutive frames close (like a robot would drive).
+            let ii = if j % 2 == 0 { i } else { nx - 1 - i };
+            let x = bounds[0] + ii as f64 * spacing;
+            let y = bounds[1] + j as f64 * spacing;
+            for h in 0..headings {
+                let yaw = 2.0 * std::f64::consts::PI * h as f64 / headings as f64;
+                out.push(camera_pose([x, y, height], yaw, pitch));
+            }
+        }
+    }
+    out
+}

@@ -564,7 +564,7 @@ fn viz_writes_png_and_ply() {
 
 #[test]
 fn bench_reports_all_keys() {
-    let r = quadwheel_map::bench::run_mapping_bench(3);
+    let r = quadwheel_map::bench::run_mapping_bench(3, 1);
     let j = serde_json::to_value(&r).expect("json");
     for v in [
         &j["tsdf_ms"]["160x120"],
@@ -592,4 +592,35 @@ fn slice_band_excludes_the_floor() {
     let obst = s.obstacle.iter().filter(|&&o| o).count();
     assert!(known > 200, "{known} known cells");
     assert_eq!(obst, 0, "floor produced {obst} obstacle cells");
+}
+
+#[test]
+fn survey_observes_the_room_floor() {
+    let scene = Scene::indoor_room(4);
+    let poses = quadwheel_map::synthetic::survey_poses([-2.5, -1.5, 2.5, 1.5], 2.5, 0.35, 6, 0.3);
+    assert_eq!(poses.len(), 3 * 2 * 6);
+    let map = integrate_all(&scene, &poses, MapConfig::default());
+    let s = map.slice();
+    // Fraction of the room's free interior (away from boxes) whose column was observed.
+    let (mut free, mut known) = (0, 0);
+    for cy in 0..s.distance.height {
+        for cx in 0..s.distance.width {
+            let (x, y) = s.distance.cell_center(cx, cy);
+            if x.abs() > 3.8
+                || y.abs() > 2.8
+                || scene.signed_distance(&Point3::new(x, y, 0.3)) < 0.25
+            {
+                continue;
+            }
+            free += 1;
+            if s.known[cy * s.distance.width + cx] {
+                known += 1;
+            }
+        }
+    }
+    assert!(free > 5000, "{free}");
+    assert!(
+        known as f64 >= 0.85 * free as f64,
+        "{known}/{free} free interior cells observed"
+    );
 }
