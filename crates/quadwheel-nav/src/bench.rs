@@ -27,6 +27,11 @@ pub struct MppiBench {
     pub ms_simple: f64,
     /// Cycles timed per problem.
     pub cycles: usize,
+    /// `hz` from the thread's on-CPU time (Linux schedstat), when available: the rate with the
+    /// core to itself, robust to other load on a shared machine.
+    pub hz_cpu: Option<f64>,
+    /// `hz_simple` from on-CPU time.
+    pub hz_simple_cpu: Option<f64>,
 }
 
 /// Bench options.
@@ -79,7 +84,7 @@ pub fn bench_mppi(opts: &BenchOptions) -> MppiBench {
         esdf: Some(&esdf),
         costmap: None,
     };
-    let (ms_full, n_full) = time_cycles(&mut full, &inputs, opts);
+    let (ms_full, cpu_full, n_full) = time_cycles(&mut full, &inputs, opts);
 
     // (b) Peer problem: 200 x 200 costmap at 0.05 m (10 m x 10 m) with the hall's obstacles,
     // goal 3 m ahead.
@@ -96,7 +101,7 @@ pub fn bench_mppi(opts: &BenchOptions) -> MppiBench {
         esdf: None,
         costmap: Some(&peer_map),
     };
-    let (ms_simple, n_simple) = time_cycles(&mut simple, &peer_inputs, opts);
+    let (ms_simple, cpu_simple, n_simple) = time_cycles(&mut simple, &peer_inputs, opts);
 
     MppiBench {
         hz: 1000.0 / ms_full,
@@ -106,15 +111,28 @@ pub fn bench_mppi(opts: &BenchOptions) -> MppiBench {
         ms_full,
         ms_simple,
         cycles: n_full.min(n_simple),
+        hz_cpu: cpu_full.map(|ms| 1000.0 / ms),
+        hz_simple_cpu: cpu_simple.map(|ms| 1000.0 / ms),
     }
 }
 
-/// Mean ms per cycle (after 5 warm-up cycles) and the cycle count.
-fn time_cycles(m: &mut Mppi, inputs: &MppiInputs<'_>, opts: &BenchOptions) -> (f64, usize) {
+/// This thread's on-CPU time in ns (Linux `/proc/thread-self/schedstat`), `None` elsewhere.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// Mean wall ms per cycle (after 5 warm-up cycles), mean on-CPU ms, and the cycle count.
+fn time_cycles(
+    m: &mut Mppi,
+    inputs: &MppiInputs<'_>,
+    opts: &BenchOptions,
+) -> (f64, Option<f64>, usize) {
     let mut sink = 0.0;
     for _ in 0..5 {
         sink += m.compute_with(inputs).vx;
     }
+    let c0 = thread_cpu_ns();
     let t0 = Instant::now();
     let mut n = 0usize;
     while n < opts.min_cycles || t0.elapsed() < opts.min_duration {
@@ -122,8 +140,12 @@ fn time_cycles(m: &mut Mppi, inputs: &MppiInputs<'_>, opts: &BenchOptions) -> (f
         n += 1;
     }
     let ms = t0.elapsed().as_secs_f64() * 1000.0 / n as f64;
+    let cpu = match (c0, thread_cpu_ns()) {
+        (Some(a), Some(b)) if b > a => Some((b - a) as f64 * 1e-6 / n as f64),
+        _ => None,
+    };
     tracing::debug!(sink, "bench sink");
-    (ms, n)
+    (ms, cpu, n)
 }
 
 #[cfg(test)]

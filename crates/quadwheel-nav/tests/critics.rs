@@ -1,9 +1,7 @@
 //! Each MPPI critic's cost grows in the right direction, on hand-made trajectory blocks.
 
 use quadwheel_map::DistanceMap2D;
-use quadwheel_nav::mppi::critics::{
-    self, CostView, CriticData, GridView, LocalPath, Scratch, TrajBlock,
-};
+use quadwheel_nav::mppi::critics::{self, CriticData, GridView, LocalPath, Scratch, TrajBlock};
 use quadwheel_nav::mppi::{CriticKind, MppiConfig};
 
 const T: usize = 20;
@@ -63,8 +61,7 @@ struct World {
     cfg: MppiConfig,
     esdf: DistanceMap2D,
     path: LocalPath,
-    lut: [f32; 256],
-    costmap: Vec<u8>,
+    costmap: Vec<f32>,
 }
 
 fn world() -> World {
@@ -84,22 +81,17 @@ fn world() -> World {
         path.s.push(i as f32 * 0.05);
         path.valid.push(true);
     }
-    let mut lut = [0.0f32; 256];
-    for (c, v) in lut.iter_mut().enumerate() {
-        *v = c as f32 / 252.0;
-    }
     // Costmap: cost rises with y.
-    let mut costmap = vec![0u8; 100 * 80];
+    let mut costmap = vec![0.0f32; 100 * 80];
     for cy in 0..80 {
         for cx in 0..100 {
-            costmap[cy * 100 + cx] = (cy * 3).min(252) as u8;
+            costmap[cy * 100 + cx] = (cy * 3).min(252) as f32 / 252.0;
         }
     }
     World {
         cfg: MppiConfig::default(),
         esdf,
         path,
-        lut,
         costmap,
     }
 }
@@ -126,9 +118,8 @@ fn data<'a>(
             width: 100,
             height: 80,
         }),
-        costmap: Some(CostView {
+        costmap: Some(GridView {
             data: &w.costmap,
-            lut: &w.lut,
             ox: -1.0,
             oy: -2.0,
             inv_res: 20.0,

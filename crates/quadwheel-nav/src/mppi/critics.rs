@@ -19,51 +19,61 @@ pub struct GridView<'a> {
 }
 
 impl GridView<'_> {
-    /// Nearest-cell value at (x, y), `outside` beyond the grid.
+    /// Nearest-cell value at (x, y), `outside` beyond the grid. Branch-free with a provably
+    /// in-bounds index, so loops over it vectorise (gathers). `data` must not be empty.
     #[inline(always)]
     pub fn lookup(&self, x: f32, y: f32, outside: f32) -> f32 {
-        let fx = (x - self.ox) * self.inv_res;
-        let fy = (y - self.oy) * self.inv_res;
-        let inside = fx >= 0.0 && fy >= 0.0 && fx < self.width as f32 && fy < self.height as f32;
-        // `as usize` saturates negatives and NaN to 0.
-        let cx = (fx as usize).min(self.width - 1);
-        let cy = (fy as usize).min(self.height - 1);
-        let v = self.data[cy * self.width + cx];
+        const MAGIC: f32 = 8_388_608.0; // 2^23: an integral float in [0, 2^23) -> its bits.
+        let fx = ((x - self.ox) * self.inv_res).floor();
+        let fy = ((y - self.oy) * self.inv_res).floor();
+        let (wf, hf) = (self.width as f32, self.height as f32);
+        let inside = fx >= 0.0 && fy >= 0.0 && fx < wf && fy < hf;
+        // f32::max/min return the non-NaN operand, so NaN lands in cell 0 (and is "outside").
+        let cx = fx.max(0.0).min(wf - 1.0);
+        let cy = fy.max(0.0).min(hf - 1.0);
+        let ix = ((cx + MAGIC).to_bits() & 0x007f_ffff) as usize;
+        let iy = ((cy + MAGIC).to_bits() & 0x007f_ffff) as usize;
+        let idx = (iy * self.width + ix).min(self.data.len().saturating_sub(1));
+        let v = self.data[idx];
         if inside {
             v
         } else {
             outside
         }
     }
-}
 
-/// Byte-cost grid view (peer problem's costmap), with a 256-entry cost table.
-#[derive(Debug, Clone, Copy)]
-pub struct CostView<'a> {
-    pub data: &'a [u8],
-    pub lut: &'a [f32; 256],
-    pub ox: f32,
-    pub oy: f32,
-    pub inv_res: f32,
-    pub width: usize,
-    pub height: usize,
-}
-
-impl CostView<'_> {
-    /// Cost-table value of the cell at (x, y), the unknown entry beyond the grid.
-    #[inline(always)]
-    pub fn lookup(&self, x: f32, y: f32) -> f32 {
-        let fx = (x - self.ox) * self.inv_res;
-        let fy = (y - self.oy) * self.inv_res;
-        let inside = fx >= 0.0 && fy >= 0.0 && fx < self.width as f32 && fy < self.height as f32;
-        let cx = (fx as usize).min(self.width - 1);
-        let cy = (fy as usize).min(self.height - 1);
-        let c = if inside {
-            self.data[cy * self.width + cx]
-        } else {
-            255
-        };
-        self.lut[c as usize]
+    /// [`GridView::lookup`] over a row of points into `out`, in three passes (vectorised index
+    /// computation, scalar gather, vectorised select) since LLVM will not vectorise the gather
+    /// itself here. `idx` is scratch of the same length.
+    #[inline]
+    pub fn lookup_row(&self, x: &[f32], y: &[f32], outside: f32, idx: &mut [u32], out: &mut [f32]) {
+        const MAGIC: f32 = 8_388_608.0;
+        let n = x.len().min(y.len()).min(idx.len()).min(out.len());
+        let (x, y, idx, out) = (&x[..n], &y[..n], &mut idx[..n], &mut out[..n]);
+        let (wf, hf) = (self.width as f32, self.height as f32);
+        let w = self.width as u32;
+        for k in 0..n {
+            let fx = ((x[k] - self.ox) * self.inv_res).floor();
+            let fy = ((y[k] - self.oy) * self.inv_res).floor();
+            let inside = fx >= 0.0 && fy >= 0.0 && fx < wf && fy < hf;
+            let cx = fx.max(0.0).min(wf - 1.0);
+            let cy = fy.max(0.0).min(hf - 1.0);
+            let ix = (cx + MAGIC).to_bits() & 0x007f_ffff;
+            let iy = (cy + MAGIC).to_bits() & 0x007f_ffff;
+            // Outside: the top bit marks it (grids are far below 2^31 cells).
+            idx[k] = (iy * w + ix) | if inside { 0 } else { 0x8000_0000 };
+        }
+        let last = self.data.len().saturating_sub(1);
+        for k in 0..n {
+            out[k] = self.data[((idx[k] & 0x7fff_ffff) as usize).min(last)];
+        }
+        for k in 0..n {
+            out[k] = if idx[k] & 0x8000_0000 != 0 {
+                outside
+            } else {
+                out[k]
+            };
+        }
     }
 }
 
@@ -103,7 +113,8 @@ pub struct CriticData<'a> {
     /// Index of the furthest path point reached by any trajectory (second pass only).
     pub furthest: usize,
     pub esdf: Option<GridView<'a>>,
-    pub costmap: Option<CostView<'a>>,
+    /// The 2D costmap as f32 costs (peer problem), from the cost table.
+    pub costmap: Option<GridView<'a>>,
     pub dt: f32,
 }
 
@@ -133,6 +144,10 @@ pub struct Scratch {
     pub a: Vec<f32>,
     pub b: Vec<f32>,
     pub c: Vec<f32>,
+    /// Grid lookups of one row.
+    pub d: Vec<f32>,
+    /// Cell indices of one row.
+    pub idx: Vec<u32>,
 }
 
 impl Scratch {
@@ -142,14 +157,24 @@ impl Scratch {
             a: vec![0.0; n],
             b: vec![0.0; n],
             c: vec![0.0; n],
+            d: vec![0.0; n],
+            idx: vec![0; n],
         }
     }
     fn zeroed(&mut self, n: usize) -> (&mut [f32], &mut [f32], &mut [f32]) {
+        let (a, b, c, _, _) = self.zeroed_with_row(n);
+        (a, b, c)
+    }
+    #[allow(clippy::type_complexity)]
+    fn zeroed_with_row(
+        &mut self,
+        n: usize,
+    ) -> (&mut [f32], &mut [f32], &mut [f32], &mut [f32], &mut [u32]) {
         let (a, b, c) = (&mut self.a[..n], &mut self.b[..n], &mut self.c[..n]);
         a.fill(0.0);
         b.fill(0.0);
         c.fill(0.0);
-        (a, b, c)
+        (a, b, c, &mut self.d[..n], &mut self.idx[..n])
     }
 }
 
@@ -218,7 +243,7 @@ pub fn score(
             0
         }
         CriticKind::CostmapLookup => {
-            costmap_lookup(d, tb, costs);
+            costmap_lookup(d, tb, costs, s);
             0
         }
     }
@@ -259,7 +284,7 @@ pub fn obstacles(
     let Some(map) = d.esdf else { return 0 };
     let c = &d.cfg.obstacles;
     let n = tb.n;
-    let (collided, margin, repulse) = s.zeroed(n);
+    let (collided, margin, repulse, dist_row, idx) = s.zeroed_with_row(n);
     let outside = if c.outside_is_collision {
         0.0
     } else {
@@ -275,8 +300,9 @@ pub fn obstacles(
     for t in 0..tb.steps {
         let x = TrajBlock::row(tb.x, t, n);
         let y = TrajBlock::row(tb.y, t, n);
+        map.lookup_row(x, y, outside, idx, dist_row);
         for k in 0..n {
-            let dist = map.lookup(x[k], y[k], outside);
+            let dist = dist_row[k];
             let alive = 1.0 - collided[k];
             let clearance = dist - r;
             margin[k] += alive * (m - clearance).max(0.0);
@@ -543,15 +569,18 @@ pub fn goal_distance(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32]) 
 }
 
 /// Peer problem: `costmap_weight * sum_t cost(p_t)` from the 2D costmap's table.
-pub fn costmap_lookup(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32]) {
+pub fn costmap_lookup(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32], s: &mut Scratch) {
     let Some(map) = d.costmap else { return };
     let w = d.cfg.peer.costmap_weight;
+    let lethal = d.cfg.peer.lethal_cost;
     let n = tb.n;
+    let (_, _, _, row, idx) = s.zeroed_with_row(n);
     for t in 0..tb.steps {
         let x = TrajBlock::row(tb.x, t, n);
         let y = TrajBlock::row(tb.y, t, n);
+        map.lookup_row(x, y, lethal, idx, row);
         for k in 0..n {
-            costs[k] += w * map.lookup(x[k], y[k]);
+            costs[k] += w * row[k];
         }
     }
 }

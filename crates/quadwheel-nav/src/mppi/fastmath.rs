@@ -19,11 +19,17 @@ pub fn sin_cos(x: f32) -> (f32, f32) {
         * r2
         * (-1.666_666_7e-1 + r2 * (8.333_333e-3 + r2 * (-1.984_127e-4 + r2 * 2.755_731_4e-6)));
     let c = 1.0 + r2 * (-0.5 + r2 * (4.166_666_8e-2 + r2 * (-1.388_889e-3 + r2 * 2.480_158_7e-5)));
-    let qi = q as i32;
+    // Integer quadrant without a saturating float->int conversion (which does not vectorise):
+    // adding 1.5 * 2^23 leaves q in the low mantissa bits (|q| < 2^22), two's-complement mod 4.
+    let qi = (q + 12_582_912.0).to_bits();
     let swap = (qi & 1) != 0;
     let (s1, c1) = if swap { (c, s) } else { (s, c) };
     let sin = if (qi & 2) != 0 { -s1 } else { s1 };
-    let cos = if ((qi + 1) & 2) != 0 { -c1 } else { c1 };
+    let cos = if (qi.wrapping_add(1) & 2) != 0 {
+        -c1
+    } else {
+        c1
+    };
     (sin, cos)
 }
 

@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::types::{Pose2D, Twist};
-use critics::{CostView, CriticData, GridView, LocalPath, Scratch, TrajBlock};
+use critics::{CriticData, GridView, LocalPath, Scratch, TrajBlock};
 use fastmath::{sin_cos, NormalGen};
 
 /// Samples per block.
@@ -99,6 +99,8 @@ pub struct Mppi {
     scratch: Scratch,
     path: LocalPath,
     cost_lut: [f32; 256],
+    /// The peer costmap converted to f32 costs each cycle (grown, never shrunk).
+    cost_f32: Vec<f32>,
     optimal: Vec<[f32; 3]>,
     status: MppiStatus,
     seeded_noise: bool,
@@ -160,6 +162,7 @@ impl Mppi {
                 valid: Vec::with_capacity(256),
             },
             cost_lut: lut,
+            cost_f32: Vec::new(),
             optimal: vec![[0.0; 3]; t],
             status: MppiStatus::default(),
             seeded_noise: false,
@@ -267,8 +270,14 @@ impl Mppi {
         // Pass 1: rollout and block-local critics.
         self.costs.fill(0.0);
         let k_total = self.cfg.batch_size;
-        let lut = self.cost_lut;
-        let costview = inp.costmap.and_then(|c| cost_view(c, &lut));
+        // Moved out for the cycle (no allocation) so the view does not borrow `self`.
+        let mut cost_buf = std::mem::take(&mut self.cost_f32);
+        let costview = match inp.costmap {
+            Some(cm) if self.cfg.critics.contains(&CriticKind::CostmapLookup) => {
+                convert_costmap(cm, &self.cost_lut, &mut cost_buf)
+            }
+            _ => None,
+        };
         let mut collisions = 0usize;
         let mut start = 0;
         while start < k_total {
@@ -349,6 +358,7 @@ impl Mppi {
             }
         }
 
+        self.cost_f32 = cost_buf;
         let all_collide = self.cfg.critics.contains(&CriticKind::Obstacles)
             && esdf.is_some()
             && collisions == k_total;
@@ -597,15 +607,27 @@ fn grid_view(dm: &DistanceMap2D) -> Option<GridView<'_>> {
         })
 }
 
-fn cost_view<'a>(cm: &'a Costmap2D, lut: &'a [f32; 256]) -> Option<CostView<'a>> {
-    (cm.width > 0 && cm.height > 0 && cm.resolution > 0.0 && cm.data.len() == cm.width * cm.height)
-        .then(|| CostView {
-            data: &cm.data,
-            lut,
-            ox: cm.origin[0] as f32,
-            oy: cm.origin[1] as f32,
-            inv_res: (1.0 / cm.resolution) as f32,
-            width: cm.width,
-            height: cm.height,
-        })
+/// Converts `cm` to f32 costs through `lut` into `buf`; a view on `buf`.
+fn convert_costmap<'a>(
+    cm: &Costmap2D,
+    lut: &[f32; 256],
+    buf: &'a mut Vec<f32>,
+) -> Option<GridView<'a>> {
+    if cm.width == 0
+        || cm.height == 0
+        || cm.resolution <= 0.0
+        || cm.data.len() != cm.width * cm.height
+    {
+        return None;
+    }
+    buf.clear();
+    buf.extend(cm.data.iter().map(|&c| lut[c as usize]));
+    Some(GridView {
+        data: buf,
+        ox: cm.origin[0] as f32,
+        oy: cm.origin[1] as f32,
+        inv_res: (1.0 / cm.resolution) as f32,
+        width: cm.width,
+        height: cm.height,
+    })
 }
