@@ -92,7 +92,7 @@ pub struct ConstantVelocityConfig {
 impl Default for ConstantVelocityConfig {
     fn default() -> Self {
         Self {
-            accel_noise_density: 1.5,
+            accel_noise_density: 0.5,
             angular_accel_noise_density: 6.0,
             initial_position_std: 0.05,
             initial_rotation_std: 0.03,

@@ -10,6 +10,7 @@
 
 pub mod bench;
 pub mod eskf;
+pub mod eval;
 pub mod localizer;
 pub mod registration;
 pub mod se3;

@@ -36,8 +36,11 @@ pub struct RelocalizationConfig {
     pub coarse_iterations: usize,
     /// Best candidates refined with all points.
     pub refine_best: usize,
-    /// A relocalisation is accepted only if trusted with at least this inlier ratio.
+    /// A relocalisation is accepted only if trusted with at least this inlier ratio, overall and
+    /// on structure.
     pub min_inlier_ratio: f64,
+    /// Refused as ambiguous when another distinct refined candidate scores within this margin.
+    pub ambiguity_margin: f64,
     /// Velocity std after a relocalisation (velocity reset to zero), m/s.
     pub velocity_std: f64,
 }
@@ -53,8 +56,9 @@ impl Default for RelocalizationConfig {
             candidates: 40,
             coarse_points: 300,
             coarse_iterations: 8,
-            refine_best: 3,
+            refine_best: 4,
             min_inlier_ratio: 0.85,
+            ambiguity_margin: 0.03,
             velocity_std: 0.5,
         }
     }
@@ -242,6 +246,11 @@ pub struct LocalizerStats {
     pub relocalization_attempts: usize,
 }
 
+/// Candidate score: the worse of the overall and the structure inlier ratios, minus the RMS residual.
+fn reloc_score(f: &Fitness) -> f64 {
+    f.inlier_ratio.min(f.structure_inlier_ratio) - f.rms_residual.min(1.0)
+}
+
 /// Depth + IMU localization in a prior map.
 #[derive(Debug, Clone)]
 pub struct Localizer {
@@ -304,7 +313,13 @@ impl Localizer {
         let mut corrected = false;
         let mut mahalanobis2 = None;
         let fitness;
-        if self.status == LocalizationStatus::Lost {
+        if self.status == LocalizationStatus::Lost
+            && pts.len() < self.cfg.registration.min_valid_points.max(6)
+        {
+            // Nothing to search with (blank frame): keep coasting, do not widen the search.
+            fitness = register_points(&pts, &cam, sdf, &self.filter.pose(), &self.cfg.registration)
+                .fitness;
+        } else if self.status == LocalizationStatus::Lost {
             self.stats.relocalization_attempts += 1;
             let (best, accepted) = self.relocalize(&pts, &cam, sdf);
             fitness = best.fitness;
@@ -452,30 +467,39 @@ impl Localizer {
                 } else {
                     0.0
                 };
-                let score = f.inlier_ratio * coverage - f.rms_residual.min(1.0);
-                scored.push((score, res.pose));
+                scored.push((reloc_score(&f) * coverage, res.pose));
             }
         }
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let mut best: Option<RegistrationResult> = None;
-        for (_, pose) in scored.iter().take(rc.refine_best.max(1)) {
-            let res = register_points(pts, cam, sdf, pose, &self.cfg.registration);
-            let better = match &best {
-                None => true,
-                Some(b) => {
-                    (res.fitness.trusted && !b.fitness.trusted)
-                        || (res.fitness.trusted == b.fitness.trusted
-                            && res.fitness.inlier_ratio > b.fitness.inlier_ratio)
-                }
-            };
-            if better {
-                best = Some(res);
-            }
-        }
-        let best = best.unwrap_or_else(|| {
-            register_points(pts, cam, sdf, &self.filter.pose(), &self.cfg.registration)
+        let mut refined: Vec<RegistrationResult> = scored
+            .iter()
+            .take(rc.refine_best.max(1))
+            .map(|(_, pose)| register_points(pts, cam, sdf, pose, &self.cfg.registration))
+            .collect();
+        refined.sort_by(|a, b| {
+            (b.fitness.trusted, reloc_score(&b.fitness))
+                .partial_cmp(&(a.fitness.trusted, reloc_score(&a.fitness)))
+                .unwrap_or(std::cmp::Ordering::Equal)
         });
-        let ok = best.fitness.trusted && best.fitness.inlier_ratio >= rc.min_inlier_ratio;
+        let Some(best) = refined.first().copied() else {
+            let res = register_points(pts, cam, sdf, &self.filter.pose(), &self.cfg.registration);
+            return (res, false);
+        };
+        let best_score = reloc_score(&best.fitness);
+        // Ambiguity: another trusted, distinct pose that fits about as well (a self-similar place).
+        let ambiguous = refined.iter().skip(1).any(|r| {
+            r.fitness.trusted
+                && reloc_score(&r.fitness) >= best_score - rc.ambiguity_margin
+                && ((r.pose.translation.vector - best.pose.translation.vector).norm() > 0.15
+                    || r.pose.rotation.angle_to(&best.pose.rotation) > 5f64.to_radians())
+        });
+        let ok = best.fitness.trusted
+            && !ambiguous
+            && best.fitness.inlier_ratio >= rc.min_inlier_ratio
+            && best.fitness.structure_inlier_ratio >= rc.min_inlier_ratio;
+        if ambiguous {
+            tracing::debug!(best_score, "relocalisation ambiguous");
+        }
         (best, ok)
     }
 

@@ -97,6 +97,15 @@ pub struct RegistrationConfig {
     pub min_valid_points: usize,
     /// Trusted only with at least this inlier ratio (inliers / valid points).
     pub min_inlier_ratio: f64,
+    /// Structure points: points whose field gradient is more horizontal than this (|n_z| below it,
+    /// world frame): walls and obstacle sides, the points that fix x, y and yaw. A floor-dominated
+    /// frame can have a high overall inlier ratio while sliding in the plane; the structure inlier
+    /// ratio catches that.
+    pub structure_max_nz: f64,
+    /// Trusted only with at least this many structure points.
+    pub min_structure_points: usize,
+    /// Trusted only with at least this structure inlier ratio.
+    pub min_structure_inlier_ratio: f64,
     /// Trusted only with the inliers' RMS residual below this (m).
     pub max_rms: f64,
     /// Trusted only with the (range-scaled) Hessian condition number below this.
@@ -131,12 +140,15 @@ impl Default for RegistrationConfig {
             convergence_step: 5e-5,
             min_valid_points: 100,
             min_inlier_ratio: 0.8,
+            structure_max_nz: 0.7,
+            min_structure_points: 40,
+            min_structure_inlier_ratio: 0.75,
             max_rms: 0.03,
             max_condition: 2e3,
             min_facing_cosine: -0.2,
             point_sigma: 0.005,
             covariance_inflation: 20.0,
-            min_translation_std: 0.004,
+            min_translation_std: 0.008,
             min_rotation_std: 0.003,
         }
     }
@@ -170,6 +182,10 @@ pub struct Fitness {
     pub inliers: usize,
     /// `inliers / valid_points` (0 without valid points).
     pub inlier_ratio: f64,
+    /// Valid points on structure (walls, obstacle sides; see `RegistrationConfig::structure_max_nz`).
+    pub structure_points: usize,
+    /// Inlier ratio among the structure points (0 without any).
+    pub structure_inlier_ratio: f64,
     /// RMS residual of the inliers (m).
     pub rms_residual: f64,
     /// Condition number of the range-scaled 6x6 Gauss-Newton Hessian (infinite when singular).
@@ -262,6 +278,8 @@ struct Accum {
     cost: f64,
     valid: usize,
     inliers: usize,
+    structure: usize,
+    structure_inliers: usize,
     sum_sq_inliers: f64,
     sum_w: f64,
     sum_wr2: f64,
@@ -286,6 +304,8 @@ fn evaluate(
         cost: 0.0,
         valid: 0,
         inliers: 0,
+        structure: 0,
+        structure_inliers: 0,
         sum_sq_inliers: 0.0,
         sum_w: 0.0,
         sum_wr2: 0.0,
@@ -312,8 +332,11 @@ fn evaluate(
         let d = d / scale;
         let grad = grad / scale;
         let ad = d.abs();
+        let is_structure = grad.z.abs() < cfg.structure_max_nz * grad.norm();
+        a.structure += is_structure as usize;
         if ad <= cfg.inlier_threshold {
             a.inliers += 1;
+            a.structure_inliers += is_structure as usize;
             a.sum_sq_inliers += d * d;
         }
         let n = rt * grad;
@@ -430,6 +453,11 @@ fn finish(
     } else {
         0.0
     };
+    let structure_inlier_ratio = if acc.structure > 0 {
+        acc.structure_inliers as f64 / acc.structure as f64
+    } else {
+        0.0
+    };
     let rms = if acc.inliers > 0 {
         (acc.sum_sq_inliers / acc.inliers as f64).sqrt()
     } else {
@@ -460,11 +488,15 @@ fn finish(
         FitnessVerdict::Diverged
     } else if acc.valid < cfg.min_valid_points.max(6) {
         FitnessVerdict::TooFewPoints
-    } else if inlier_ratio < cfg.min_inlier_ratio {
+    } else if inlier_ratio < cfg.min_inlier_ratio
+        || (acc.structure >= cfg.min_structure_points
+            && structure_inlier_ratio < cfg.min_structure_inlier_ratio)
+    {
         FitnessVerdict::LowInlierRatio
     } else if rms > cfg.max_rms {
         FitnessVerdict::HighResidual
-    } else if cond.is_nan() || cond > cfg.max_condition {
+    } else if cond.is_nan() || cond > cfg.max_condition || acc.structure < cfg.min_structure_points
+    {
         FitnessVerdict::Degenerate
     } else {
         FitnessVerdict::Trusted
@@ -483,6 +515,8 @@ fn finish(
             valid_points: acc.valid,
             inliers: acc.inliers,
             inlier_ratio,
+            structure_points: acc.structure,
+            structure_inlier_ratio,
             rms_residual: rms,
             condition_number: cond,
             min_eigenvalue: min_eig,

@@ -1,80 +1,70 @@
 //! The localizer end to end on recorded synthetic sensor data in the box world.
 
-mod common;
-
-use common::{replay, rmse, Recording};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-use quadwheel_loc::synthetic::{BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
+use quadwheel_loc::eval::{replay, Scenario};
+use quadwheel_loc::synthetic::{render_depth, BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
 use quadwheel_loc::{
-    CameraMount, FusionMode, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig,
+    FusionMode, LocError, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig,
     PoseFilter,
 };
-use quadwheel_map::{CameraIntrinsics, DepthImage, ImuSample};
+use quadwheel_map::{CameraIntrinsics, DepthImage};
 
 fn intr() -> CameraIntrinsics {
     CameraIntrinsics::from_hfov(160, 120, 87f64.to_radians())
 }
 
-fn noisy_imu() -> ImuNoise {
-    // Per-sample noise at 200 Hz (a MEMS IMU on a vibrating legged body) and small biases.
-    ImuNoise {
-        accel_sigma: 0.08,
-        gyro_sigma: 0.004,
-        accel_bias: Vector3::new(0.05, -0.04, 0.03),
-        gyro_bias: Vector3::new(0.003, -0.002, 0.004),
-    }
-}
-
-fn noisy_depth() -> DepthNoise {
-    DepthNoise {
-        per_pixel_sigma_at_1m: 0.003,
-        frame_scale_sigma: 0.004,
-        dropout: 0.02,
-    }
-}
-
-fn config(mode: FusionMode) -> LocalizerConfig {
+/// Filter noise densities matched to a simulated IMU's per-sample noise at 200 Hz.
+fn config(mode: FusionMode, imu: &ImuNoise) -> LocalizerConfig {
     let mut cfg = LocalizerConfig {
         mode,
         ..Default::default()
     };
-    // Match the filter's IMU noise densities to the simulated sensor (sigma / sqrt(rate)).
-    cfg.eskf.accel_noise_density = 0.08 / 200f64.sqrt();
-    cfg.eskf.gyro_noise_density = 0.004 / 200f64.sqrt();
+    cfg.eskf.accel_noise_density = imu.accel_sigma / 200f64.sqrt();
+    cfg.eskf.gyro_noise_density = imu.gyro_sigma / 200f64.sqrt();
     cfg
 }
 
 #[test]
 fn fused_beats_vision_only_on_a_shaking_trajectory() {
     let world = BoxWorld::test_room();
-    let rec = Recording {
-        traj: ShakingCircle::smooth(Vector3::new(4.0, 0.0, 0.3), 1.0, 0.5).with_legged_shake(),
-        duration: 6.0,
-        imu_hz: 200.0,
-        cam_hz: 25.0,
-        intr: intr(),
-        mount: CameraMount::default(),
-        imu_noise: noisy_imu(),
-        depth_noise: Some(noisy_depth()),
-        seed: 11,
-        kidnap: None,
-        world: &world,
-    };
-    let log = rec.record();
-    let init = rec.truth(0.0);
-    let fused = replay(&log, config(FusionMode::Inertial), init, &world);
-    let vision = replay(&log, config(FusionMode::VisionOnly), init, &world);
-    let skip = 25; // first second: velocity converging from rest
-    let (rf, rv) = (rmse(&fused.errors[skip..]), rmse(&vision.errors[skip..]));
+    let sc = Scenario::shaking_circle(6.0, 11);
+    let log = sc.record(&world);
+    let init = sc.truth(0.0);
+    let fused = replay(
+        &log,
+        config(FusionMode::Inertial, &sc.imu_noise),
+        init,
+        &world,
+    )
+    .expect("config");
+    let vision = replay(
+        &log,
+        config(FusionMode::VisionOnly, &sc.imu_noise),
+        init,
+        &world,
+    )
+    .expect("config");
+    let skip = 25; // the first second: velocity converging from rest
+    let (rf, rv) = (fused.rmse(skip), vision.rmse(skip));
     eprintln!(
-        "RMSE fused {:.2} mm, vision-only {:.2} mm, improvement {:.1} %; stats fused {:?} vision {:?}",
+        "RMSE fused {:.2} mm, vision-only {:.2} mm, improvement {:.1} %; {:.2} / {:.2} ms per frame; fused {:?}; vision {:?}",
         rf * 1e3,
         rv * 1e3,
         100.0 * (1.0 - rf / rv),
+        fused.mean_frame_ms,
+        vision.mean_frame_ms,
         fused.localizer.stats(),
         vision.localizer.stats()
     );
-    assert!(rf < rv, "fused {rf} vs vision {rv}");
+    assert!(
+        rf < 0.8 * rv,
+        "fused {rf} vs vision {rv}: expected >= 20 % better"
+    );
+    assert!(rf < 0.01, "fused RMSE {rf}");
+    assert_eq!(
+        fused.localizer.stats().losses + vision.localizer.stats().losses,
+        0
+    );
 }
 
 #[test]
@@ -86,13 +76,8 @@ fn biases_are_estimated_with_vision_corrections() {
         accel_bias: Vector3::new(0.15, -0.12, 0.2),
         gyro_bias: Vector3::new(0.01, -0.015, 0.02),
     };
-    let rec = Recording {
-        traj: ShakingCircle::smooth(Vector3::new(4.0, 0.0, 0.3), 1.0, 0.5).with_legged_shake(),
+    let sc = Scenario {
         duration: 8.0,
-        imu_hz: 200.0,
-        cam_hz: 25.0,
-        intr: intr(),
-        mount: CameraMount::default(),
         imu_noise,
         depth_noise: Some(DepthNoise {
             per_pixel_sigma_at_1m: 0.002,
@@ -100,31 +85,32 @@ fn biases_are_estimated_with_vision_corrections() {
             dropout: 0.0,
         }),
         seed: 5,
-        kidnap: None,
-        world: &world,
+        ..Scenario::shaking_circle(8.0, 5)
     };
-    let log = rec.record();
-    let mut cfg = config(FusionMode::Inertial);
-    cfg.eskf.accel_noise_density = 0.02 / 200f64.sqrt();
-    cfg.eskf.gyro_noise_density = 0.002 / 200f64.sqrt();
-    let run = replay(&log, cfg, rec.truth(0.0), &world);
+    let log = sc.record(&world);
+    let run = replay(
+        &log,
+        config(FusionMode::Inertial, &imu_noise),
+        sc.truth(0.0),
+        &world,
+    )
+    .expect("config");
     let PoseFilter::Inertial(f) = run.localizer.filter() else {
-        panic!("inertial")
+        panic!("inertial filter expected")
     };
     let (ea, eg) = (
         (f.accel_bias() - imu_noise.accel_bias).norm(),
         (f.gyro_bias() - imu_noise.gyro_bias).norm(),
     );
     eprintln!(
-        "bias estimates: accel {:?} (err {:.4}), gyro {:?} (err {:.5}); rmse {:.2} mm; {:?}",
+        "bias estimates after 8 s: accel {:?} (err {:.4} m/s^2), gyro {:?} (err {:.5} rad/s); rmse {:.2} mm",
         f.accel_bias().as_slice(),
         ea,
         f.gyro_bias().as_slice(),
         eg,
-        rmse(&run.errors[50..]) * 1e3,
-        run.localizer.stats()
+        run.rmse(50) * 1e3,
     );
-    assert!(ea < 0.05, "accel bias error {ea}");
+    assert!(ea < 0.03, "accel bias error {ea}");
     assert!(eg < 0.002, "gyro bias error {eg}");
 }
 
@@ -136,27 +122,22 @@ fn empty_frame_is_untrusted_and_does_not_move_the_pose() {
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
     );
     for mode in [FusionMode::Inertial, FusionMode::VisionOnly] {
-        let mut loc = Localizer::new(config(mode), start).expect("config");
-        let rest = ShakingCircle::smooth(start.translation.vector, 0.0, 0.0);
+        let mut loc = Localizer::new(config(mode, &ImuNoise::perfect()), start).expect("config");
         let body_cam = loc.config().camera.body_cam();
+        let at_rest = start.rotation.inverse() * Vector3::new(0.0, 0.0, 9.81);
         let mut k = 0;
         for j in 1..=10 {
             let t = j as f64 * 0.04;
             while (k as f64) * 0.005 <= t + 1e-9 {
-                let mut s: ImuSample = rest.imu(k as f64 * 0.005);
-                // The spot-turn trajectory has yaw 90 deg at phase 0: use the start pose's frame.
-                let f = start.rotation.inverse() * Vector3::new(0.0, 0.0, 9.81);
-                s.accel = f.into();
+                let s = quadwheel_map::ImuSample {
+                    stamp: k as f64 * 0.005,
+                    gyro: [0.0; 3],
+                    accel: at_rest.into(),
+                };
                 loc.on_imu(&s);
                 k += 1;
             }
-            let img = quadwheel_loc::synthetic::render_depth(
-                &world,
-                &intr(),
-                &(start * body_cam),
-                6.0,
-                t,
-            );
+            let img = render_depth(&world, &intr(), &(start * body_cam), 6.0, t);
             let u = loc.on_depth(&img, &world);
             assert_eq!(
                 u.status,
@@ -192,17 +173,12 @@ fn empty_frame_is_untrusted_and_does_not_move_the_pose() {
 fn kidnapped_robot_is_lost_then_relocalized() {
     let world = BoxWorld::test_room();
     let traj = ShakingCircle::smooth(Vector3::new(4.0, 0.0, 0.3), 1.0, 0.4);
-    // At t = 2 s the robot is carried 0.4 m and turned 20 deg (about its own position) unseen by the IMU.
+    // At t = 2 s the robot is carried 0.4 m and turned 20 deg, unseen by the IMU.
     let p2 = traj.state(2.0).pose.translation.vector;
     let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, 20f64.to_radians());
     let offset = Isometry3::from_parts((p2 - rot * p2 + Vector3::new(0.3, -0.25, 0.0)).into(), rot);
-    let rec = Recording {
+    let sc = Scenario {
         traj,
-        duration: 5.0,
-        imu_hz: 200.0,
-        cam_hz: 25.0,
-        intr: intr(),
-        mount: CameraMount::default(),
         imu_noise: ImuNoise {
             accel_sigma: 0.02,
             gyro_sigma: 0.002,
@@ -213,12 +189,17 @@ fn kidnapped_robot_is_lost_then_relocalized() {
             frame_scale_sigma: 0.0,
             dropout: 0.01,
         }),
-        seed: 3,
         kidnap: Some((2.0, offset)),
-        world: &world,
+        ..Scenario::shaking_circle(5.0, 3)
     };
-    let log = rec.record();
-    let run = replay(&log, config(FusionMode::Inertial), rec.truth(0.0), &world);
+    let log = sc.record(&world);
+    let run = replay(
+        &log,
+        config(FusionMode::Inertial, &sc.imu_noise),
+        sc.truth(0.0),
+        &world,
+    )
+    .expect("config");
     let s = run.localizer.stats();
     let lost_at = run
         .updates
@@ -242,7 +223,55 @@ fn kidnapped_robot_is_lost_then_relocalized() {
     assert!(reloc_at > lost_at);
     assert_eq!(run.localizer.status(), LocalizationStatus::Tracking);
     assert!(final_err < 0.03, "final error {final_err}");
-    // Before the kidnap, tracking was fine.
     let before = run.errors[10..49].iter().fold(0.0f64, |a, &b| a.max(b));
     assert!(before < 0.02, "worst error before the kidnap {before}");
+}
+
+#[test]
+fn blind_stretch_is_coasted_and_recovered_in_both_modes() {
+    let world = BoxWorld::test_room();
+    // 1.5 s without depth (2.0 .. 3.5 s) while walking the shaking circle.
+    let sc = Scenario {
+        blind: Some((2.0, 3.5)),
+        ..Scenario::shaking_circle(6.0, 21)
+    };
+    let log = sc.record(&world);
+    for mode in [FusionMode::Inertial, FusionMode::VisionOnly] {
+        let run = replay(&log, config(mode, &sc.imu_noise), sc.truth(0.0), &world).expect("config");
+        let s = run.localizer.stats();
+        let at_end_of_blind = run.errors[86]; // t = 3.48 s
+        let last_second = run.errors[125..].iter().fold(0.0f64, |a, &b| a.max(b));
+        eprintln!("{mode:?}: error at the end of the blind stretch {:.1} mm, worst in the last second {:.1} mm; {s:?}", at_end_of_blind * 1e3, last_second * 1e3);
+        assert!(last_second < 0.03, "{mode:?}: not recovered: {last_second}");
+        assert_eq!(run.localizer.status(), LocalizationStatus::Tracking);
+        assert_eq!(s.losses, s.relocalizations, "{mode:?}: an unrecovered loss");
+        if mode == FusionMode::Inertial {
+            assert!(
+                at_end_of_blind < 0.25,
+                "IMU dead reckoning over 1.5 s drifted {at_end_of_blind}"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_config_is_refused() {
+    let mut cfg = LocalizerConfig::default();
+    cfg.registration.max_range = 0.0;
+    let e = Localizer::new(cfg, Isometry3::identity()).err();
+    assert!(
+        matches!(
+            e,
+            Some(LocError::InvalidConfig {
+                field: "registration.max_range",
+                ..
+            })
+        ),
+        "{e:?}"
+    );
+    let nan = Isometry3::translation(f64::NAN, 0.0, 0.0);
+    assert_eq!(
+        Localizer::new(LocalizerConfig::default(), nan).err(),
+        Some(LocError::NonFinitePose)
+    );
 }

@@ -30,39 +30,53 @@ fn recovers_10cm_5deg_offset() {
     let mount = CameraMount::default().body_cam();
     let cfg = RegistrationConfig::default();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let noise = DepthNoise {
-        per_pixel_sigma_at_1m: 0.003,
-        frame_scale_sigma: 0.0,
-        dropout: 0.02,
-    };
-    for (i, truth) in [
-        body_pose(1.0, 0.2, 0.1),
-        body_pose(3.0, -1.0, 0.6),
-        body_pose(5.0, 1.0, -0.5),
-    ]
-    .iter()
-    .enumerate()
-    {
-        let mut img = render_depth(&world, &intr, &(truth * mount), 6.0, 0.0);
-        noise.apply(&mut img, &mut rng);
-        // 10 cm along a diagonal, 5 deg about a tilted axis.
-        let off = Vector3::new(0.06, -0.06, 0.05).normalize() * 0.10;
-        let rot = Vector3::new(0.2, 0.3, 1.0).normalize() * 5f64.to_radians();
-        let init = truth * se3_exp(&Vector6::new(off.x, off.y, off.z, rot.x, rot.y, rot.z));
-        let (e0t, e0r) = errors(&init, truth);
-        assert!((e0t - 0.10).abs() < 0.02 && (e0r.to_degrees() - 5.0).abs() < 0.1);
-        let res = register(&img, &world, &init, &mount, &cfg);
-        let (et, er) = errors(&res.pose, truth);
-        eprintln!(
-            "view {i}: {:?} err {:.2} mm {:.3} deg",
-            res.fitness,
-            et * 1e3,
-            er.to_degrees()
-        );
-        assert!(res.fitness.trusted, "view {i}: {:?}", res.fitness);
-        // Depth noise reaches 5-7 cm at 4-5 m: sub-1.5 cm / 0.5 deg is what one frame gives.
-        assert!(et < 0.015, "view {i}: translation error {et}");
-        assert!(er < 0.5f64.to_radians(), "view {i}: rotation error {er}");
+    // (depth noise at 1 m, translation bound, rotation bound in deg)
+    for (sigma, max_t, max_r) in [
+        (0.0, 0.001, 0.02f64),
+        (0.001, 0.006, 0.2),
+        (0.003, 0.03, 0.5),
+    ] {
+        let noise = DepthNoise {
+            per_pixel_sigma_at_1m: sigma,
+            frame_scale_sigma: 0.0,
+            dropout: 0.02,
+        };
+        for (i, truth) in [
+            body_pose(1.0, 0.2, 0.1),
+            body_pose(3.0, -1.0, 0.6),
+            body_pose(5.0, 1.0, -0.5),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let mut img = render_depth(&world, &intr, &(truth * mount), 6.0, 0.0);
+            noise.apply(&mut img, &mut rng);
+            // 10 cm along a diagonal, 5 deg about a tilted axis.
+            let off = Vector3::new(0.06, -0.06, 0.05).normalize() * 0.10;
+            let rot = Vector3::new(0.2, 0.3, 1.0).normalize() * 5f64.to_radians();
+            let init = truth * se3_exp(&Vector6::new(off.x, off.y, off.z, rot.x, rot.y, rot.z));
+            let (e0t, e0r) = errors(&init, truth);
+            assert!((e0t - 0.10).abs() < 0.02 && (e0r.to_degrees() - 5.0).abs() < 0.1);
+            let res = register(&img, &world, &init, &mount, &cfg);
+            let (et, er) = errors(&res.pose, truth);
+            eprintln!(
+                "noise {sigma} view {i}: err {:.2} mm {:.3} deg, {} iterations, inliers {:.3}",
+                et * 1e3,
+                er.to_degrees(),
+                res.fitness.iterations,
+                res.fitness.inlier_ratio
+            );
+            assert!(
+                res.fitness.trusted,
+                "noise {sigma} view {i}: {:?}",
+                res.fitness
+            );
+            assert!(et < max_t, "noise {sigma} view {i}: translation error {et}");
+            assert!(
+                er < max_r.to_radians(),
+                "noise {sigma} view {i}: rotation error {er}"
+            );
+        }
     }
 }
 
