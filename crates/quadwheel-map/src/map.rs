@@ -77,6 +77,24 @@ impl VoxelMap {
         self.esdf.update(&self.tsdf, &changed)
     }
 
+    /// Update the ESDF only for changed blocks whose centre lies within `radius` (m) of `center`
+    /// (the robot): the 3D ESDF around the robot. Farther changed blocks stay pending for a
+    /// later call.
+    pub fn update_esdf_around(&mut self, center: &Point3<f64>, radius: f64) -> EsdfUpdateStats {
+        let bs = self.config.tsdf.block_size();
+        let (near, far): (Vec<_>, Vec<_>) =
+            self.tsdf.take_updated_blocks().into_iter().partition(|b| {
+                let c = Vector3::new(
+                    (b[0] as f64 + 0.5) * bs,
+                    (b[1] as f64 + 0.5) * bs,
+                    (b[2] as f64 + 0.5) * bs,
+                );
+                (c - center.coords).norm() <= radius
+            });
+        self.tsdf.mark_updated(&far);
+        self.esdf.update(&self.tsdf, &near)
+    }
+
     /// The 2D slice over the configured height band, over the whole map.
     pub fn slice(&self) -> Slice2D {
         costmap::slice_2d(&self.tsdf, &self.config.slice, None)

@@ -239,6 +239,11 @@ impl TsdfLayer {
         v
     }
 
+    /// Mark blocks as changed again (e.g. ones an ESDF update deferred).
+    pub fn mark_updated(&mut self, blocks: &[BlockIndex]) {
+        self.updated.extend(blocks.iter().copied());
+    }
+
     /// Global voxel index containing world point `p`.
     #[inline]
     pub fn voxel_index(&self, p: &Point3<f64>) -> VoxelIndex {

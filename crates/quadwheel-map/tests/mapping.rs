@@ -624,3 +624,21 @@ fn survey_observes_the_room_floor() {
         "{known}/{free} free interior cells observed"
     );
 }
+
+#[test]
+fn esdf_around_the_robot_defers_far_blocks() {
+    let scene = Scene::indoor_room(4);
+    let pose = camera_pose([-3.0, 0.0, 0.35], 0.0, 0.15);
+    let mut map = VoxelMap::new(MapConfig::default());
+    map.integrate(&render_depth(&scene, &intr(), &pose), &pose);
+    let total = map.tsdf.num_blocks();
+    let s1 = map.update_esdf_around(&Point3::new(-3.0, 0.0, 0.35), 2.0);
+    assert!(
+        s1.new_blocks > 0 && s1.new_blocks < total,
+        "{} of {total} near",
+        s1.new_blocks
+    );
+    let s2 = map.update_esdf();
+    assert_eq!(s1.new_blocks + s2.new_blocks, total);
+    assert_eq!(map.esdf.num_blocks(), total);
+}
