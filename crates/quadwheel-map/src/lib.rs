@@ -24,7 +24,7 @@ pub mod viz;
 
 pub use costmap::{Costmap2D, DistanceMap2D, InflationConfig, Slice2D, SliceConfig, UnknownPolicy};
 pub use esdf::{EsdfConfig, EsdfLayer};
-pub use map::{MapConfig, VoxelMap};
+pub use map::{MapBuildReport, MapConfig, MapOutputError, VoxelMap};
 pub use mapfile::MapFileError;
 pub use msgs::{CameraIntrinsics, DepthImage, ImuSample};
 pub use synthetic::{render_depth, Scene, SceneBox};

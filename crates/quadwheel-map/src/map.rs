@@ -32,6 +32,45 @@ pub struct VoxelMap {
     pub tsdf: TsdfLayer,
     /// The ESDF layer (bring it up to date with [`VoxelMap::update_esdf`]).
     pub esdf: EsdfLayer,
+    frames: usize,
+}
+
+/// Why writing a map's outputs failed.
+#[derive(Debug, thiserror::Error)]
+pub enum MapOutputError {
+    /// The map file.
+    #[error(transparent)]
+    File(#[from] MapFileError),
+    /// A PNG or PLY.
+    #[error(transparent)]
+    Viz(#[from] crate::viz::VizError),
+}
+
+/// What [`VoxelMap::write_outputs`] wrote (for `map build --json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapBuildReport {
+    /// World name stored in the map file.
+    pub world: String,
+    /// Depth frames integrated.
+    pub frames: usize,
+    /// TSDF blocks.
+    pub blocks: usize,
+    /// Voxel size (m).
+    pub voxel_size: f64,
+    /// The map file.
+    pub map_file: String,
+    /// 2D slice distance image.
+    pub slice_png: String,
+    /// Global costmap image.
+    pub costmap_png: String,
+    /// TSDF surface point cloud.
+    pub surface_ply: String,
+    /// Points in the PLY.
+    pub surface_points: usize,
+    /// Slice grid size (cells, x then y).
+    pub slice_cells: [usize; 2],
+    /// Fraction of slice cells observed.
+    pub known_fraction: f64,
 }
 
 impl VoxelMap {
@@ -41,6 +80,7 @@ impl VoxelMap {
             tsdf: TsdfLayer::new(config.tsdf),
             esdf: EsdfLayer::new(config.esdf, config.tsdf.voxel_size),
             config,
+            frames: 0,
         }
     }
 
@@ -52,6 +92,7 @@ impl VoxelMap {
             esdf: EsdfLayer::new(config.esdf, config.tsdf.voxel_size),
             tsdf,
             config,
+            frames: 0,
         };
         m.update_esdf();
         m
@@ -68,7 +109,53 @@ impl VoxelMap {
         depth: &DepthImage,
         t_world_cam: &Isometry3<f64>,
     ) -> IntegrationStats {
+        self.frames += 1;
         self.tsdf.integrate(depth, t_world_cam)
+    }
+
+    /// Depth frames integrated since creation (0 for a loaded map).
+    pub fn frames_integrated(&self) -> usize {
+        self.frames
+    }
+
+    /// Save the map file at `map_path` and, next to it, `<stem>.slice.png` (2D slice distance),
+    /// `<stem>.costmap.png` (global costmap) and `<stem>.surface.ply` (TSDF surface points).
+    pub fn write_outputs(
+        &self,
+        map_path: &Path,
+        world_name: &str,
+    ) -> Result<MapBuildReport, MapOutputError> {
+        self.save(map_path, world_name)?;
+        let stem = map_path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "map".into());
+        let sib = |suffix: &str| map_path.with_file_name(format!("{stem}.{suffix}"));
+        let (slice_png, costmap_png, surface_ply) =
+            (sib("slice.png"), sib("costmap.png"), sib("surface.ply"));
+        let slice = self.slice();
+        crate::viz::write_distance_png(
+            &slice.distance,
+            Some(&slice.known),
+            self.config.esdf.max_distance as f32,
+            &slice_png,
+        )?;
+        crate::viz::write_costmap_png(&slice.costmap(&self.config.inflation), &costmap_png)?;
+        let surface_points = crate::viz::write_surface_ply(&self.tsdf, &surface_ply)?;
+        let known = slice.known.iter().filter(|&&k| k).count();
+        Ok(MapBuildReport {
+            world: world_name.to_string(),
+            frames: self.frames,
+            blocks: self.tsdf.num_blocks(),
+            voxel_size: self.config.tsdf.voxel_size,
+            map_file: map_path.display().to_string(),
+            slice_png: slice_png.display().to_string(),
+            costmap_png: costmap_png.display().to_string(),
+            surface_ply: surface_ply.display().to_string(),
+            surface_points,
+            slice_cells: [slice.distance.width, slice.distance.height],
+            known_fraction: known as f64 / slice.known.len().max(1) as f64,
+        })
     }
 
     /// Update the ESDF for every TSDF block changed since the last call.

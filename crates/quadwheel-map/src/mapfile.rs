@@ -95,6 +95,21 @@ pub enum MapFileError {
     },
 }
 
+/// The header of a map file (what `map build --json` and error messages report).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MapHeader {
+    /// Format version.
+    pub format_version: u32,
+    /// Voxel size (m).
+    pub voxel_size: f64,
+    /// World the map was surveyed in.
+    pub world_name: String,
+    /// Payload bytes.
+    pub payload_len: u64,
+    /// FNV-1a 64 checksum of the payload.
+    pub checksum: u64,
+}
+
 /// A loaded map file.
 #[derive(Debug, Clone)]
 pub struct MapFile {
@@ -229,13 +244,13 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// Decode a map from bytes; `path` names the source in errors. `expected_voxel_size` (m), if
-/// given, must match the file's.
-pub fn decode(
+/// Parse and check a map file's header (magic, version, voxel size); returns it and the payload
+/// offset. Does not verify the payload.
+pub fn decode_header(
     bytes: &[u8],
     path: &Path,
     expected_voxel_size: Option<f64>,
-) -> Result<MapFile, MapFileError> {
+) -> Result<(MapHeader, usize), MapFileError> {
     let pb = || path.to_path_buf();
     let mut r = Reader {
         data: bytes,
@@ -288,6 +303,51 @@ pub fn decode(
     })?;
     let payload_len = r.u64("payload length")?;
     let checksum = r.u64("checksum")?;
+    Ok((
+        MapHeader {
+            format_version: version,
+            voxel_size,
+            world_name,
+            payload_len,
+            checksum,
+        },
+        r.pos,
+    ))
+}
+
+/// Read only the header of a map file (checks magic, version and voxel size).
+pub fn read_header(
+    path: &Path,
+    expected_voxel_size: Option<f64>,
+) -> Result<MapHeader, MapFileError> {
+    let bytes = std::fs::read(path).map_err(|source| MapFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    decode_header(&bytes, path, expected_voxel_size).map(|(h, _)| h)
+}
+
+/// Decode a map from bytes; `path` names the source in errors. `expected_voxel_size` (m), if
+/// given, must match the file's.
+pub fn decode(
+    bytes: &[u8],
+    path: &Path,
+    expected_voxel_size: Option<f64>,
+) -> Result<MapFile, MapFileError> {
+    let pb = || path.to_path_buf();
+    let (header, pos) = decode_header(bytes, path, expected_voxel_size)?;
+    let MapHeader {
+        voxel_size,
+        world_name,
+        payload_len,
+        checksum,
+        ..
+    } = header;
+    let r = Reader {
+        data: bytes,
+        pos,
+        path,
+    };
     let avail = (bytes.len() - r.pos) as u64;
     if payload_len > avail {
         return Err(MapFileError::Truncated {

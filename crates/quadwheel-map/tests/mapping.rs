@@ -527,6 +527,34 @@ fn map_file_round_trip_is_exact_and_bad_files_are_refused() {
 }
 
 #[test]
+fn map_build_outputs_and_header() {
+    let (_, map) = room_map(6);
+    let dir = tmp_dir("outputs");
+    let report = map
+        .write_outputs(&dir.join("room.qwmap"), "room")
+        .expect("outputs");
+    assert_eq!(report.frames, 6);
+    assert!(
+        report.surface_points > 500 && report.known_fraction > 0.2,
+        "{report:?}"
+    );
+    for f in [
+        &report.map_file,
+        &report.slice_png,
+        &report.costmap_png,
+        &report.surface_ply,
+    ] {
+        assert!(std::fs::metadata(f).expect("exists").len() > 100, "{f}");
+    }
+    let h = mapfile::read_header(&dir.join("room.qwmap"), Some(VS)).expect("header");
+    assert_eq!(
+        (h.format_version, h.world_name.as_str(), h.voxel_size),
+        (1, "room", VS)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn viz_writes_png_and_ply() {
     let (scene, map) = room_map(12);
     let dir = tmp_dir("viz");
