@@ -77,13 +77,14 @@ pub struct RegistrationConfig {
     pub max_iterations: usize,
     /// Robust loss.
     pub loss: RobustLoss,
-    /// Depth noise model: standard deviation at 1 m range (m), growing with range^2 (stereo-like).
-    /// Residuals (and the inlier threshold) are divided by `1 + depth_sigma_at_1m * range^2 / 1 cm`
-    /// so far, noisy points count for less (the outlier gate stays in metres). 0 = all points equal.
+    /// Expected depth noise: standard deviation at 1 m range (m), growing with range^2
+    /// (stereo-like). A point counts as an inlier within `inlier_threshold + 2 sigma(range)`, so
+    /// far, noisy structure is not mistaken for misalignment. 0 = a fixed threshold.
     pub depth_sigma_at_1m: f64,
     /// Points with |residual| above this (m) are outliers (no pull, constant cost).
     pub max_residual: f64,
-    /// Points with |residual| below this (m) count as inliers in the fitness.
+    /// Points with |residual| below this (m, plus the range-dependent noise allowance) count as
+    /// inliers in the fitness.
     pub inlier_threshold: f64,
     /// Initial LM damping (relative to the Hessian diagonal).
     pub lm_lambda: f64,
@@ -132,7 +133,7 @@ impl Default for RegistrationConfig {
             max_range: 5.0,
             max_iterations: 15,
             loss: RobustLoss::Huber { delta: 0.02 },
-            depth_sigma_at_1m: 0.0,
+            depth_sigma_at_1m: 0.003,
             max_residual: 0.3,
             inlier_threshold: 0.04,
             lm_lambda: 1e-4,
@@ -268,9 +269,6 @@ pub fn register(
     register_points(&pts, &body_cam.translation.vector.into(), sdf, initial, cfg)
 }
 
-/// The per-point noise that the `depth_sigma_at_1m` scaling is relative to (m).
-const NOISE_REFERENCE: f64 = 0.01;
-
 #[derive(Debug, Clone, Copy)]
 struct Accum {
     h: Matrix6<f64>,
@@ -314,7 +312,7 @@ fn evaluate(
     };
     // Upper triangle accumulated by hand (21 entries) for speed; mirrored at the end.
     let mut hu = [0.0f64; 21];
-    let noise_gain = cfg.depth_sigma_at_1m / NOISE_REFERENCE;
+    let noise_gain = 2.0 * cfg.depth_sigma_at_1m;
     for p in pts {
         let pw = Point3::from(r * p.coords + t);
         let Some((d, grad)) = sdf.distance_and_gradient(&pw) else {
@@ -326,15 +324,10 @@ fn evaluate(
             continue;
         }
         a.valid += 1;
-        // Range-dependent noise scale: work with the normalised residual d / scale.
-        let scale = 1.0 + noise_gain * p.coords.norm_squared();
-        let raw = d.abs();
-        let d = d / scale;
-        let grad = grad / scale;
         let ad = d.abs();
         let is_structure = grad.z.abs() < cfg.structure_max_nz * grad.norm();
         a.structure += is_structure as usize;
-        if ad <= cfg.inlier_threshold {
+        if ad <= cfg.inlier_threshold + noise_gain * p.coords.norm_squared() {
             a.inliers += 1;
             a.structure_inliers += is_structure as usize;
             a.sum_sq_inliers += d * d;
@@ -343,7 +336,7 @@ fn evaluate(
         // Facing test in the body frame: the ray from the point back to the camera.
         let back = cam_body.coords - p.coords;
         let facing = n.dot(&back) >= cfg.min_facing_cosine * n.norm() * back.norm();
-        if raw > cfg.max_residual || !facing {
+        if ad > cfg.max_residual || !facing {
             a.cost += gate_cost;
             continue;
         }
