@@ -436,6 +436,27 @@ fn local_costmap_sees_obstacles_around_the_robot() {
     }
     assert!(lethal > 20, "{lethal} lethal cells");
     let global = map.global_costmap();
+    // Overlaying the local costmap on an all-unknown grid reproduces it where it is known.
+    let mut blank = quadwheel_map::Costmap2D::new(
+        local.origin,
+        local.resolution,
+        local.width,
+        local.height,
+        UNKNOWN,
+    );
+    blank.overlay_max(&local);
+    assert_eq!(blank.data, local.data);
+    let mut free =
+        quadwheel_map::Costmap2D::new(local.origin, local.resolution, local.width, local.height, 0);
+    free.overlay_max(&local);
+    let kept_free = free
+        .data
+        .iter()
+        .zip(&local.data)
+        .filter(|(f, l)| **l == UNKNOWN && **f == 0)
+        .count();
+    let unknown = local.data.iter().filter(|&&l| l == UNKNOWN).count();
+    assert_eq!(kept_free, unknown);
     let (x, y) = (1.5, 0.8 - 0.3 - 0.1);
     assert_eq!(local.at_world(x, y), global.at_world(x, y));
     assert!(
