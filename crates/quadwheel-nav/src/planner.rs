@@ -481,6 +481,49 @@ mod tests {
     }
 
     #[test]
+    fn maze_takes_the_open_corridor_not_the_dead_end() {
+        // Two corridors from the start area to the goal area; the direct (lower) one is closed at
+        // its end, so the shortest path is the upper one: known length within a few percent.
+        let walls = vec![
+            BoxObstacle::new([5.0, 0.0], [6.0, 0.2], 0.0), // divider between corridors
+            BoxObstacle::new([8.1, -1.5], [0.2, 3.0], 0.0), // closes the lower corridor's end
+            BoxObstacle::new([5.0, 3.1], [12.0, 0.2], 0.0),
+            BoxObstacle::new([5.0, -3.1], [12.0, 0.2], 0.0),
+        ];
+        let scene = IndoorScene {
+            boxes: walls,
+            start: Pose2D::new(1.0, -1.5, 0.0),
+            goal: Pose2D::new(9.5, -1.5, 0.0),
+            bounds: [[-1.0, -3.2], [11.0, 3.2]],
+        };
+        let cm = inflate(&scene.distance_map(0.05), 0.3, 0.8, 3.0);
+        let cfg = PlannerConfig {
+            cost_weight: 0.0,
+            ..Default::default()
+        };
+        let path = plan(&cm, (1.0, -1.5), (9.5, -1.5), &cfg).expect("path");
+        // It must go through the upper corridor (y > 0 between the divider's ends)...
+        let mid = path
+            .iter()
+            .filter(|p| p.0 > 3.0 && p.0 < 7.0)
+            .collect::<Vec<_>>();
+        assert!(
+            !mid.is_empty() && mid.iter().all(|p| p.1 > 0.3),
+            "took the dead end"
+        );
+        // ...around both ends of the divider (x = 2 and x = 8, clearance 0.3 + 0.1 thickness).
+        let c = 0.1 + 0.3;
+        let a = (2.0 - c, c);
+        let b = (8.0 + c, c);
+        let opt = (a.0 - 1.0f64).hypot(a.1 + 1.5) + (b.0 - a.0) + (9.5 - b.0).hypot(b.1 + 1.5);
+        let len = path_length(&path);
+        assert!(
+            len >= opt * 0.97 && len <= opt * 1.06,
+            "length {len:.3} vs {opt:.3}"
+        );
+    }
+
+    #[test]
     fn goal_in_obstacle_and_unreachable_are_typed_and_fast() {
         let scene = IndoorScene::paper();
         let cm = inflate(&scene.distance_map(0.05), 0.3, 0.8, 3.0);

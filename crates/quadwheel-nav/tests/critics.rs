@@ -292,3 +292,35 @@ fn config_is_serde_with_nav2_defaults_and_refuses_unknown_fields() {
         .unwrap_err()
         .contains("temperature"));
 }
+
+#[test]
+fn row_lookup_matches_point_lookup_inside_and_outside() {
+    let w = world();
+    let g = GridView {
+        data: &w.esdf.data,
+        ox: -1.0,
+        oy: -2.0,
+        inv_res: 20.0,
+        width: 100,
+        height: 80,
+    };
+    let n = 300;
+    let x: Vec<f32> = (0..n).map(|i| -1.5 + i as f32 * 0.0213).collect();
+    let y: Vec<f32> = (0..n).map(|i| -2.3 + i as f32 * 0.0171).collect();
+    let mut idx = vec![0u32; n];
+    let mut out = vec![0.0f32; n];
+    g.lookup_row(&x, &y, -7.0, &mut idx, &mut out);
+    let mut outside = 0;
+    for k in 0..n {
+        let p = g.lookup(x[k], y[k], -7.0);
+        assert_eq!(out[k], p, "point {k}");
+        let q = w.esdf.at_world(f64::from(x[k]), f64::from(y[k]));
+        if p == -7.0 {
+            outside += 1;
+        } else {
+            assert_eq!(p, q, "point {k} vs DistanceMap2D::at_world");
+        }
+    }
+    assert!(outside > 20 && outside < n - 20, "{outside} outside");
+    assert_eq!(g.lookup(f32::NAN, 0.0, -7.0), -7.0);
+}

@@ -292,10 +292,15 @@ pub struct MppiConfig {
     pub ax_min: f32,
     pub ay_max: f32,
     pub az_max: f32,
-    /// Keep the path from the robot's nearest point forward this far (m).
+    /// Keep the path from the robot's nearest point forward this far (m). NAV2's 1.7 suits its
+    /// 0.5 m/s; it must cover the horizon (0.7 m/s x 2.8 s = 1.96 m) or the path critics cap the
+    /// speed (~0.46 m/s measured with 1.7), hence 2.5.
     pub prune_distance: f32,
     /// Resample noise every cycle (NAV2 default false: one noise set drawn at reset).
     pub regenerate_noises: bool,
+    /// Smooth the optimal sequence with NAV2's 9-point Savitzky-Golay filter (padded with the
+    /// last applied controls), as NAV2 does every cycle.
+    pub savitzky_golay: bool,
     /// Critics, in evaluation order.
     pub critics: Vec<CriticKind>,
     pub constraint: ConstraintCriticConfig,
@@ -329,8 +334,9 @@ impl Default for MppiConfig {
             ax_min: -3.0,
             ay_max: 3.0,
             az_max: 3.5,
-            prune_distance: 1.7,
+            prune_distance: 2.5,
             regenerate_noises: false,
+            savitzky_golay: true,
             critics: Self::nav2_critics(),
             constraint: Default::default(),
             obstacles: Default::default(),

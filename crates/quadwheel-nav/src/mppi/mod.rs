@@ -102,6 +102,9 @@ pub struct Mppi {
     /// The peer costmap converted to f32 costs each cycle (grown, never shrunk).
     cost_f32: Vec<f32>,
     optimal: Vec<[f32; 3]>,
+    /// The last four applied controls, oldest first (Savitzky-Golay padding).
+    history: [[f32; 3]; 4],
+    sg_buf: Vec<f32>,
     status: MppiStatus,
     seeded_noise: bool,
 }
@@ -164,6 +167,8 @@ impl Mppi {
             cost_lut: lut,
             cost_f32: Vec::new(),
             optimal: vec![[0.0; 3]; t],
+            history: [[0.0; 3]; 4],
+            sg_buf: vec![0.0; t + 8],
             status: MppiStatus::default(),
             seeded_noise: false,
             noise_gen,
@@ -183,6 +188,7 @@ impl Mppi {
         self.u_vx.fill(0.0);
         self.u_vy.fill(0.0);
         self.u_wz.fill(0.0);
+        self.history = [[0.0; 3]; 4];
         if !self.cfg.regenerate_noises {
             self.draw_noise_all();
         }
@@ -263,9 +269,12 @@ impl Mppi {
         let esdf = inp.esdf.and_then(grid_view);
         self.prepare_path(inp.pose, inp.path, inp.goal, esdf.as_ref());
 
-        if self.cfg.regenerate_noises || !self.seeded_noise {
+        if !self.seeded_noise {
             self.draw_noise_all();
         }
+        // Fresh noise is drawn block by block, just before the block's rollout, so it is still in
+        // cache when read.
+        let regenerate = self.cfg.regenerate_noises;
 
         // Pass 1: rollout and block-local critics.
         self.costs.fill(0.0);
@@ -283,6 +292,14 @@ impl Mppi {
         while start < k_total {
             let n = BLOCK.min(k_total - start);
             let base = start * cfg_t;
+            if regenerate {
+                let r = base..base + n * cfg_t;
+                self.noise_gen
+                    .fill(&mut self.n_vx[r.clone()], self.cfg.vx_std);
+                self.noise_gen
+                    .fill(&mut self.n_vy[r.clone()], self.cfg.vy_std);
+                self.noise_gen.fill(&mut self.n_wz[r], self.cfg.wz_std);
+            }
             self.rollout_block(base, n, pose, vel, start);
             let data = CriticData {
                 cfg: &self.cfg,
@@ -378,6 +395,8 @@ impl Mppi {
         }
         self.update_sequence(min_cost, vel);
         self.roll_optimal(pose, vel);
+        self.history.rotate_left(1);
+        self.history[3] = [self.u_vx[0], self.u_vy[0], self.u_wz[0]];
         let cmd = Twist::new(
             f64::from(self.u_vx[0]),
             f64::from(self.u_vy[0]),
@@ -501,6 +520,9 @@ impl Mppi {
             }
             start += n;
         }
+        if self.cfg.savitzky_golay {
+            self.savitzky_golay();
+        }
         // applyControlSequenceConstraints: velocity limits, then acceleration from the current
         // velocity along the sequence.
         let cfg = &self.cfg;
@@ -526,6 +548,32 @@ impl Mppi {
             self.u_vy[t] = vy;
             self.u_wz[t] = wz;
             (pvx, pvy, pwz) = (vx, vy, wz);
+        }
+    }
+
+    /// NAV2's `savitskyGolayFilter`: 9-point quadratic smoothing of each control channel,
+    /// padded in front with the last four applied controls and at the end with the last control.
+    fn savitzky_golay(&mut self) {
+        const C: [f32; 9] = [-21.0, 14.0, 39.0, 54.0, 59.0, 54.0, 39.0, 14.0, -21.0];
+        const NORM: f32 = 1.0 / 231.0;
+        let t_steps = self.cfg.time_steps;
+        let buf = &mut self.sg_buf;
+        for (ch, u) in [&mut self.u_vx, &mut self.u_vy, &mut self.u_wz]
+            .into_iter()
+            .enumerate()
+        {
+            for i in 0..4 {
+                buf[i] = self.history[i][ch];
+            }
+            buf[4..4 + t_steps].copy_from_slice(u);
+            let last = u[t_steps - 1];
+            for v in &mut buf[4 + t_steps..] {
+                *v = last;
+            }
+            for (t, out) in u.iter_mut().enumerate() {
+                let w = &buf[t..t + 9];
+                *out = NORM * (0..9).map(|j| C[j] * w[j]).sum::<f32>();
+            }
         }
     }
 
