@@ -506,7 +506,7 @@ struct ProjParams {
 /// truncation distance would cause, with the farther neighbour beyond the truncation band).
 #[inline]
 fn silhouette(depth: &[f32], q: &ProjParams, u: usize, v: usize, d: f32) -> bool {
-    let r = ((q.trunc * q.fx / d).ceil() as usize).clamp(1, 16);
+    let r = ((0.5 * q.trunc * q.fx / d).ceil() as usize).clamp(1, 16);
     let inv = |x: f32| {
         if x >= q.dmin && x <= q.dmax {
             1.0 / x
@@ -520,14 +520,14 @@ fn silhouette(depth: &[f32], q: &ProjParams, u: usize, v: usize, d: f32) -> bool
     if u >= r && u + r < q.w {
         let a = inv(depth[v * q.w + u - r]);
         let b = inv(depth[v * q.w + u + r]);
-        if (a + b - 2.0 * id).abs() > tau && a.min(b) < far {
+        if a + b - 2.0 * id < -tau && a.min(b) < far {
             return true;
         }
     }
     if v >= r && v + r < q.h {
         let a = inv(depth[(v - r) * q.w + u]);
         let b = inv(depth[(v + r) * q.w + u]);
-        if (a + b - 2.0 * id).abs() > tau && a.min(b) < far {
+        if a + b - 2.0 * id < -tau && a.min(b) < far {
             return true;
         }
     }

@@ -691,3 +691,47 @@ fn esdf_around_the_robot_defers_far_blocks() {
     assert_eq!(s1.new_blocks + s2.new_blocks, total);
     assert_eq!(map.esdf.num_blocks(), total);
 }
+
+#[test]
+fn silhouette_check_removes_phantom_obstacles_beside_edges() {
+    let scene = Scene::indoor_room(4);
+    let poses = quadwheel_map::bench::bench_trajectory(24);
+    let stray = |silhouette_check: bool| {
+        let cfg = MapConfig {
+            tsdf: TsdfConfig {
+                silhouette_check,
+                ..TsdfConfig::default()
+            },
+            ..MapConfig::default()
+        };
+        let map = integrate_all(&scene, &poses, cfg);
+        let s = map.slice();
+        let d = &s.distance;
+        let (mut obst, mut stray) = (0, 0);
+        for cy in 0..d.height {
+            for cx in 0..d.width {
+                let (x, y) = d.cell_center(cx, cy);
+                if !s.obstacle[cy * d.width + cx] || x.abs() > 4.0 || y.abs() > 3.0 {
+                    continue;
+                }
+                obst += 1;
+                let near = scene
+                    .boxes
+                    .iter()
+                    .map(|b| b.signed_distance(&Point3::new(x, y, 0.3)))
+                    .fold(f64::INFINITY, f64::min);
+                if near > 1.5 * VS {
+                    stray += 1;
+                }
+            }
+        }
+        (obst, stray)
+    };
+    let (o0, s0) = stray(false);
+    let (o1, s1) = stray(true);
+    assert!(o0 > 400 && o1 > 400, "{o0} / {o1} obstacle cells");
+    assert!(
+        s1 * 2 < s0,
+        "phantom cells: {s0} without the check, {s1} with it"
+    );
+}
