@@ -81,8 +81,12 @@ pub struct TsdfConfig {
     /// Extra distance (m) in front of the truncation band whose blocks are allocated and carved as
     /// free space. 0 = allocate the truncation band only (Open3D's VoxelBlockGrid behaviour).
     pub free_space_carving: f64,
-    /// Skip behind-surface updates in the shadow of depth discontinuities (silhouette edges),
-    /// which otherwise fatten objects sideways by up to the truncation distance.
+    /// Skip behind-surface updates in the shadow of occluding edges (silhouettes), which
+    /// otherwise fatten objects sideways by up to the truncation distance ("phantom" obstacle
+    /// cells beside box edges). Off by default: it also drops true interior values just behind
+    /// edges, so the ESDF there overestimates distance (measured on the bench room: ESDF within
+    /// one voxel 97.1 % off, 94.6 % on; phantom slice cells 22 off, 6 on). Off errs on the safe
+    /// side (obstacles slightly too big).
     pub silhouette_check: bool,
     /// Block allocation casts rays from a pixel subset spaced so that neighbouring rays are at most
     /// this far apart (m) at the maximum integration distance; every voxel of an allocated block is
