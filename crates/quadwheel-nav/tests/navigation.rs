@@ -111,3 +111,55 @@ fn mppi_is_deterministic_for_a_seed_and_respects_limits() {
     assert!(a[4].vx > 0.1, "vx {}", a[4].vx);
     assert_eq!(ta.len(), 56);
 }
+
+#[test]
+fn goal_behind_the_robot_is_reached_turning_round() {
+    // Facing away from a goal 4 m behind, in an empty corridor.
+    let scene = IndoorScene {
+        boxes: vec![
+            BoxObstacle::new([2.0, 2.6], [8.0, 0.2], 0.0),
+            BoxObstacle::new([2.0, -2.6], [8.0, 0.2], 0.0),
+        ],
+        start: Pose2D::new(0.0, 0.0, std::f64::consts::PI),
+        goal: Pose2D::new(4.0, 0.0, 0.0),
+        bounds: [[-2.5, -3.0], [6.5, 3.0]],
+    };
+    let ep = EpisodeConfig {
+        seed: 5,
+        time_limit_s: 30.0,
+        ..Default::default()
+    };
+    let run = |cfg: MppiConfig| {
+        let r = run_episode(&scene, &PlannerConfig::default(), &cfg, &ep).expect("plan");
+        let yaw = r.trajectory.last().map_or(std::f64::consts::PI, |p| p.yaw);
+        eprintln!(
+            "behind: reached {} in {:.1} s, final yaw {yaw:.2}",
+            r.reached, r.time_s
+        );
+        (r, quadwheel_nav::angle_diff(yaw, 0.0).abs())
+    };
+    // NAV2 weights: the twirling critic (10) resists turning, the path angle critic (2.2) turns
+    // the robot until it is about 45-60 degrees off, then it strafes the rest.
+    let (r, yaw) = run(MppiConfig::default());
+    assert!(
+        r.reached && r.time_s < 15.0,
+        "reached {} in {:.1} s",
+        r.reached,
+        r.time_s
+    );
+    assert!(yaw < 1.2, "final |yaw| {yaw:.2}");
+    // A lighter twirling weight lets it face the way it goes (the depth camera looks forward).
+    let mut cfg = MppiConfig::default();
+    cfg.twirling.cost_weight = 1.0;
+    let (r2, yaw2) = run(cfg);
+    assert!(
+        r2.reached && r2.time_s < 15.0,
+        "reached {} in {:.1} s",
+        r2.reached,
+        r2.time_s
+    );
+    assert!(
+        yaw2 < yaw && yaw2 < 0.8,
+        "final |yaw| {yaw2:.2} vs {yaw:.2}"
+    );
+}
