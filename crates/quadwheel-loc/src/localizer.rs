@@ -41,6 +41,9 @@ pub struct RelocalizationConfig {
     pub min_inlier_ratio: f64,
     /// Refused as ambiguous when another distinct refined candidate scores within this margin.
     pub ambiguity_margin: f64,
+    /// An accepted candidate must then track (trusted, not gated) this many frames before the
+    /// relocalisation is reported; a failure sends the search back, wider. 0 = report at once.
+    pub confirm_frames: usize,
     /// Velocity std after a relocalisation (velocity reset to zero), m/s.
     pub velocity_std: f64,
 }
@@ -57,8 +60,9 @@ impl Default for RelocalizationConfig {
             coarse_points: 300,
             coarse_iterations: 8,
             refine_best: 4,
-            min_inlier_ratio: 0.85,
+            min_inlier_ratio: 0.93,
             ambiguity_margin: 0.03,
+            confirm_frames: 2,
             velocity_std: 0.5,
         }
     }
@@ -242,8 +246,16 @@ pub struct LocalizerStats {
     pub losses: usize,
     /// Successful relocalisations.
     pub relocalizations: usize,
-    /// Relocalisation attempts (frames searched while lost).
+    /// Relocalisation searches (frames searched while lost).
     pub relocalization_attempts: usize,
+}
+
+/// What tracking one frame did.
+struct TrackStep {
+    fitness: Fitness,
+    corrected: bool,
+    misaligned: bool,
+    mahalanobis2: Option<f64>,
 }
 
 /// Candidate score: the worse of the overall and the structure inlier ratios, minus the RMS residual.
@@ -262,6 +274,8 @@ pub struct Localizer {
     untrusted_run: usize,
     last_good: Isometry3<f64>,
     attempt: usize,
+    /// A relocalisation candidate being confirmed: frames left, and the filter before it.
+    probation: Option<(usize, Box<PoseFilter>)>,
     rng: ChaCha8Rng,
     stats: LocalizerStats,
 }
@@ -287,6 +301,7 @@ impl Localizer {
             untrusted_run: 0,
             last_good: initial_pose,
             attempt: 0,
+            probation: None,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             stats: LocalizerStats::default(),
             cfg,
@@ -313,9 +328,30 @@ impl Localizer {
         let mut corrected = false;
         let mut mahalanobis2 = None;
         let fitness;
-        if self.status == LocalizationStatus::Lost
-            && pts.len() < self.cfg.registration.min_valid_points.max(6)
-        {
+        let searchable = pts.len() >= self.cfg.registration.min_valid_points.max(6);
+        if self.status == LocalizationStatus::Lost && self.probation.is_some() {
+            // A relocalisation candidate on probation: it must track for a few frames.
+            let step = self.track(&pts, &cam, sdf, depth.stamp);
+            fitness = step.fitness;
+            mahalanobis2 = step.mahalanobis2;
+            corrected = step.corrected;
+            if let Some((left, backup)) = self.probation.take() {
+                if step.corrected && left <= 1 {
+                    self.finish_relocalization(depth.stamp, &fitness);
+                    event = Some(LocalizationEvent::Relocalized);
+                } else if step.corrected {
+                    self.probation = Some((left - 1, backup));
+                } else if searchable {
+                    // The candidate does not hold: back to the search, wider.
+                    tracing::debug!(stamp = depth.stamp, "relocalisation candidate refused");
+                    self.filter = *backup;
+                    self.filter.predict_to(depth.stamp);
+                    self.attempt += 1;
+                } else {
+                    self.probation = Some((left, backup));
+                }
+            }
+        } else if self.status == LocalizationStatus::Lost && !searchable {
             // Nothing to search with (blank frame): keep coasting, do not widen the search.
             fitness = register_points(&pts, &cam, sdf, &self.filter.pose(), &self.cfg.registration)
                 .fitness;
@@ -324,57 +360,27 @@ impl Localizer {
             let (best, accepted) = self.relocalize(&pts, &cam, sdf);
             fitness = best.fitness;
             if accepted {
+                let backup = Box::new(self.filter.clone());
                 self.filter.reset_pose(
                     &best.pose,
                     &best.covariance,
                     self.cfg.relocalization.velocity_std,
                 );
-                self.status = LocalizationStatus::Tracking;
-                self.misaligned_run = 0;
-                self.untrusted_run = 0;
-                self.attempt = 0;
-                self.last_good = best.pose;
-                self.stats.relocalizations += 1;
-                self.stats.trusted_frames += 1;
                 corrected = true;
-                event = Some(LocalizationEvent::Relocalized);
-                tracing::info!(
-                    stamp = depth.stamp,
-                    inliers = fitness.inlier_ratio,
-                    "relocalized"
-                );
+                if self.cfg.relocalization.confirm_frames == 0 {
+                    self.finish_relocalization(depth.stamp, &fitness);
+                    event = Some(LocalizationEvent::Relocalized);
+                } else {
+                    self.probation = Some((self.cfg.relocalization.confirm_frames, backup));
+                }
             } else {
                 self.attempt += 1;
             }
         } else {
-            let prior = self.filter.pose();
-            let res = register_points(&pts, &cam, sdf, &prior, &self.cfg.registration);
-            fitness = res.fitness;
-            let mut misaligned = false;
-            if res.fitness.trusted {
-                self.stats.trusted_frames += 1;
-                let out = self
-                    .filter
-                    .correct_pose(&res.pose, &res.covariance, self.cfg.gate_chi2);
-                mahalanobis2 = Some(out.mahalanobis2);
-                if out.applied {
-                    corrected = true;
-                    self.stats.corrections += 1;
-                } else {
-                    self.stats.gated += 1;
-                    misaligned = true;
-                    tracing::debug!(
-                        stamp = depth.stamp,
-                        d2 = out.mahalanobis2,
-                        "registration gated"
-                    );
-                }
-            } else {
-                misaligned = matches!(
-                    res.fitness.verdict,
-                    FitnessVerdict::LowInlierRatio | FitnessVerdict::HighResidual
-                );
-            }
+            let step = self.track(&pts, &cam, sdf, depth.stamp);
+            fitness = step.fitness;
+            mahalanobis2 = step.mahalanobis2;
+            corrected = step.corrected;
             if corrected {
                 self.status = LocalizationStatus::Tracking;
                 self.misaligned_run = 0;
@@ -383,7 +389,7 @@ impl Localizer {
             } else {
                 self.status = LocalizationStatus::Coasting;
                 self.untrusted_run += 1;
-                self.misaligned_run = if misaligned {
+                self.misaligned_run = if step.misaligned {
                     self.misaligned_run + 1
                 } else {
                     0
@@ -418,6 +424,56 @@ impl Localizer {
             mahalanobis2,
             event,
         }
+    }
+
+    /// Register from the prediction and correct the filter (gated).
+    fn track(
+        &mut self,
+        pts: &[Point3<f64>],
+        cam: &Point3<f64>,
+        sdf: &dyn SignedDistanceField,
+        stamp: f64,
+    ) -> TrackStep {
+        let prior = self.filter.pose();
+        let res = register_points(pts, cam, sdf, &prior, &self.cfg.registration);
+        let mut step = TrackStep {
+            fitness: res.fitness,
+            corrected: false,
+            misaligned: false,
+            mahalanobis2: None,
+        };
+        if res.fitness.trusted {
+            self.stats.trusted_frames += 1;
+            let out = self
+                .filter
+                .correct_pose(&res.pose, &res.covariance, self.cfg.gate_chi2);
+            step.mahalanobis2 = Some(out.mahalanobis2);
+            if out.applied {
+                step.corrected = true;
+                self.stats.corrections += 1;
+            } else {
+                self.stats.gated += 1;
+                step.misaligned = true;
+                tracing::debug!(stamp, d2 = out.mahalanobis2, "registration gated");
+            }
+        } else {
+            step.misaligned = matches!(
+                res.fitness.verdict,
+                FitnessVerdict::LowInlierRatio | FitnessVerdict::HighResidual
+            );
+        }
+        step
+    }
+
+    fn finish_relocalization(&mut self, stamp: f64, fitness: &Fitness) {
+        self.status = LocalizationStatus::Tracking;
+        self.misaligned_run = 0;
+        self.untrusted_run = 0;
+        self.attempt = 0;
+        self.probation = None;
+        self.last_good = self.filter.pose();
+        self.stats.relocalizations += 1;
+        tracing::info!(stamp, inliers = fitness.inlier_ratio, "relocalized");
     }
 
     /// One relocalisation attempt: candidates around the prediction and the last good pose within

@@ -78,7 +78,7 @@ pub struct RegistrationConfig {
     /// Robust loss.
     pub loss: RobustLoss,
     /// Expected depth noise: standard deviation at 1 m range (m), growing with range^2
-    /// (stereo-like). A point counts as an inlier within `inlier_threshold + 2 sigma(range)`, so
+    /// (stereo-like). A point counts as an inlier within `inlier_threshold + sigma(range)`, so
     /// far, noisy structure is not mistaken for misalignment. 0 = a fixed threshold.
     pub depth_sigma_at_1m: f64,
     /// Points with |residual| above this (m) are outliers (no pull, constant cost).
@@ -235,7 +235,7 @@ pub fn extract_points(
     if n_valid == 0 {
         return Vec::new();
     }
-    let stride = ((n_valid as f64 / cfg.max_points as f64).sqrt().floor() as usize).max(1);
+    let stride = ((n_valid as f64 / cfg.max_points as f64).sqrt().round() as usize).max(1);
     let off = stride / 2;
     let mut pts = Vec::with_capacity(cfg.max_points + cfg.max_points / 2);
     for v in (off..h).step_by(stride) {
@@ -312,7 +312,7 @@ fn evaluate(
     };
     // Upper triangle accumulated by hand (21 entries) for speed; mirrored at the end.
     let mut hu = [0.0f64; 21];
-    let noise_gain = 2.0 * cfg.depth_sigma_at_1m;
+    let noise_gain = cfg.depth_sigma_at_1m;
     for p in pts {
         let pw = Point3::from(r * p.coords + t);
         let Some((d, grad)) = sdf.distance_and_gradient(&pw) else {

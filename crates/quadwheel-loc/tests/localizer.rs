@@ -223,6 +223,17 @@ fn kidnapped_robot_is_lost_then_relocalized() {
     assert!(reloc_at > lost_at);
     assert_eq!(run.localizer.status(), LocalizationStatus::Tracking);
     assert!(final_err < 0.03, "final error {final_err}");
+    // No false relocalisation: whatever the localizer calls Tracking is right.
+    let worst_tracking = run
+        .updates
+        .iter()
+        .zip(&run.errors)
+        .filter(|(u, _)| u.status == LocalizationStatus::Tracking)
+        .fold(0.0f64, |a, (_, &e)| a.max(e));
+    assert!(
+        worst_tracking < 0.05,
+        "a Tracking pose {worst_tracking} m off"
+    );
     let before = run.errors[10..49].iter().fold(0.0f64, |a, &b| a.max(b));
     assert!(before < 0.02, "worst error before the kidnap {before}");
 }
@@ -243,6 +254,16 @@ fn blind_stretch_is_coasted_and_recovered_in_both_modes() {
         let last_second = run.errors[125..].iter().fold(0.0f64, |a, &b| a.max(b));
         eprintln!("{mode:?}: error at the end of the blind stretch {:.1} mm, worst in the last second {:.1} mm; {s:?}", at_end_of_blind * 1e3, last_second * 1e3);
         assert!(last_second < 0.03, "{mode:?}: not recovered: {last_second}");
+        let worst_tracking = run
+            .updates
+            .iter()
+            .zip(&run.errors)
+            .filter(|(u, _)| u.status == LocalizationStatus::Tracking)
+            .fold(0.0f64, |a, (_, &e)| a.max(e));
+        assert!(
+            worst_tracking < 0.05,
+            "{mode:?}: a Tracking pose {worst_tracking} m off"
+        );
         assert_eq!(run.localizer.status(), LocalizationStatus::Tracking);
         assert_eq!(s.losses, s.relocalizations, "{mode:?}: an unrecovered loss");
         if mode == FusionMode::Inertial {
