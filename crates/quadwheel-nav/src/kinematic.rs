@@ -224,3 +224,168 @@ pub fn run_episode(
         replans,
     })
 }
+
+/// A scripted fall for [`run_supervised_episode`]: at `time_s` the robot is knocked over, its
+/// pose displaced by `displacement` (dx, dy, dyaw); the recovery policy needs `recovery_s` to pass
+/// the success test, and localization is lost for `lost_s` after it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Push {
+    pub time_s: f64,
+    pub displacement: [f64; 3],
+    pub recovery_s: f64,
+    pub lost_s: f64,
+}
+
+/// What a supervised episode did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SupervisedResult {
+    pub episode: EpisodeResult,
+    /// The supervisor's mode switches.
+    pub events: Vec<crate::supervisor::Transition>,
+    pub final_mode: crate::supervisor::Mode,
+}
+
+/// Like [`run_episode`], with the [`crate::supervisor::Supervisor`] in the loop at 50 Hz (MPPI at
+/// 20 Hz, its command held between cycles), and an optional scripted fall.
+pub fn run_supervised_episode(
+    scene: &IndoorScene,
+    planner_cfg: &PlannerConfig,
+    mppi_cfg: &MppiConfig,
+    sup_cfg: &crate::supervisor::SupervisorConfig,
+    ep: &EpisodeConfig,
+    push: Option<Push>,
+) -> Result<SupervisedResult, PlanError> {
+    use crate::supervisor::{LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorInput};
+    let tick_dt = 0.02;
+    let mppi_every = (ep.control_dt / tick_dt).round().max(1.0) as usize;
+    let global_esdf = scene.distance_map(ep.resolution);
+    let costmap = inflate(
+        &global_esdf,
+        ep.robot_radius,
+        ep.inflation_radius,
+        ep.cost_scaling_factor,
+    );
+    let mut robot = OmniRobot::new(scene.start);
+    robot.accel = f64::from(mppi_cfg.ax_max);
+    robot.ang_accel = f64::from(mppi_cfg.az_max);
+    let goal = scene.goal;
+    let mut path = plan(
+        &costmap,
+        (robot.pose.x, robot.pose.y),
+        (goal.x, goal.y),
+        planner_cfg,
+    )?;
+    let mut replans = 1usize;
+    let mut mppi = Mppi::new(mppi_cfg.clone(), ep.seed);
+    let mut sup = Supervisor::new(sup_cfg.clone());
+    let mut local = DistanceMap2D::new([0.0, 0.0], ep.resolution, 0, 0, 0.0);
+    let ticks = (ep.time_limit_s / tick_dt).ceil() as usize;
+    let mut traj = vec![robot.pose];
+    let mut min_clear = scene.distance(robot.pose.x, robot.pose.y);
+    let (mut compute_s, mut n_compute) = (0.0, 0usize);
+    let mut nav_cmd = Twist::ZERO;
+    let mut fallen_at: Option<f64> = None;
+    let mut recovered_at: Option<f64> = None;
+    let mut time = 0.0;
+    for tick in 0..ticks {
+        time = tick as f64 * tick_dt;
+        // The scripted fall.
+        if let Some(p) = push {
+            if fallen_at.is_none() && time >= p.time_s {
+                fallen_at = Some(time);
+                robot.pose.x += p.displacement[0];
+                robot.pose.y += p.displacement[1];
+                robot.pose.yaw = crate::types::angle_diff(robot.pose.yaw + p.displacement[2], 0.0);
+                robot.vel = Twist::ZERO;
+            }
+        }
+        let down = match (push, fallen_at) {
+            (Some(p), Some(t0)) => time < t0 + p.recovery_s,
+            _ => false,
+        };
+        if !down && fallen_at.is_some() && recovered_at.is_none() {
+            recovered_at = Some(time);
+        }
+        let lost = match (push, recovered_at) {
+            (Some(p), Some(t1)) => time < t1 + p.lost_s,
+            _ => down,
+        };
+        if tick % mppi_every == 0 && sup.mode() == Mode::Navigate {
+            crop_into(
+                &global_esdf,
+                robot.pose.x,
+                robot.pose.y,
+                ep.local_map_size,
+                &mut local,
+            );
+            let t0 = Instant::now();
+            nav_cmd = mppi.compute(&robot.pose, &robot.vel, &path, &goal, &local);
+            compute_s += t0.elapsed().as_secs_f64();
+            n_compute += 1;
+        }
+        let inp = SupervisorInput {
+            time_s: time,
+            gravity_b: if down {
+                [0.9, 0.0, -0.2]
+            } else {
+                [0.0, 0.0, -1.0]
+            },
+            trunk_contact: down,
+            recovery_success: fallen_at.is_some() && !down,
+            localization: if lost {
+                LocalizationStatus::Lost
+            } else {
+                LocalizationStatus::Ok
+            },
+            distance_to_goal: robot.pose.distance(&goal),
+            velocity: robot.vel,
+            nav_command: nav_cmd,
+        };
+        let out = sup.tick(&inp);
+        if out.reset_controller {
+            mppi.reset();
+        }
+        if out.replan && tick > 0 {
+            match plan(
+                &costmap,
+                (robot.pose.x, robot.pose.y),
+                (goal.x, goal.y),
+                planner_cfg,
+            ) {
+                Ok(p) => {
+                    path = p;
+                    replans += 1;
+                }
+                Err(e) => tracing::warn!("replan failed: {e}; keeping the previous path"),
+            }
+        }
+        if matches!(out.mode, Mode::Succeeded | Mode::Aborted) {
+            break;
+        }
+        match out.policy {
+            PolicyCommand::Locomotion(cmd) if !down => robot.step(&cmd, tick_dt),
+            _ => robot.vel = Twist::ZERO, // the recovery policy: stands up in place
+        }
+        traj.push(robot.pose);
+        min_clear = min_clear.min(scene.distance(robot.pose.x, robot.pose.y));
+    }
+    let final_distance = robot.pose.distance(&goal);
+    Ok(SupervisedResult {
+        episode: EpisodeResult {
+            reached: sup.mode() == Mode::Succeeded,
+            collided: min_clear < ep.robot_radius,
+            time_s: time,
+            min_clearance: min_clear,
+            final_distance,
+            trajectory: traj,
+            mean_compute_ms: if n_compute > 0 {
+                compute_s * 1000.0 / n_compute as f64
+            } else {
+                0.0
+            },
+            replans,
+        },
+        events: sup.events().to_vec(),
+        final_mode: sup.mode(),
+    })
+}

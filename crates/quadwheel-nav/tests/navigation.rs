@@ -163,3 +163,54 @@ fn goal_behind_the_robot_is_reached_turning_round() {
         "final |yaw| {yaw2:.2} vs {yaw:.2}"
     );
 }
+
+#[test]
+fn supervised_run_recovers_from_a_push_and_still_arrives() {
+    use quadwheel_nav::kinematic::{run_supervised_episode, Push};
+    use quadwheel_nav::supervisor::{Mode, SupervisorConfig};
+    let scene = IndoorScene::paper();
+    let ep = EpisodeConfig {
+        seed: 4,
+        time_limit_s: 60.0,
+        ..Default::default()
+    };
+    let push = Push {
+        time_s: 12.0,
+        displacement: [0.3, -0.4, 2.0],
+        recovery_s: 1.2,
+        lost_s: 0.6,
+    };
+    let r = run_supervised_episode(
+        &scene,
+        &PlannerConfig::default(),
+        &MppiConfig::default(),
+        &SupervisorConfig::default(),
+        &ep,
+        Some(push),
+    )
+    .expect("plan");
+    for e in &r.events {
+        eprintln!("{:6.2} {} -> {}: {}", e.time_s, e.from, e.to, e.reason);
+    }
+    eprintln!(
+        "supervised: {:?} in {:.1} s, clearance {:.3}",
+        r.final_mode, r.episode.time_s, r.episode.min_clearance
+    );
+    assert_eq!(r.final_mode, Mode::Succeeded);
+    assert!(r.episode.final_distance <= 0.3 && r.episode.min_clearance > 0.3);
+    let seq: Vec<(Mode, Mode)> = r.events.iter().map(|e| (e.from, e.to)).collect();
+    assert_eq!(
+        seq,
+        vec![
+            (Mode::Navigate, Mode::Recover),
+            (Mode::Recover, Mode::Relocalize),
+            (Mode::Relocalize, Mode::Navigate),
+            (Mode::Navigate, Mode::Succeeded)
+        ]
+    );
+    // The fall at 12 s, recovery 1.2 s later, relocalised 0.6 s after that.
+    assert!((r.events[0].time_s - 12.0).abs() < 0.03);
+    assert!((r.events[1].time_s - 13.2).abs() < 0.05);
+    assert!((r.events[2].time_s - 13.8).abs() < 0.05);
+    assert!(r.episode.time_s < 45.0);
+}
