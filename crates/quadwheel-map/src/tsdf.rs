@@ -4,8 +4,9 @@
 //! truncation band (and, if [`TsdfConfig::free_space_carving`] > 0, the free space in front of it),
 //! hashed by their integer block index. Integration is projective: every voxel of every candidate
 //! block is projected into the depth image and updated with the projective signed distance
-//! `sdf = depth(u, v) - z_voxel`, truncated to `±truncation`, with a weight that trusts near depth
-//! more (`1 / depth^2`) and drops off linearly behind the surface, capped at `max_weight`.
+//! `sdf = depth(u, v) - z_voxel`, truncated to `±truncation`, with a weight that trusts near
+//! observations more (`1 / z_voxel^2`) and drops off linearly behind the surface, capped at
+//! `max_weight`.
 
 use crate::hash::{FxHashMap, FxHashSet};
 use crate::msgs::DepthImage;
@@ -58,7 +59,9 @@ pub fn voxel_index_of(b: BlockIndex, l: usize) -> VoxelIndex {
 pub enum TsdfWeighting {
     /// Weight 1 per observation.
     Constant,
-    /// Weight `1 / depth^2` (depth in metres): trusts near depth more (nvblox's inverse-square mode).
+    /// Weight `1 / z^2` with `z` the voxel's depth in the camera (m; equal to the measured depth at
+    /// the surface): trusts near observations more (nvblox's inverse-square mode), and free
+    /// space seen close to the camera clears old obstacles quickly.
     InverseSquare,
 }
 
@@ -575,7 +578,7 @@ fn integrate_block(blk: &mut TsdfBlock, p0: [f32; 3], q: &ProjParams, depth: &[f
                             if sdf >= -q.trunc && !shadow {
                                 let mut wt = match q.weighting {
                                     TsdfWeighting::Constant => 1.0,
-                                    TsdfWeighting::InverseSquare => 1.0 / (d * d),
+                                    TsdfWeighting::InverseSquare => 1.0 / (z * z),
                                 };
                                 if sdf < dropoff_start {
                                     wt *= (q.trunc + sdf) * dropoff_inv;

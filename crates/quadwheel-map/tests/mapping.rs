@@ -735,3 +735,57 @@ fn silhouette_check_removes_phantom_obstacles_beside_edges() {
         "phantom cells: {s0} without the check, {s1} with it"
     );
 }
+
+#[test]
+fn live_map_sees_new_obstacles_and_carving_clears_removed_ones() {
+    let prior_scene = Scene::indoor_room(4);
+    let mut live_scene = prior_scene.clone();
+    live_scene
+        .boxes
+        .push(SceneBox::new([-2.4, 0.0, 0.3], [0.4, 0.4, 0.6]));
+    let poses: Vec<_> = (0..8)
+        .map(|i| {
+            camera_pose(
+                [-0.5, -0.4 + 0.1 * i as f64, 0.35],
+                std::f64::consts::PI + 0.03 * (i as f64 - 3.5),
+                0.15,
+            )
+        })
+        .collect();
+    let prior = integrate_all(&prior_scene, &poses, MapConfig::default());
+    let carving = MapConfig {
+        tsdf: TsdfConfig {
+            free_space_carving: 3.0,
+            ..TsdfConfig::default()
+        },
+        ..MapConfig::default()
+    };
+    let mut live = integrate_all(&live_scene, &poses, carving);
+    // The new box's front face (x = -2.2) is lethal in the live local costmap, free in the prior.
+    let (x, y) = (-2.225, 0.0);
+    let local = live.local_costmap([-1.0, 0.0], [4.0, 4.0]);
+    let global = prior.global_costmap();
+    assert_eq!(local.at_world(x, y), LETHAL);
+    assert!(
+        global.at_world(x, y) < INSCRIBED,
+        "prior cost {}",
+        global.at_world(x, y)
+    );
+    let mut merged = global.clone();
+    merged.overlay_max(&local);
+    assert_eq!(merged.at_world(x, y), LETHAL);
+    // The box goes away: with free-space carving the live map clears it.
+    for p in &poses {
+        for _ in 0..3 {
+            let img = render_depth(&prior_scene, &intr(), p);
+            live.integrate(&img, p);
+        }
+        live.update_esdf();
+    }
+    let cleared = live.local_costmap([-1.0, 0.0], [4.0, 4.0]);
+    assert!(
+        cleared.at_world(x, y) < INSCRIBED,
+        "cost after the box left: {}",
+        cleared.at_world(x, y)
+    );
+}
