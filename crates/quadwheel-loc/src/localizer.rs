@@ -13,6 +13,7 @@ use quadwheel_map::{DepthImage, ImuSample, SignedDistanceField};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 
 /// Relocalisation search settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -96,6 +97,9 @@ pub struct LocalizerConfig {
     pub relocalization: RelocalizationConfig,
     /// Seed of the relocalisation sampler.
     pub seed: u64,
+    /// How late (s) a depth frame may arrive relative to the IMU and still be applied at its own
+    /// time (inertial mode keeps this much IMU history). 0 = apply late frames at the current time.
+    pub max_latency: f64,
 }
 
 impl Default for LocalizerConfig {
@@ -112,6 +116,7 @@ impl Default for LocalizerConfig {
             max_position_std: 0.5,
             relocalization: RelocalizationConfig::default(),
             seed: 0,
+            max_latency: 0.25,
         }
     }
 }
@@ -277,6 +282,8 @@ pub struct Localizer {
     /// A relocalisation candidate being confirmed: frames left, and the filter before it.
     probation: Option<(usize, Box<PoseFilter>)>,
     rng: ChaCha8Rng,
+    /// Recent IMU samples with the filter state after each (inertial mode), for late frames.
+    history: VecDeque<(ImuSample, PoseFilter)>,
     stats: LocalizerStats,
 }
 
@@ -303,18 +310,70 @@ impl Localizer {
             attempt: 0,
             probation: None,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            history: VecDeque::new(),
             stats: LocalizerStats::default(),
             cfg,
         })
     }
 
-    /// Feed one IMU sample (ignored in vision-only mode).
+    /// Feed one IMU sample (ignored in vision-only mode). Samples must come in time order.
     pub fn on_imu(&mut self, sample: &ImuSample) {
         self.filter.on_imu(sample);
+        if matches!(self.filter, PoseFilter::Inertial(_)) && self.cfg.max_latency > 0.0 {
+            self.history.push_back((*sample, self.filter.clone()));
+            while self
+                .history
+                .front()
+                .is_some_and(|(s, _)| s.stamp < sample.stamp - self.cfg.max_latency)
+            {
+                self.history.pop_front();
+            }
+        }
     }
 
-    /// Process one depth frame against the prior map `sdf`.
+    /// Process one depth frame against the prior map `sdf`. A frame older than the IMU already
+    /// integrated (camera latency) is applied at its own time: the filter is rewound to the frame
+    /// stamp (within `max_latency`), corrected, and the later IMU samples are integrated again.
+    /// The returned update is at the frame's stamp; [`Localizer::pose`] is the latest state.
     pub fn on_depth(
+        &mut self,
+        depth: &DepthImage,
+        sdf: &dyn SignedDistanceField,
+    ) -> LocalizationUpdate {
+        let replay = self.rewind_to(depth.stamp);
+        let update = self.process_frame(depth, sdf);
+        // States before this frame are stale now (they lack its correction).
+        self.history.clear();
+        for s in replay {
+            self.on_imu(&s);
+        }
+        update
+    }
+
+    /// Restore the filter state at `stamp` from the IMU history; returns the samples to integrate
+    /// again afterwards (empty when the frame is not late or the history does not reach back).
+    fn rewind_to(&mut self, stamp: f64) -> Vec<ImuSample> {
+        let late = self.filter.stamp().is_some_and(|t| t > stamp + 1e-9);
+        if !late || self.history.is_empty() {
+            return Vec::new();
+        }
+        let Some(i) = self
+            .history
+            .iter()
+            .rposition(|(s, _)| s.stamp <= stamp + 1e-9)
+        else {
+            tracing::debug!(
+                stamp,
+                "depth frame older than the IMU history: applied late"
+            );
+            return Vec::new();
+        };
+        let later: Vec<(ImuSample, PoseFilter)> = self.history.drain(i + 1..).collect();
+        self.filter = self.history[i].1.clone();
+        later.into_iter().map(|(s, _)| s).collect()
+    }
+
+    fn process_frame(
         &mut self,
         depth: &DepthImage,
         sdf: &dyn SignedDistanceField,

@@ -296,3 +296,41 @@ fn bad_config_is_refused() {
         Some(LocError::NonFinitePose)
     );
 }
+
+#[test]
+fn late_depth_frames_are_applied_at_their_own_time() {
+    // The same log, with the IMU fed 48 ms (~1.2 frames) ahead of each depth frame.
+    let world = BoxWorld::test_room();
+    let sc = Scenario::shaking_circle(4.0, 17);
+    let log = sc.record(&world);
+    let cfg = config(FusionMode::Inertial, &sc.imu_noise);
+    let on_time = replay(&log, cfg, sc.truth(0.0), &world).expect("config");
+    let run_late = |cfg: LocalizerConfig| {
+        let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("config");
+        let mut k = 0;
+        let mut errors = Vec::new();
+        for (img, truth) in log.frames.iter().zip(&log.truth) {
+            while k < log.imu.len() && log.imu[k].stamp <= img.stamp + 0.048 + 1e-9 {
+                loc.on_imu(&log.imu[k]);
+                k += 1;
+            }
+            let u = loc.on_depth(img, &world);
+            errors.push((u.pose.translation.vector - truth.translation.vector).norm());
+        }
+        quadwheel_loc::eval::rmse(&errors[25..])
+    };
+    let late = run_late(cfg);
+    let naive = run_late(LocalizerConfig {
+        max_latency: 0.0,
+        ..cfg
+    });
+    let r0 = on_time.rmse(25);
+    eprintln!(
+        "RMSE on time {:.2} mm, 48 ms late with rewind {:.2} mm, without {:.2} mm",
+        r0 * 1e3,
+        late * 1e3,
+        naive * 1e3
+    );
+    assert!((late - r0).abs() < 0.0005, "rewound {late} vs on time {r0}");
+    assert!(naive > late, "the rewind should matter: {naive} vs {late}");
+}
