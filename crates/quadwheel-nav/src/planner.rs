@@ -40,6 +40,12 @@ pub struct PlannerConfig {
     pub smooth_w_smooth: f64,
     /// A smoothed point may enter cost at most this much higher than where it was.
     pub smooth_cost_slack: u8,
+    /// A start in a lethal cell (e.g. the robot's centre over an obstacle edge after a fall)
+    /// plans from the nearest free cell within this radius (m); 0 refuses it.
+    pub start_escape_radius: f64,
+    /// A goal in an obstacle is moved to the nearest free cell within this radius (m), as NAV2's
+    /// `tolerance`; 0 refuses it with [`PlanError::GoalInObstacle`].
+    pub goal_tolerance: f64,
 }
 
 impl Default for PlannerConfig {
@@ -55,6 +61,8 @@ impl Default for PlannerConfig {
             smooth_w_data: 0.2,
             smooth_w_smooth: 0.3,
             smooth_cost_slack: 8,
+            start_escape_radius: 0.5,
+            goal_tolerance: 0.0,
         }
     }
 }
@@ -172,21 +180,47 @@ pub fn plan(
             y: goal.1,
         })?;
     let s_cost = costmap.get(sx, sy);
-    if s_cost == LETHAL || (s_cost == UNKNOWN && !cfg.allow_unknown) {
-        return Err(PlanError::StartInObstacle {
-            x: start.0,
-            y: start.1,
-            cost: s_cost,
-        });
-    }
+    let mut escape_from = None;
+    let (sx, sy) = if s_cost == LETHAL || (s_cost == UNKNOWN && !cfg.allow_unknown) {
+        match nearest_free(&grid, (sx, sy), cfg.start_escape_radius) {
+            Some(c) => {
+                escape_from = Some(start);
+                c
+            }
+            None => {
+                return Err(PlanError::StartInObstacle {
+                    x: start.0,
+                    y: start.1,
+                    cost: s_cost,
+                })
+            }
+        }
+    } else {
+        (sx, sy)
+    };
     let g_cost = costmap.get(gx, gy);
-    if grid.cost(g_cost).is_none() {
-        return Err(PlanError::GoalInObstacle {
-            x: goal.0,
-            y: goal.1,
-            cost: g_cost,
-        });
-    }
+    let mut goal = goal;
+    let (gx, gy) = if grid.cost(g_cost).is_none() {
+        match nearest_free(&grid, (gx, gy), cfg.goal_tolerance) {
+            Some(c) => {
+                goal = costmap.cell_center(c.0, c.1);
+                c
+            }
+            None => {
+                return Err(PlanError::GoalInObstacle {
+                    x: goal.0,
+                    y: goal.1,
+                    cost: g_cost,
+                })
+            }
+        }
+    } else {
+        (gx, gy)
+    };
+    let start = match escape_from {
+        Some(_) => costmap.cell_center(sx, sy),
+        None => start,
+    };
     let cells = astar(&grid, (sx, sy), (gx, gy))?;
     let mut pts: Vec<(f64, f64)> = cells
         .iter()
@@ -211,12 +245,39 @@ pub fn plan(
         smooth(&grid, &mut path);
         path = resample(&path, res);
     }
+    if let Some(p0) = escape_from {
+        path.insert(0, p0);
+    }
     tracing::debug!(
         points = path.len(),
         length_m = path_length(&path),
         "planned path"
     );
     Ok(path)
+}
+
+/// The passable cell nearest `c` within `radius` metres (Euclidean), if any.
+fn nearest_free(grid: &Grid<'_>, c: (usize, usize), radius: f64) -> Option<(usize, usize)> {
+    let cm = grid.cm;
+    let r = (radius / cm.resolution).floor() as i64;
+    let mut best: Option<((usize, usize), i64)> = None;
+    for dy in -r..=r {
+        for dx in -r..=r {
+            let d2 = dx * dx + dy * dy;
+            if d2 > r * r || best.is_some_and(|(_, b)| d2 >= b) {
+                continue;
+            }
+            let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
+            if x < 0 || y < 0 || x >= cm.width as i64 || y >= cm.height as i64 {
+                continue;
+            }
+            let (x, y) = (x as usize, y as usize);
+            if grid.cost(cm.get(x, y)).is_some() {
+                best = Some(((x, y), d2));
+            }
+        }
+    }
+    best.map(|(c, _)| c)
 }
 
 fn astar(
@@ -570,6 +631,38 @@ mod tests {
             .map(|&(x, y)| scene.distance(x, y))
             .fold(f64::INFINITY, f64::min);
         assert!(clear > 0.45, "min clearance {clear}");
+    }
+
+    #[test]
+    fn lethal_start_escapes_and_goal_tolerance_moves_the_goal() {
+        let scene = IndoorScene::paper();
+        let cm = inflate(&scene.distance_map(0.05), 0.3, 0.8, 3.0);
+        // Just inside the first rhombus's corner: lethal, but free space is 0.35 m away.
+        let s = (3.5 + 0.5, 0.2);
+        assert_eq!(cm.at_world(s.0, s.1), LETHAL);
+        let path = plan(&cm, s, (14.0, 0.0), &PlannerConfig::default()).expect("escape");
+        assert_eq!(path[0], s);
+        assert!(scene.distance(path[1].0, path[1].1) > 0.3 - 0.05);
+        let strict = PlannerConfig {
+            start_escape_radius: 0.0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            plan(&cm, s, (14.0, 0.0), &strict),
+            Err(PlanError::StartInObstacle { .. })
+        ));
+        // Goal in the third rhombus with a 0.9 m tolerance: moved out to the nearest free cell.
+        let tol = PlannerConfig {
+            goal_tolerance: 0.9,
+            ..Default::default()
+        };
+        let path = plan(&cm, (0.0, 0.0), (10.5, 0.5), &tol).expect("tolerant goal");
+        let end = *path.last().expect("non-empty");
+        let moved = (end.0 - 10.5).hypot(end.1 - 0.5);
+        assert!(
+            moved <= 0.9 + 1e-9 && scene.distance(end.0, end.1) > 0.3,
+            "end {end:?}"
+        );
     }
 
     #[test]
