@@ -103,9 +103,18 @@ pub fn random_quat<R: Rng>(rng: &mut R) -> [f64; 4] {
 /// Drops the robot once with pose-index-derived randomness and returns the settled state
 /// (`None` if the sim went unstable or did not settle).
 pub fn drop_once(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u64, index: u64) -> Option<Pose> {
+    drop_on(sim, terrain, cfg, seed, index, None)
+}
+
+/// As [`drop_once`], restricted to tiles of the given kinds.
+pub fn drop_on(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u64, index: u64, kinds: Option<&[quadwheel_sim::TerrainKind]>) -> Option<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index);
-    let tile_ix = rng.gen_range(0..terrain.tiles.len());
+    let candidates: Vec<usize> = (0..terrain.tiles.len()).filter(|&i| kinds.is_none_or(|k| k.contains(&terrain.tiles[i].kind))).collect();
+    if candidates.is_empty() {
+        return None;
+    }
+    let tile_ix = candidates[rng.gen_range(0..candidates.len())];
     let tile = &terrain.tiles[tile_ix];
     let x = tile.center[0] + rng.gen_range(-cfg.spread..=cfg.spread);
     let y = tile.center[1] + rng.gen_range(-cfg.spread..=cfg.spread);

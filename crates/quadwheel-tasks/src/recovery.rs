@@ -421,3 +421,103 @@ impl RecoveryTrainConfig {
         Ok(SimWorld::new(robot, quadwheel_sim::Ground::Terrain(terrain), self.physics.clone())?)
     }
 }
+
+/// Result of evaluating recovery on one terrain kind.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecoveryEvalRow {
+    pub terrain: String,
+    pub trials: usize,
+    pub success_rate: f64,
+    /// Mean time to success over successful trials, s.
+    pub mean_time_s: f64,
+    /// Trials whose drop did not settle (not counted).
+    pub skipped: usize,
+}
+
+#[allow(clippy::too_many_arguments)]
+/// Evaluates a recovery policy: fresh held-out drops (seed stream disjoint from any dataset: the
+/// `seed` is offset) on tiles of `kind`, the policy run deterministically with observation noise on,
+/// until the paper's success test passes or the episode times out.
+pub fn evaluate_recovery(
+    world: &SimWorld,
+    cfg: &RecoveryConfig,
+    drop: &crate::poses::DropConfig,
+    policy: &quadwheel_rl::policy::Policy,
+    name: &str,
+    kinds: &[quadwheel_sim::TerrainKind],
+    trials: usize,
+    seed: u64,
+    threads: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<RecoveryEvalRow, TaskError> {
+    use rayon::prelude::*;
+    let quadwheel_sim::Ground::Terrain(terrain) = world.ground.as_ref() else {
+        return Err(TaskError::Config { origin: "eval recovery".into(), msg: "needs a terrain world".into() });
+    };
+    let pool = quadwheel_sim::vec::thread_pool(threads);
+    let h_star = world.robot.nominal_base_height();
+    let default_q = world.robot.default_joint_pos();
+    let limits = world.robot.joint_limits();
+    let max_steps = (cfg.episode_s / world.physics.control_dt()).round() as u32;
+    let dt = world.physics.control_dt();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let layout = recovery_layout(cfg);
+    let eval_seed = seed ^ 0x5eed_0000_e7a1_0000;
+    let results: Vec<Option<(bool, f64)>> = pool.install(|| {
+        (0..trials)
+            .collect::<Vec<_>>()
+            .par_chunks(32)
+            .map(|chunk| -> Result<Vec<Option<(bool, f64)>>, TaskError> {
+                let mut pol = policy.clone();
+                let mut state = RecoveryEnvState {
+                    sim: world.make_sim()?,
+                    rng: ChaCha8Rng::seed_from_u64(eval_seed),
+                    last_action: [0.0; NUM_JOINTS],
+                    step: 0,
+                    ret: 0.0,
+                    term_sums: [0.0; 7],
+                    pose_index: 0,
+                };
+                let mut obs = vec![0.0f32; layout.obs_dim()];
+                let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+                let mut action = vec![0.0f32; layout.action_dim()];
+                let mut out = Vec::with_capacity(chunk.len());
+                for &t in chunk {
+                    state.rng.set_stream(t as u64 + 1);
+                    let Some(_) = crate::poses::drop_on(&mut state.sim, terrain, drop, eval_seed, t as u64, Some(kinds)) else {
+                        out.push(None);
+                        continue;
+                    };
+                    state.last_action = [0.0; NUM_JOINTS];
+                    let mut result = (false, f64::NAN);
+                    for step in 1..=max_steps {
+                        write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
+                        pol.act(&obs, &mut action);
+                        let targets = action_to_targets(&action, cfg.action_clip, cfg.leg_action_scale, cfg.wheel_action_scale, &default_q, &limits);
+                        if !state.sim.control_step(&targets) {
+                            break;
+                        }
+                        state.last_action.copy_from_slice(&action);
+                        if clearance(&state.sim, h_star, cfg.epsilon).1 {
+                            result = (true, step as f64 * dt);
+                            break;
+                        }
+                    }
+                    out.push(Some(result));
+                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                }
+                Ok(out)
+            })
+            .collect::<Result<Vec<_>, TaskError>>()
+            .map(|v| v.into_iter().flatten().collect())
+    })?;
+    let valid: Vec<(bool, f64)> = results.iter().flatten().copied().collect();
+    let ok: Vec<f64> = valid.iter().filter(|r| r.0).map(|r| r.1).collect();
+    Ok(RecoveryEvalRow {
+        terrain: name.to_string(),
+        trials: valid.len(),
+        success_rate: if valid.is_empty() { 0.0 } else { ok.len() as f64 / valid.len() as f64 },
+        mean_time_s: if ok.is_empty() { f64::NAN } else { ok.iter().sum::<f64>() / ok.len() as f64 },
+        skipped: results.len() - valid.len(),
+    })
+}

@@ -2,6 +2,7 @@
 //! crates and prints a human table (or, with `--json`, one JSON object on stdout; logs go to stderr).
 
 mod bench;
+mod plot;
 mod poses;
 mod recovery;
 

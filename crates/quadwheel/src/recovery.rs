@@ -1,18 +1,26 @@
 //! `quadwheel train recovery` and `quadwheel eval recovery`.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use quadwheel_rl::trainer::{Trainer, TrainerOptions};
+use quadwheel_robot::RobotConfig;
+use quadwheel_sim::TerrainKind;
+use quadwheel_tasks::poses::PoseDataset;
+use quadwheel_tasks::recovery::{evaluate_recovery, recovery_layout, RecoveryEnv};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
     #[arg(long, default_value = "configs/recovery.toml")]
     pub config: PathBuf,
+    /// Train until this iteration (default: the config's ppo.max_iterations).
     #[arg(long)]
     pub iterations: Option<usize>,
     #[arg(long)]
     pub envs: Option<usize>,
     #[arg(long, default_value = "runs/recovery")]
     pub out: PathBuf,
+    /// Continue from a checkpoint (model_<iter>.safetensors).
     #[arg(long)]
     pub resume: Option<PathBuf>,
     #[arg(long, default_value = "out/poses.qwposes")]
@@ -21,26 +29,136 @@ pub struct TrainArgs {
     pub seed: Option<u64>,
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Keep only the newest N checkpoints.
+    #[arg(long, default_value_t = 3)]
+    pub keep: usize,
 }
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub policy: PathBuf,
+    #[arg(long, default_value = "configs/recovery.toml")]
+    pub config: PathBuf,
+    /// flat | slopes | stairs | discrete | all
     #[arg(long, default_value = "all")]
     pub terrain: String,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 500)]
     pub trials: usize,
     #[arg(long)]
     pub json: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
 }
 
-pub fn train(_a: TrainArgs) -> Result<()> {
-    anyhow::bail!("train recovery: not wired yet")
+pub fn train(a: TrainArgs) -> Result<()> {
+    let mut cfg = crate::poses::load_train_config(&a.config)?;
+    if let Some(n) = a.envs {
+        cfg.num_envs = n;
+    }
+    if let Some(s) = a.seed {
+        cfg.ppo.seed = s;
+    }
+    let until = a.iterations.unwrap_or(cfg.ppo.max_iterations);
+    let world = cfg.world(RobotConfig::default())?;
+    let poses = PoseDataset::load(&a.poses, &world)
+        .with_context(|| format!("loading the pose dataset (make it with `quadwheel collect-poses --out {}`)", a.poses.display()))?;
+    tracing::info!("{} fallen poses from {}", poses.poses.len(), a.poses.display());
+    let env = RecoveryEnv::new(cfg.task.clone(), world, Arc::new(poses), cfg.num_envs, a.threads, cfg.ppo.seed)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    quadwheel_tasks::write_atomic(&a.out.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
+    let opts = TrainerOptions { out_dir: Some(a.out.clone()) };
+    let mut trainer = match &a.resume {
+        Some(ckpt) => Trainer::resume(env, ckpt, Some(cfg.ppo.clone()), opts).with_context(|| format!("resuming from {}", ckpt.display()))?,
+        None => Trainer::new(env, cfg.ppo.clone(), opts)?,
+    };
+    let pool = quadwheel_sim::vec::thread_pool(a.threads);
+    let pb = crate::progress_bar(until as u64, "train recovery");
+    pb.set_position(trainer.iteration() as u64);
+    let t0 = std::time::Instant::now();
+    let out = a.out.clone();
+    let keep = a.keep;
+    pool.install(|| {
+        trainer.run(until, |s| {
+            pb.set_position(s.iteration as u64);
+            let msg = format!(
+                "{:.0} steps/s  reward {:.3}  len {:.0}  success {:.1}%  std {:.2}",
+                s.steps_per_s,
+                s.mean_reward.unwrap_or(f64::NAN),
+                s.mean_episode_length.unwrap_or(f64::NAN),
+                100.0 * s.success_rate.unwrap_or(0.0),
+                s.mean_std
+            );
+            pb.set_message(msg.clone());
+            if s.iteration % 10 == 0 {
+                tracing::info!("iter {} ({:.0} s): {msg}", s.iteration, t0.elapsed().as_secs_f64());
+                let _ = crate::plot::learning_curves(&out.join("train_log.csv"), &out.join("learning_curve.png"), "recovery");
+            }
+            prune_checkpoints(&out, keep);
+        })
+    })?;
+    pb.finish();
+    crate::plot::learning_curves(&a.out.join("train_log.csv"), &a.out.join("learning_curve.png"), "recovery")?;
+    println!("trained to iteration {} in {:.0} s; policy: {}", trainer.iteration(), t0.elapsed().as_secs_f64(), a.out.join("policy.safetensors").display());
+    Ok(())
 }
 
-pub fn eval(_a: EvalArgs) -> Result<()> {
-    anyhow::bail!("eval recovery: not wired yet")
+fn prune_checkpoints(dir: &std::path::Path, keep: usize) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let mut ckpts: Vec<(usize, PathBuf)> = rd
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            let it = name.strip_prefix("model_")?.strip_suffix(".safetensors")?.parse().ok()?;
+            Some((it, e.path()))
+        })
+        .collect();
+    ckpts.sort();
+    if ckpts.len() > keep {
+        for (_, p) in &ckpts[..ckpts.len() - keep] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>> {
+    let all = [
+        ("stairs", vec![TerrainKind::StairsUp, TerrainKind::StairsDown]),
+        ("slopes", vec![TerrainKind::Slope]),
+        ("discrete", vec![TerrainKind::Discrete]),
+        ("flat", vec![TerrainKind::Flat]),
+    ];
+    if name == "all" {
+        return Ok(all.to_vec());
+    }
+    all.iter()
+        .find(|(n, _)| *n == name)
+        .map(|x| vec![x.clone()])
+        .ok_or_else(|| anyhow::anyhow!("--terrain `{name}` is not one of flat, slopes, stairs, discrete, all"))
+}
+
+pub fn eval(a: EvalArgs) -> Result<()> {
+    let cfg = crate::poses::load_train_config(&a.config)?;
+    let kinds = terrain_kinds(&a.terrain)?;
+    let world = cfg.world(RobotConfig::default())?;
+    let policy = quadwheel_rl::policy::Policy::load(&a.policy, &recovery_layout(&cfg.task))
+        .with_context(|| format!("loading recovery policy {}", a.policy.display()))?;
+    let mut rows = Vec::new();
+    for (name, ks) in kinds {
+        let pb = crate::progress_bar(a.trials as u64, &format!("eval {name}"));
+        let row = evaluate_recovery(&world, &cfg.task, &cfg.drop, &policy, name, &ks, a.trials, a.seed, a.threads, &|n| pb.set_position(n as u64))?;
+        pb.finish_and_clear();
+        rows.push(row);
+    }
+    if a.json {
+        println!("{}", serde_json::json!({ "terrains": rows, "policy": a.policy.display().to_string(), "seed": a.seed }));
+    } else {
+        println!("{:<10} {:>7} {:>14} {:>14}", "terrain", "trials", "success (%)", "avg time (s)");
+        for r in &rows {
+            println!("{:<10} {:>7} {:>14.1} {:>14.2}", r.terrain, r.trials, 100.0 * r.success_rate, r.mean_time_s);
+        }
+    }
+    Ok(())
 }
