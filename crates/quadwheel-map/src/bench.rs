@@ -66,11 +66,16 @@ fn render_sequence(
 /// Each sequence is replayed `repeats` times from an empty map; every frame's time is the
 /// minimum over the replays (robust to preemption on a shared machine), then averaged over frames.
 pub fn run_mapping_bench(frames: usize, repeats: usize) -> MappingBench {
+    run_mapping_bench_with(&MapConfig::default(), frames, repeats)
+}
+
+/// [`run_mapping_bench`] with a given map configuration.
+pub fn run_mapping_bench_with(config: &MapConfig, frames: usize, repeats: usize) -> MappingBench {
+    let config = *config;
     let frames = frames.max(2);
     let repeats = repeats.max(1);
     let scene = Scene::indoor_room(4);
     let poses = bench_trajectory(frames);
-    let config = MapConfig::default();
     let mut tsdf_ms = [0.0f64; 2];
     let mut esdf_ms = 0.0;
     let mut esdf_first_ms = 0.0;

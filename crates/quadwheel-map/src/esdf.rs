@@ -107,18 +107,31 @@ fn site_mask(tb: &TsdfBlock, nb: &[Option<&TsdfBlock>; 6], min_w: f32) -> [bool;
     site
 }
 
-/// Per-block ESDF state (structure of arrays, x fastest).
+/// One ESDF voxel (array-of-structs: one cache line holds several whole voxels).
+#[derive(Debug, Clone, Copy)]
+struct EsdfVoxel {
+    /// Squared distance to the site in voxel units; [`INF`] = none within range.
+    dist2: i32,
+    /// Nearest site: block id ([`NONE`] = none) and local index.
+    site_block: u32,
+    site_local: u16,
+    flags: u8,
+}
+
+const EMPTY_VOXEL: EsdfVoxel = EsdfVoxel {
+    dist2: INF,
+    site_block: NONE,
+    site_local: 0,
+    flags: 0,
+};
+
+/// Per-block ESDF state.
 #[derive(Debug, Clone)]
 struct EsdfBlock {
     index: BlockIndex,
     /// Neighbouring block ids, `(dx+1) + 3 (dy+1) + 9 (dz+1)`; [`NONE`] where not allocated.
     nbr: [u32; 27],
-    /// Nearest site: block id and local index.
-    site_block: [u32; BLOCK_VOXELS],
-    site_local: [u16; BLOCK_VOXELS],
-    /// Squared distance to the site in voxel units; [`INF`] = none within range.
-    dist2: [i32; BLOCK_VOXELS],
-    flags: [u8; BLOCK_VOXELS],
+    vox: [EsdfVoxel; BLOCK_VOXELS],
 }
 
 impl EsdfBlock {
@@ -126,10 +139,7 @@ impl EsdfBlock {
         Self {
             index,
             nbr: [NONE; 27],
-            site_block: [NONE; BLOCK_VOXELS],
-            site_local: [0; BLOCK_VOXELS],
-            dist2: [INF; BLOCK_VOXELS],
-            flags: [0; BLOCK_VOXELS],
+            vox: [EMPTY_VOXEL; BLOCK_VOXELS],
         }
     }
 }
@@ -335,7 +345,7 @@ impl EsdfLayer {
 
     #[inline]
     fn is_site(&self, b: u32, l: u16) -> bool {
-        b != NONE && self.blocks[b as usize].flags[l as usize] & F_SITE != 0
+        b != NONE && self.blocks[b as usize].vox[l as usize].flags & F_SITE != 0
     }
 
     /// Bring the ESDF up to date with the TSDF blocks listed in `changed` (e.g. from
@@ -378,7 +388,7 @@ impl EsdfLayer {
                 let w = tb.weight[l];
                 let d = tb.distance[l];
                 let observed = w >= min_w;
-                let f = eb.flags[l];
+                let f = eb.vox[l].flags;
                 let mut nf = f & !(F_OBSERVED | F_INSIDE);
                 if observed {
                     nf |= F_OBSERVED;
@@ -389,19 +399,19 @@ impl EsdfLayer {
                 let was_site = f & F_SITE != 0;
                 if site && !was_site {
                     nf = (nf | F_SITE) & !(F_RAISE | Q_MASK) | Q_FW_QUEUED;
-                    eb.dist2[l] = 0;
-                    eb.site_block[l] = id;
-                    eb.site_local[l] = l as u16;
+                    eb.vox[l].dist2 = 0;
+                    eb.vox[l].site_block = id;
+                    eb.vox[l].site_local = l as u16;
                     self.queue.push(0, (id, l as u16));
                     stats.sites_added += 1;
                 } else if !site && was_site {
                     nf = (nf & !(F_SITE | Q_MASK)) | F_RAISE | Q_FW_QUEUED;
-                    eb.dist2[l] = INF;
-                    eb.site_block[l] = NONE;
+                    eb.vox[l].dist2 = INF;
+                    eb.vox[l].site_block = NONE;
                     self.queue.push(0, (id, l as u16));
                     stats.sites_removed += 1;
                 }
-                eb.flags[l] = nf;
+                eb.vox[l].flags = nf;
             }
         }
         // Seed new blocks from the faces of their existing neighbours.
@@ -430,9 +440,9 @@ impl EsdfLayer {
                         };
                         let l = local_linear(lc[0], lc[1], lc[2]);
                         let mb = &mut self.blocks[m as usize];
-                        if mb.site_block[l] != NONE && mb.flags[l] & F_RAISE == 0 {
-                            mb.flags[l] = (mb.flags[l] & !Q_MASK) | Q_FW_QUEUED;
-                            let k = mb.dist2[l];
+                        if mb.vox[l].site_block != NONE && mb.vox[l].flags & F_RAISE == 0 {
+                            mb.vox[l].flags = (mb.vox[l].flags & !Q_MASK) | Q_FW_QUEUED;
+                            let k = mb.vox[l].dist2;
                             self.queue.push(k, (m, l as u16));
                         }
                     }
@@ -455,7 +465,7 @@ impl EsdfLayer {
         let mut processed = 0usize;
         while let Some((b, l)) = self.queue.pop() {
             let (bu, lu) = (b as usize, l as usize);
-            let f = self.blocks[bu].flags[lu];
+            let f = self.blocks[bu].vox[lu].flags;
             if f & Q_MASK == Q_FW_PROCESSED {
                 continue;
             }
@@ -468,32 +478,32 @@ impl EsdfLayer {
                     };
                     let (nbu, nlu) = (nb as usize, nl as usize);
                     let nblk = &self.blocks[nbu];
-                    let nsb = nblk.site_block[nlu];
-                    let nf = nblk.flags[nlu];
+                    let nsb = nblk.vox[nlu].site_block;
+                    let nf = nblk.vox[nlu].flags;
                     if nsb != NONE && nf & F_RAISE == 0 {
-                        let nsl = nblk.site_local[nlu];
-                        let k = nblk.dist2[nlu];
+                        let nsl = nblk.vox[nlu].site_local;
+                        let k = nblk.vox[nlu].dist2;
                         if !self.is_site(nsb, nsl) {
                             let nblk = &mut self.blocks[nbu];
-                            nblk.flags[nlu] = (nf & !Q_MASK) | Q_FW_QUEUED | F_RAISE;
-                            nblk.site_block[nlu] = NONE;
-                            nblk.dist2[nlu] = INF;
+                            nblk.vox[nlu].flags = (nf & !Q_MASK) | Q_FW_QUEUED | F_RAISE;
+                            nblk.vox[nlu].site_block = NONE;
+                            nblk.vox[nlu].dist2 = INF;
                             self.queue.push(k, (nb, nl));
                         } else if nf & Q_MASK != Q_FW_QUEUED {
-                            self.blocks[nbu].flags[nlu] = (nf & !Q_MASK) | Q_FW_QUEUED;
+                            self.blocks[nbu].vox[nlu].flags = (nf & !Q_MASK) | Q_FW_QUEUED;
                             self.queue.push(k, (nb, nl));
                         }
                     }
                 }
                 let blk = &mut self.blocks[bu];
-                blk.flags[lu] = (blk.flags[lu] & !(F_RAISE | Q_MASK)) | Q_BW_PROCESSED;
+                blk.vox[lu].flags = (blk.vox[lu].flags & !(F_RAISE | Q_MASK)) | Q_BW_PROCESSED;
             } else {
-                let sb = self.blocks[bu].site_block[lu];
-                let sl = self.blocks[bu].site_local[lu];
+                let sb = self.blocks[bu].vox[lu].site_block;
+                let sl = self.blocks[bu].vox[lu].site_local;
                 if sb == NONE || !self.is_site(sb, sl) {
                     continue;
                 }
-                self.blocks[bu].flags[lu] = (f & !Q_MASK) | Q_FW_PROCESSED;
+                self.blocks[bu].vox[lu].flags = (f & !Q_MASK) | Q_FW_PROCESSED;
                 let sg = self.global(sb, sl);
                 let me = self.global(b, l);
                 for d in &nbrs {
@@ -501,7 +511,7 @@ impl EsdfLayer {
                         continue;
                     };
                     let (nbu, nlu) = (nb as usize, nl as usize);
-                    let nf = self.blocks[nbu].flags[nlu];
+                    let nf = self.blocks[nbu].vox[nlu].flags;
                     if nf & F_RAISE != 0 {
                         continue;
                     }
@@ -514,19 +524,19 @@ impl EsdfLayer {
                     if nd2 > self.max_d2 {
                         continue;
                     }
-                    let cur = self.blocks[nbu].dist2[nlu];
+                    let cur = self.blocks[nbu].vox[nlu].dist2;
                     let mut overwrite = nd2 < cur;
                     if !overwrite && nd2 == cur {
-                        let nsb = self.blocks[nbu].site_block[nlu];
-                        let nsl = self.blocks[nbu].site_local[nlu];
+                        let nsb = self.blocks[nbu].vox[nlu].site_block;
+                        let nsl = self.blocks[nbu].vox[nlu].site_local;
                         overwrite = nsb == NONE || !self.is_site(nsb, nsl);
                     }
                     if overwrite {
                         let nblk = &mut self.blocks[nbu];
-                        nblk.flags[nlu] = (nf & !Q_MASK) | Q_FW_QUEUED;
-                        nblk.dist2[nlu] = nd2;
-                        nblk.site_block[nlu] = sb;
-                        nblk.site_local[nlu] = sl;
+                        nblk.vox[nlu].flags = (nf & !Q_MASK) | Q_FW_QUEUED;
+                        nblk.vox[nlu].dist2 = nd2;
+                        nblk.vox[nlu].site_block = sb;
+                        nblk.vox[nlu].site_local = sl;
                         self.queue.push(nd2, (nb, nl));
                     }
                 }
@@ -534,7 +544,7 @@ impl EsdfLayer {
         }
         // Every update starts with clean queue states.
         for &(b, l) in &self.queue.touched {
-            self.blocks[b as usize].flags[l as usize] &= !Q_MASK;
+            self.blocks[b as usize].vox[l as usize].flags &= !Q_MASK;
         }
         processed
     }
@@ -545,8 +555,8 @@ impl EsdfLayer {
         let (bi, l) = crate::tsdf::split_voxel_index(v);
         let id = *self.index.get(&bi)?;
         let blk = &self.blocks[id as usize];
-        let f = blk.flags[l];
-        let d2 = blk.dist2[l];
+        let f = blk.vox[l].flags;
+        let d2 = blk.vox[l].dist2;
         Some((
             f & F_OBSERVED != 0,
             f & F_INSIDE != 0,
@@ -611,7 +621,7 @@ impl EsdfLayer {
         let mut out = Vec::new();
         for blk in &self.blocks {
             for l in 0..BLOCK_VOXELS {
-                if blk.flags[l] & F_OBSERVED == 0 {
+                if blk.vox[l].flags & F_OBSERVED == 0 {
                     continue;
                 }
                 let v = crate::tsdf::voxel_index_of(blk.index, l);
