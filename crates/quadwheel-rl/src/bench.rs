@@ -20,7 +20,7 @@ pub const BENCH_ACTIONS: usize = 16;
 /// Envs of the benchmark rollout: 1,024 x 24 steps = 24,576 samples = 4 minibatches of 6,144.
 pub const BENCH_ENVS: usize = 1024;
 
-/// Result, serialised as `{"step_ms":{"1":x,"2":x},"actor_fwd_ms":{"1":x,"2":x},"update_s":x}`.
+/// Result (step and forward times are the best of the repetitions, robust on a shared machine), serialised as `{"step_ms":{"1":x,"2":x},"actor_fwd_ms":{"1":x,"2":x},"update_s":x}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PpoBench {
     /// Milliseconds per 6,144-sample minibatch training step (gather, actor+critic forward, losses, backward,
@@ -38,9 +38,9 @@ pub struct PpoBench {
 pub struct BenchOptions {
     /// Thread counts to time (each in its own rayon pool).
     pub threads: Vec<usize>,
-    /// Timed minibatch steps per thread count (after one warm-up).
+    /// Timed minibatch steps per thread count (after one warm-up); the best is reported.
     pub step_reps: usize,
-    /// Timed actor forwards per thread count (after warm-up).
+    /// Timed actor forwards per thread count (after warm-up); the best is reported.
     pub fwd_reps: usize,
     /// Time a full update.
     pub full_update: bool,
@@ -50,8 +50,8 @@ impl Default for BenchOptions {
     fn default() -> Self {
         Self {
             threads: vec![1, 2],
-            step_reps: 5,
-            fwd_reps: 30,
+            step_reps: 8,
+            fwd_reps: 50,
             full_update: true,
         }
     }
@@ -114,11 +114,13 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         let p = pool(t)?;
         let step_ms = p.install(|| {
             ppo.train_minibatch(idx);
-            let t0 = Instant::now();
-            for _ in 0..opts.step_reps {
+            let mut best = f64::INFINITY;
+            for _ in 0..opts.step_reps.max(1) {
+                let t0 = Instant::now();
                 ppo.train_minibatch(idx);
+                best = best.min(t0.elapsed().as_secs_f64() * 1e3);
             }
-            t0.elapsed().as_secs_f64() * 1e3 / opts.step_reps.max(1) as f64
+            best
         });
         res.step_ms.insert(t.to_string(), step_ms);
         // Actor forward: `t` network copies, each on its share of the rows.
@@ -144,11 +146,13 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
             for _ in 0..3 {
                 once(&mut nets, &mut out);
             }
-            let t0 = Instant::now();
-            for _ in 0..opts.fwd_reps {
+            let mut best = f64::INFINITY;
+            for _ in 0..opts.fwd_reps.max(1) {
+                let t0 = Instant::now();
                 once(&mut nets, &mut out);
+                best = best.min(t0.elapsed().as_secs_f64() * 1e3);
             }
-            t0.elapsed().as_secs_f64() * 1e3 / opts.fwd_reps.max(1) as f64
+            best
         });
         res.actor_fwd_ms.insert(t.to_string(), fwd_ms);
     }

@@ -3,7 +3,7 @@
 //! - [`mlp`]: the network math (gemm-based MLP, Adam, grad clipping) behind [`mlp::MlpBackend`];
 //! - [`ppo`]: the PPO learner; [`config::PpoConfig`]: every hyperparameter;
 //! - [`env::VecEnv`]: what a task implements; [`trainer::Trainer`]: rollouts, updates, logs, checkpoints;
-//! - [`policy::Policy`]: loading a trained policy and deterministic inference; [`bench`]: `quadwheel bench ppo`.
+//! - [`policy::Policy`]: loading a trained policy and deterministic inference; [`bench`](mod@bench): `quadwheel bench ppo`.
 //!
 //! Training a task (the env implements [`VecEnv`]; see its module docs for the step contract):
 //! ```no_run

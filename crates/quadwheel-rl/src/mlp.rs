@@ -245,8 +245,62 @@ fn act_grad_from_output(a: Activation, y: f32) -> f32 {
     }
 }
 
+/// `exp(min(z, 0)) - 1` selected against `z` (ELU) on SIMD registers; same algorithm as [`fast_exp_neg`].
+#[inline(always)]
+fn elu_simd<S: pulp::Simd>(s: S, z: S::f32s) -> S::f32s {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const MAGIC: f32 = 12_582_912.0;
+    let x = s.min_f32s(s.max_f32s(z, s.splat_f32s(-87.0)), s.splat_f32s(0.0));
+    let t = s.mul_add_f32s(x, s.splat_f32s(LOG2E), s.splat_f32s(MAGIC));
+    let n = s.sub_f32s(t, s.splat_f32s(MAGIC));
+    let r = s.mul_add_f32s(n, s.splat_f32s(-LN2_HI), x);
+    let r = s.mul_add_f32s(n, s.splat_f32s(-LN2_LO), r);
+    let mut p = s.splat_f32s(0.001_388_889);
+    for c in [0.008_333_334f32, 0.041_666_668, 0.166_666_67, 0.5, 1.0, 1.0] {
+        p = s.mul_add_f32s(p, r, s.splat_f32s(c));
+    }
+    let bits = s.wrapping_dyn_shl_u32s(
+        s.sub_u32s(s.transmute_u32s_f32s(t), s.splat_u32s(0x4B40_0000 - 127)),
+        s.splat_u32s(23),
+    );
+    let em1 = s.sub_f32s(
+        s.mul_f32s(p, s.transmute_f32s_u32s(bits)),
+        s.splat_f32s(1.0),
+    );
+    s.select_f32s(s.greater_than_f32s(z, s.splat_f32s(0.0)), z, em1)
+}
+
+struct BiasElu<'a> {
+    y: &'a mut [f32],
+    b: &'a [f32],
+}
+
+impl pulp::WithSimd for BiasElu<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, s: S) {
+        let n = self.b.len();
+        let (bh, bt) = S::as_simd_f32s(self.b);
+        for row in self.y.chunks_exact_mut(n) {
+            let (yh, yt) = S::as_mut_simd_f32s(row);
+            for (y, &b) in yh.iter_mut().zip(bh) {
+                *y = elu_simd(s, s.add_f32s(*y, b));
+            }
+            for (y, &b) in yt.iter_mut().zip(bt) {
+                *y = act_fwd(Activation::Elu, *y + b);
+            }
+        }
+    }
+}
+
 fn bias_act_rows(y: &mut [f32], b: &[f32], act: Option<Activation>) {
     let n = b.len();
+    if act == Some(Activation::Elu) {
+        pulp::Arch::new().dispatch(BiasElu { y, b });
+        return;
+    }
     match act {
         None => {
             for row in y.chunks_exact_mut(n) {
@@ -690,6 +744,23 @@ mod tests {
     }
 
     #[test]
+    fn simd_elu_pass_matches_exact_elu() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let (rows, n) = (5, 40); // 2 SIMD vectors of 16 lanes + an 8-wide scalar tail per row
+        let b: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let z: Vec<f32> = (0..rows * n).map(|_| rng.gen_range(-12.0..4.0)).collect();
+        let mut y = z.clone();
+        bias_act_rows(&mut y, &b, Some(Activation::Elu));
+        let mut worst: f64 = 0.0;
+        for i in 0..rows * n {
+            let zz = (z[i] + b[i % n]) as f64;
+            let want = if zz > 0.0 { zz } else { zz.exp_m1() };
+            worst = worst.max((y[i] as f64 - want).abs());
+        }
+        assert!(worst < 1e-6, "ELU abs err {worst}");
+    }
+
+    #[test]
     fn linear_layer_gradients_match_finite_differences() {
         let e = fd_check(MlpSpec::new(5, &[], 3, Activation::Elu), 7);
         assert!(e < 1e-2, "linear rel err {e}");
@@ -711,7 +782,7 @@ mod tests {
 
     #[test]
     fn deep_net_gradients_match_finite_differences() {
-        let e = fd_check(MlpSpec::new(6, &[9, 7, 5], 3, Activation::Elu), 11);
+        let e = fd_check(MlpSpec::new(6, &[37, 7, 5], 3, Activation::Elu), 11);
         assert!(e < 1e-2, "deep rel err {e}");
     }
 
