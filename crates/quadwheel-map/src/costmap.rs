@@ -125,6 +125,18 @@ pub struct SliceConfig {
     pub min_weight: f32,
 }
 
+impl SliceConfig {
+    /// The band for a robot of height `robot_height` (m): from `floor_clearance` (m, above the
+    /// floor's own surface voxels, e.g. 0.1) to the robot's top plus `margin` (m).
+    pub fn for_robot(robot_height: f64, floor_clearance: f64, margin: f64) -> Self {
+        Self {
+            min_z: floor_clearance,
+            max_z: robot_height + margin,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for SliceConfig {
     fn default() -> Self {
         Self {

@@ -9,7 +9,30 @@
 //! - [`mapfile`]: versioned binary map files.
 //! - [`viz`]: PNG and PLY output.
 //! - [`synthetic`]: analytic box scenes and an exact depth renderer.
-//! - [`bench`]: `quadwheel bench mapping`.
+//! - [`mod@bench`]: `quadwheel bench mapping`.
+//!
+//! ```
+//! use quadwheel_map::synthetic::{camera_pose, render_depth, Scene};
+//! use quadwheel_map::{CameraIntrinsics, MapConfig, SignedDistanceField, VoxelMap};
+//! use nalgebra::Point3;
+//!
+//! let scene = Scene::indoor_room(2);
+//! let intr = CameraIntrinsics::from_hfov(160, 120, 1.5);
+//! let mut map = VoxelMap::new(MapConfig::default());
+//! let pose = camera_pose([0.0, 0.0, 0.35], 0.0, 0.15); // T_world_camera, optical frame
+//! map.integrate(&render_depth(&scene, &intr, &pose), &pose);
+//! map.update_esdf();
+//! let costmap = map.global_costmap(); // NAV2 costs, 255 = unknown
+//! assert!(costmap.width > 0);
+//! // 0.1 m in front of the +x wall's inner face (x = 4), straight ahead of the camera.
+//! let d = map.distance(&Point3::new(3.9, 0.0, 0.4)).expect("observed");
+//! assert!((d - 0.1).abs() < 0.05, "{d}");
+//! ```
+//!
+//! Gotchas: the TSDF is projective (distance along the optical axis, larger than the Euclidean
+//! distance at grazing angles; use its zero crossing, or the ESDF, for metric distance); by
+//! default only the truncation band is allocated, so a live map only clears obstacles that moved
+//! away if [`TsdfConfig::free_space_carving`] is set (e.g. 1-3 m).
 
 pub mod bench;
 pub mod costmap;
