@@ -294,6 +294,17 @@ impl TsdfLayer {
         let intr = &depth.intrinsics;
         let (w, h) = (intr.width, intr.height);
         let mut stats = IntegrationStats::default();
+        let intr_ok = intr.fx.is_finite() && intr.fy.is_finite() && intr.fx > 0.0 && intr.fy > 0.0;
+        let pose_ok = t_world_cam.translation.vector.iter().all(|x| x.is_finite())
+            && t_world_cam.rotation.coords.iter().all(|x| x.is_finite());
+        if !intr_ok || !pose_ok {
+            tracing::warn!(
+                intr_ok,
+                pose_ok,
+                "invalid intrinsics or camera pose; frame skipped"
+            );
+            return stats;
+        }
         if w == 0 || h == 0 || depth.depth.len() < w * h {
             tracing::warn!(
                 w,
@@ -626,8 +637,10 @@ pub(crate) fn block_dda(a: &Vector3<f64>, b: &Vector3<f64>, mut visit: impl FnMu
             t_max[ax] = (cell[ax] as f64 - a[ax]) / d;
         }
     }
-    let max_steps =
-        (end[0] - cell[0]).abs() + (end[1] - cell[1]).abs() + (end[2] - cell[2]).abs() + 1;
+    let max_steps: i64 = (0..3)
+        .map(|k| (end[k] as i64 - cell[k] as i64).abs())
+        .sum::<i64>()
+        .min(1 << 20);
     for _ in 0..=max_steps {
         visit(cell);
         if cell == end {
@@ -647,7 +660,7 @@ pub(crate) fn block_dda(a: &Vector3<f64>, b: &Vector3<f64>, mut visit: impl FnMu
         if t_max[ax] > 1.0 {
             break;
         }
-        cell[ax] += step[ax];
+        cell[ax] = cell[ax].saturating_add(step[ax]);
         t_max[ax] += t_delta[ax];
     }
 }

@@ -789,3 +789,34 @@ fn live_map_sees_new_obstacles_and_carving_clears_removed_ones() {
         cleared.at_world(x, y)
     );
 }
+
+#[test]
+fn bad_frames_are_skipped_not_fatal() {
+    let scene = wall_scene();
+    let pose = camera_pose([0.0, 0.0, 0.5], 0.0, 0.1);
+    let mut img = render_depth(&scene, &intr(), &pose);
+    let mut tsdf = TsdfLayer::new(TsdfConfig::default());
+    // NaN / negative / huge depths are ignored.
+    for (i, d) in img.depth.iter_mut().enumerate() {
+        match i % 4 {
+            0 => *d = f32::NAN,
+            1 => *d = -1.0,
+            2 => *d = 1e9,
+            _ => {}
+        }
+    }
+    let s = tsdf.integrate(&img, &pose);
+    assert!(s.updated_voxels > 1000, "{s:?}");
+    // A short buffer, zero focal length or a NaN pose: nothing happens.
+    let short = quadwheel_map::DepthImage {
+        depth: vec![1.0; 10],
+        ..img.clone()
+    };
+    assert_eq!(tsdf.integrate(&short, &pose).updated_voxels, 0);
+    let mut zero_f = img.clone();
+    zero_f.intrinsics.fx = 0.0;
+    assert_eq!(tsdf.integrate(&zero_f, &pose).updated_voxels, 0);
+    let mut nan_pose = pose;
+    nan_pose.translation.vector.x = f64::NAN;
+    assert_eq!(tsdf.integrate(&img, &nan_pose).updated_voxels, 0);
+}
