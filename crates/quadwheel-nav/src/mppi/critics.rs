@@ -219,7 +219,7 @@ pub fn score(
             0
         }
         CriticKind::PathAlign => {
-            path_align(d, tb, costs);
+            path_align(d, tb, costs, s);
             0
         }
         CriticKind::PathFollow => {
@@ -414,7 +414,7 @@ pub fn path_align_active(d: &CriticData<'_>) -> bool {
 
 /// PathAlignCritic: mean distance from every `trajectory_point_step`-th trajectory point to the
 /// valid path point at the same arc length (up to the furthest reached point).
-pub fn path_align(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32]) {
+pub fn path_align(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32], s: &mut Scratch) {
     if !path_align_active(d) {
         return;
     }
@@ -428,25 +428,34 @@ pub fn path_align(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32]) {
         &d.path.valid[..upto],
     );
     let step = c.trajectory_point_step;
-    for k in 0..n {
-        let mut summed = 0.0f32;
-        let mut count = 0u32;
-        let mut traj_s = 0.0f32;
-        let mut pt = 0usize;
-        let mut p = step;
-        while p < tb.steps {
-            let (i0, i1) = ((p - step) * n + k, p * n + k);
-            let (x, y) = (tb.x[i1], tb.y[i1]);
-            traj_s += ((x - tb.x[i0]) * (x - tb.x[i0]) + (y - tb.y[i0]) * (y - tb.y[i0])).sqrt();
-            pt = closest_by_arclength(ps, traj_s, pt);
-            if pv[pt] {
-                summed += ((px[pt] - x) * (px[pt] - x) + (py[pt] - y) * (py[pt] - y)).sqrt();
-                count += 1;
-            }
-            p += step;
+    // Per-sample state, walked row by row (contiguous) rather than sample by sample.
+    let (summed, count, traj_s, _, pt) = s.zeroed_with_row(n);
+    pt.fill(0);
+    let mut p = step;
+    while p < tb.steps {
+        let (x0, y0) = (
+            TrajBlock::row(tb.x, p - step, n),
+            TrajBlock::row(tb.y, p - step, n),
+        );
+        let (x1, y1) = (TrajBlock::row(tb.x, p, n), TrajBlock::row(tb.y, p, n));
+        for k in 0..n {
+            traj_s[k] +=
+                ((x1[k] - x0[k]) * (x1[k] - x0[k]) + (y1[k] - y0[k]) * (y1[k] - y0[k])).sqrt();
         }
-        if count > 0 {
-            costs[k] += powi(summed / count as f32 * c.cost_weight, c.cost_power);
+        for k in 0..n {
+            let j = closest_by_arclength(ps, traj_s[k], pt[k] as usize);
+            pt[k] = j as u32;
+            if pv[j] {
+                let (x, y) = (x1[k], y1[k]);
+                summed[k] += ((px[j] - x) * (px[j] - x) + (py[j] - y) * (py[j] - y)).sqrt();
+                count[k] += 1.0;
+            }
+        }
+        p += step;
+    }
+    for k in 0..n {
+        if count[k] > 0.0 {
+            costs[k] += powi(summed[k] / count[k] * c.cost_weight, c.cost_power);
         }
     }
 }
@@ -588,24 +597,29 @@ pub fn costmap_lookup(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32],
 /// Index of the path point nearest each trajectory's end, maximised over samples (NAV2's
 /// furthest reached path point).
 pub fn furthest_reached(path: &LocalPath, x_end: &[f32], y_end: &[f32]) -> usize {
-    let mut best = 0usize;
+    const C: usize = 64;
     let np = path.len();
     if np == 0 {
         return 0;
     }
-    for (&x, &y) in x_end.iter().zip(y_end) {
-        let mut dmin = f32::INFINITY;
-        let mut imin = 0usize;
+    let mut best = 0u32;
+    // Chunks of samples against every path point: the inner loop runs over samples (vectorises).
+    for (xs, ys) in x_end.chunks(C).zip(y_end.chunks(C)) {
+        let m = xs.len().min(ys.len());
+        let mut dmin = [f32::INFINITY; C];
+        let mut imin = [0u32; C];
         for j in 0..np {
-            let dx = path.x[j] - x;
-            let dy = path.y[j] - y;
-            let dd = dx * dx + dy * dy;
-            if dd < dmin {
-                dmin = dd;
-                imin = j;
+            let (px, py) = (path.x[j], path.y[j]);
+            for k in 0..m {
+                let dx = px - xs[k];
+                let dy = py - ys[k];
+                let dd = dx * dx + dy * dy;
+                let closer = dd < dmin[k];
+                dmin[k] = if closer { dd } else { dmin[k] };
+                imin[k] = if closer { j as u32 } else { imin[k] };
             }
         }
-        best = best.max(imin);
+        best = best.max(imin[..m].iter().copied().max().unwrap_or(0));
     }
-    best
+    best as usize
 }

@@ -508,15 +508,9 @@ impl Mppi {
             for t in 0..t_steps {
                 let r = base + t * n..base + (t + 1) * n;
                 let (cvx, cvy, cwz) = (&self.c_vx[r.clone()], &self.c_vy[r.clone()], &self.c_wz[r]);
-                let (mut ax, mut ay, mut aw) = (0.0f32, 0.0f32, 0.0f32);
-                for k in 0..n {
-                    ax += w[k] * cvx[k];
-                    ay += w[k] * cvy[k];
-                    aw += w[k] * cwz[k];
-                }
-                self.u_vx[t] += ax;
-                self.u_vy[t] += ay;
-                self.u_wz[t] += aw;
+                self.u_vx[t] += dot(w, cvx);
+                self.u_vy[t] += dot(w, cvy);
+                self.u_wz[t] += dot(w, cwz);
             }
             start += n;
         }
@@ -653,6 +647,25 @@ fn grid_view(dm: &DistanceMap2D) -> Option<GridView<'_>> {
             width: dm.width,
             height: dm.height,
         })
+}
+
+/// Dot product with 16 independent partial sums (vectorises; a single running sum would be a
+/// serial chain under strict float semantics).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    const L: usize = 16;
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; L];
+    let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..L {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f32>() + tail
 }
 
 /// Converts `cm` to f32 costs through `lut` into `buf`; a view on `buf`.
