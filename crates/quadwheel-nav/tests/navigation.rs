@@ -214,3 +214,52 @@ fn supervised_run_recovers_from_a_push_and_still_arrives() {
     assert!((r.events[2].time_s - 13.8).abs() < 0.05);
     assert!(r.episode.time_s < 45.0);
 }
+
+#[test]
+fn pushes_along_the_route_are_all_recovered_from() {
+    use quadwheel_nav::kinematic::{run_supervised_episode, Push};
+    use quadwheel_nav::supervisor::{Mode, SupervisorConfig};
+    use rand::{Rng, SeedableRng};
+    let scene = IndoorScene::paper();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+    let mut ok = 0;
+    let trials = 8;
+    for i in 0..trials {
+        let push = Push {
+            time_s: rng.gen_range(3.0..22.0),
+            displacement: [
+                rng.gen_range(-0.4..0.4),
+                rng.gen_range(-0.4..0.4),
+                rng.gen_range(-3.1..3.1),
+            ],
+            recovery_s: rng.gen_range(0.5..2.0),
+            lost_s: rng.gen_range(0.0..1.5),
+        };
+        let ep = EpisodeConfig {
+            seed: 100 + i,
+            time_limit_s: 60.0,
+            ..Default::default()
+        };
+        let r = run_supervised_episode(
+            &scene,
+            &PlannerConfig::default(),
+            &MppiConfig::default(),
+            &SupervisorConfig::default(),
+            &ep,
+            Some(push),
+        )
+        .expect("plan");
+        let arrived = r.final_mode == Mode::Succeeded && !r.episode.collided;
+        eprintln!(
+            "push {i} at {:.1} s {:?}: {:?} in {:.1} s, clearance {:.2}, {} switches",
+            push.time_s,
+            push.displacement,
+            r.final_mode,
+            r.episode.time_s,
+            r.episode.min_clearance,
+            r.events.len()
+        );
+        ok += usize::from(arrived);
+    }
+    assert_eq!(ok, trials as usize, "{ok}/{trials} arrived");
+}
