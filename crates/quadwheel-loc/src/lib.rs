@@ -1,12 +1,45 @@
-//! quadwheel-loc: cuVSLAM's role. Localization of the robot in a PRIOR map from depth frames and the
-//! IMU: scan-to-map registration against a [`SignedDistanceField`](quadwheel_map::SignedDistanceField)
-//! ([`registration`]), an error-state Kalman filter with IMU propagation or a vision-only
-//! constant-velocity filter ([`eskf`]), and the top-level [`Localizer`] with loss detection and
-//! relocalisation ([`localizer`]). Pure Rust; knows nothing of MuJoCo.
+//! quadwheel-loc: cuVSLAM's role in "localization only mode". Localization of the robot in a
+//! PRIOR map from depth frames and the IMU, pure Rust, no MuJoCo:
+//!
+//! - [`registration`]: scan-to-map alignment of a depth frame's back-projected points against a
+//!   [`SignedDistanceField`](quadwheel_map::SignedDistanceField) (residual = distance at the
+//!   transformed point, Jacobian from the field's gradient), robust Levenberg-Marquardt on right
+//!   se(3) increments of `T_world_body`, and a [`Fitness`] report whose `trusted` flag refuses empty,
+//!   degenerate or misaligned frames.
+//! - [`eskf`]: an error-state Kalman filter propagated with the IMU (biases estimated, gravity
+//!   aligned) and a vision-only constant-velocity filter, both corrected with registered poses
+//!   ([`FusionMode`] selects; same API through [`PoseFilter`]).
+//! - [`localizer`]: the [`Localizer`] (registration from the filter's prediction, innovation
+//!   gating, loss detection, widening relocalisation search confirmed over frames, late frames
+//!   applied at their own time).
+//! - [`synthetic`], [`eval`], [`mod@bench`]: an analytic box world (exact SDF + depth ray-caster),
+//!   IMU/depth noise, a shaking circular trajectory with its exact IMU, record/replay, timing.
 //!
 //! Frames (REP-103): world `z` up, body `x` forward / `y` left / `z` up, camera optical frame `z`
 //! forward / `x` right / `y` down. Poses are `T_world_body` ([`nalgebra::Isometry3<f64>`]); pose
 //! covariances are 6x6 over `[dp (world, m), dtheta (body, rad)]`, `T = (p + dp, R Exp(dtheta))`.
+//!
+//! ```
+//! use nalgebra::{Isometry3, Vector3};
+//! use quadwheel_loc::synthetic::{render_depth, BoxWorld};
+//! use quadwheel_loc::{LocalizationStatus, Localizer, LocalizerConfig};
+//! use quadwheel_map::{CameraIntrinsics, ImuSample};
+//!
+//! let map = BoxWorld::test_room(); // any SignedDistanceField, e.g. quadwheel_map's VoxelMap
+//! let start = Isometry3::translation(4.0, 0.0, 0.3);
+//! let mut loc = Localizer::new(LocalizerConfig::default(), start)?;
+//! let intr = CameraIntrinsics::from_hfov(160, 120, 87f64.to_radians());
+//! let body_cam = loc.config().camera.body_cam();
+//! for k in 0..=8 {
+//!     // 200 Hz IMU at rest: specific force +9.81 on z.
+//!     loc.on_imu(&ImuSample { stamp: k as f64 * 0.005, gyro: [0.0; 3], accel: [0.0, 0.0, 9.81] });
+//! }
+//! let frame = render_depth(&map, &intr, &(start * body_cam), 6.0, 0.04);
+//! let update = loc.on_depth(&frame, &map);
+//! assert_eq!(update.status, LocalizationStatus::Tracking);
+//! assert!((update.pose.translation.vector - Vector3::new(4.0, 0.0, 0.3)).norm() < 0.01);
+//! # Ok::<(), quadwheel_loc::LocError>(())
+//! ```
 
 pub mod bench;
 pub mod eskf;

@@ -224,6 +224,8 @@ pub struct LocalizationUpdate {
     pub pose: Isometry3<f64>,
     /// Pose covariance over `[dp world, dtheta body]`.
     pub covariance: Matrix6<f64>,
+    /// World-frame velocity estimate (m/s).
+    pub velocity: Vector3<f64>,
     /// Status after this frame.
     pub status: LocalizationStatus,
     /// Fitness of the registration used (the best candidate when relocalising).
@@ -477,6 +479,7 @@ impl Localizer {
             stamp: depth.stamp,
             pose: self.filter.pose(),
             covariance: self.filter.pose_covariance(),
+            velocity: self.filter.velocity(),
             status: self.status,
             fitness,
             corrected,
