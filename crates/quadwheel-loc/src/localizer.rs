@@ -625,6 +625,13 @@ impl Localizer {
     pub fn pose(&self) -> Isometry3<f64> {
         self.filter.pose()
     }
+    /// The pose predicted at time `t` (IMU hold / constant velocity from the current state),
+    /// without changing the localizer: for consumers running faster than the depth camera.
+    pub fn predict_pose(&self, t: f64) -> Isometry3<f64> {
+        let mut f = self.filter.clone();
+        f.predict_to(t);
+        f.pose()
+    }
     /// Current pose covariance over `[dp world, dtheta body]`.
     pub fn covariance(&self) -> Matrix6<f64> {
         self.filter.pose_covariance()

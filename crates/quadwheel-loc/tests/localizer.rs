@@ -147,6 +147,11 @@ fn empty_frame_is_untrusted_and_does_not_move_the_pose() {
             );
         }
         let before = loc.pose();
+        let ahead = loc.predict_pose(0.44);
+        assert!(
+            (ahead.translation.vector - before.translation.vector).norm() < 1e-3,
+            "{mode:?}: prediction at rest moved"
+        );
         let empty = DepthImage {
             intrinsics: intr(),
             depth: vec![0.0; 160 * 120],
