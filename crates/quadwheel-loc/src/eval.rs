@@ -188,3 +188,74 @@ pub fn replay(
         mean_frame_ms,
     })
 }
+
+/// Fused vs vision-only over several recorded trials: what `quadwheel eval localization` reports
+/// (field names follow the CLI contract's JSON keys, plus loss counts).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Comparison {
+    /// Trials run.
+    pub trials: usize,
+    /// Translation RMSE of the vision-only mode over all trials' frames (m).
+    pub rmse_vision_m: f64,
+    /// Translation RMSE of the fused (visual-inertial) mode (m).
+    pub rmse_fused_m: f64,
+    /// `1 - fused / vision`.
+    pub improvement: f64,
+    /// Losses declared, fused.
+    pub losses_fused: usize,
+    /// Losses declared, vision-only.
+    pub losses_vision: usize,
+    /// Successful relocalisations, fused.
+    pub relocalizations_fused: usize,
+    /// Successful relocalisations, vision-only.
+    pub relocalizations_vision: usize,
+    /// Trials that ended lost, fused.
+    pub unrecovered_fused: usize,
+    /// Trials that ended lost, vision-only.
+    pub unrecovered_vision: usize,
+    /// Mean `on_depth` wall time, fused (ms).
+    pub mean_frame_ms_fused: f64,
+}
+
+/// Replay every `(log, initial pose)` in both modes (`base` with its `mode` overridden) and
+/// compare. The first `skip` frames of each trial are left out of the RMSE (filter start-up).
+pub fn compare(
+    trials: &[(SensorLog, Isometry3<f64>)],
+    base: &LocalizerConfig,
+    map: &dyn SignedDistanceField,
+    skip: usize,
+) -> Result<Comparison, LocError> {
+    use crate::{FusionMode, LocalizationStatus};
+    let mut sums = [(0.0f64, 0usize, 0usize, 0usize, 0usize, 0.0f64); 2];
+    for (log, init) in trials {
+        for (i, mode) in [FusionMode::Inertial, FusionMode::VisionOnly]
+            .into_iter()
+            .enumerate()
+        {
+            let r = replay(log, LocalizerConfig { mode, ..*base }, *init, map)?;
+            let s = r.localizer.stats();
+            let e = r.errors.get(skip..).unwrap_or(&[]);
+            sums[i].0 += e.iter().map(|x| x * x).sum::<f64>();
+            sums[i].1 += e.len();
+            sums[i].2 += s.losses;
+            sums[i].3 += s.relocalizations;
+            sums[i].4 += (r.localizer.status() == LocalizationStatus::Lost) as usize;
+            sums[i].5 += r.mean_frame_ms;
+        }
+    }
+    let rmse = |k: usize| (sums[k].0 / sums[k].1.max(1) as f64).sqrt();
+    let (f, v) = (rmse(0), rmse(1));
+    Ok(Comparison {
+        trials: trials.len(),
+        rmse_vision_m: v,
+        rmse_fused_m: f,
+        improvement: if v > 0.0 { 1.0 - f / v } else { 0.0 },
+        losses_fused: sums[0].2,
+        losses_vision: sums[1].2,
+        relocalizations_fused: sums[0].3,
+        relocalizations_vision: sums[1].3,
+        unrecovered_fused: sums[0].4,
+        unrecovered_vision: sums[1].4,
+        mean_frame_ms_fused: sums[0].5 / trials.len().max(1) as f64,
+    })
+}

@@ -1,7 +1,7 @@
 //! The localizer end to end on recorded synthetic sensor data in the box world.
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-use quadwheel_loc::eval::{replay, Scenario};
+use quadwheel_loc::eval::{compare, replay, Scenario};
 use quadwheel_loc::synthetic::{render_depth, BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
 use quadwheel_loc::{
     FusionMode, LocError, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig,
@@ -28,42 +28,28 @@ fn config(mode: FusionMode, imu: &ImuNoise) -> LocalizerConfig {
 fn fused_beats_vision_only_on_a_shaking_trajectory() {
     let world = BoxWorld::test_room();
     let sc = Scenario::shaking_circle(6.0, 11);
-    let log = sc.record(&world);
-    let init = sc.truth(0.0);
-    let fused = replay(
-        &log,
-        config(FusionMode::Inertial, &sc.imu_noise),
-        init,
+    let trials = vec![(sc.record(&world), sc.truth(0.0))];
+    // The first second is left out: velocity converging from rest.
+    let c = compare(
+        &trials,
+        &config(FusionMode::Inertial, &sc.imu_noise),
         &world,
+        25,
     )
     .expect("config");
-    let vision = replay(
-        &log,
-        config(FusionMode::VisionOnly, &sc.imu_noise),
-        init,
-        &world,
-    )
-    .expect("config");
-    let skip = 25; // the first second: velocity converging from rest
-    let (rf, rv) = (fused.rmse(skip), vision.rmse(skip));
     eprintln!(
-        "RMSE fused {:.2} mm, vision-only {:.2} mm, improvement {:.1} %; {:.2} / {:.2} ms per frame; fused {:?}; vision {:?}",
-        rf * 1e3,
-        rv * 1e3,
-        100.0 * (1.0 - rf / rv),
-        fused.mean_frame_ms,
-        vision.mean_frame_ms,
-        fused.localizer.stats(),
-        vision.localizer.stats()
+        "RMSE fused {:.2} mm, vision-only {:.2} mm, improvement {:.1} %, {:.2} ms per frame; {c:?}",
+        c.rmse_fused_m * 1e3,
+        c.rmse_vision_m * 1e3,
+        100.0 * c.improvement,
+        c.mean_frame_ms_fused
     );
-    assert!(
-        rf < 0.8 * rv,
-        "fused {rf} vs vision {rv}: expected >= 20 % better"
-    );
-    assert!(rf < 0.01, "fused RMSE {rf}");
+    assert!(c.improvement > 0.2, "expected fused >= 20 % better: {c:?}");
+    assert!(c.rmse_fused_m < 0.01, "fused RMSE {c:?}");
     assert_eq!(
-        fused.localizer.stats().losses + vision.localizer.stats().losses,
-        0
+        c.losses_fused + c.losses_vision + c.unrecovered_fused + c.unrecovered_vision,
+        0,
+        "{c:?}"
     );
 }
 
