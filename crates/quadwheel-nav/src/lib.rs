@@ -4,13 +4,20 @@
 //!   gradient smoother; typed errors for a goal in an obstacle or unreachable.
 //! - [`mppi`]: NAV2's MPPI controller (omnidirectional model, named weighted critics), f32 SoA
 //!   buffers, no allocation per control cycle.
-//! - [`bench`]: the `quadwheel bench mppi` numbers (`hz`, `hz_simple`).
+//! - [`bench`](mod@bench): the `quadwheel bench mppi` numbers (`hz`, `hz_simple`).
 //! - [`supervisor`]: the recovery-aware state machine (NAVIGATE / RECOVER / RELOCALIZE and NAV2's
 //!   behaviours), pure logic.
 //! - [`scene`]: synthetic indoor scenes (boxes) with analytic distance maps and NAV2 inflation, for
 //!   tests, benches and the kinematic harness.
 //! - [`kinematic`]: a point robot with the omni model that integrates commands, and a closed-loop
-//!   planner + MPPI episode runner.
+//!   planner + MPPI episode runner, with or without the supervisor and a scripted fall.
+//!
+//! The control loop (as [`kinematic::run_supervised_episode`] does it): every 20 ms tick feed
+//! [`Supervisor::tick`]; while it is in NAVIGATE call [`Mppi::compute`] every `model_dt` (50 ms:
+//! the warm start shifts one step per call) with the pose, measured body velocity, the latest
+//! [`plan`] path, the goal and a local ESDF slice, and hold its command in between; replan when
+//! the output's `replan` is set (1 Hz), `Mppi::reset` on `reset_controller`, and run the recovery
+//! policy on [`supervisor::PolicyCommand::Recovery`].
 
 pub mod bench;
 pub mod kinematic;
@@ -20,7 +27,11 @@ pub mod scene;
 pub mod supervisor;
 mod types;
 
-pub use mppi::{CriticKind, Mppi, MppiConfig, MppiStatus};
-pub use planner::{plan, PlanError, PlannerConfig};
-pub use supervisor::{Supervisor, SupervisorConfig, SupervisorInput, SupervisorOutput};
+pub use bench::{bench_mppi, BenchOptions, MppiBench};
+pub use mppi::{CriticKind, Mppi, MppiConfig, MppiInputs, MppiStatus};
+pub use planner::{path_length, plan, PlanError, PlannerConfig};
+pub use supervisor::{
+    AbortCause, LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorConfig,
+    SupervisorInput, SupervisorOutput, Transition,
+};
 pub use types::{angle_diff, Pose2D, Twist};
