@@ -102,6 +102,24 @@ impl Default for ConstantVelocityConfig {
     }
 }
 
+/// Roll and pitch from a resting accelerometer (mean specific force, body frame; reads +g on z
+/// when upright), combined with a known `yaw`: the gravity-aligned orientation to start a filter
+/// with when the robot may not stand level. `None` when the reading is near zero.
+pub fn gravity_aligned_rotation(
+    accel_at_rest: &Vector3<f64>,
+    yaw: f64,
+) -> Option<UnitQuaternion<f64>> {
+    let n = accel_at_rest.norm();
+    if n.is_nan() || n <= 1e-3 {
+        return None;
+    }
+    let f = accel_at_rest / n;
+    // f = R^T z_world for R = Rz(yaw) Ry(pitch) Rx(roll): f = (-sin p, cos p sin r, cos p cos r).
+    let pitch = (-f.x).clamp(-1.0, 1.0).asin();
+    let roll = f.y.atan2(f.z);
+    Some(UnitQuaternion::from_euler_angles(roll, pitch, yaw))
+}
+
 /// Outcome of a pose correction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectionOutcome {
@@ -641,5 +659,19 @@ impl PoseFilter {
             PoseFilter::Inertial(f) => f.stamp(),
             PoseFilter::VisionOnly(f) => f.stamp(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gravity_alignment_recovers_roll_and_pitch() {
+        let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7);
+        let f = q.inverse() * Vector3::new(0.0, 0.0, 9.81);
+        let est = gravity_aligned_rotation(&f, 0.7).expect("non-zero");
+        assert!(est.angle_to(&q) < 1e-9, "{}", est.angle_to(&q));
+        assert!(gravity_aligned_rotation(&Vector3::zeros(), 0.0).is_none());
     }
 }

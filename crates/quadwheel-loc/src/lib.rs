@@ -51,8 +51,8 @@ pub mod synthetic;
 
 pub use bench::{registration_bench, RegistrationBench};
 pub use eskf::{
-    ConstantVelocityConfig, ConstantVelocityFilter, CorrectionOutcome, Eskf, EskfConfig,
-    FusionMode, PoseFilter,
+    gravity_aligned_rotation, ConstantVelocityConfig, ConstantVelocityFilter, CorrectionOutcome,
+    Eskf, EskfConfig, FusionMode, PoseFilter,
 };
 pub use localizer::{
     LocalizationEvent, LocalizationStatus, LocalizationUpdate, Localizer, LocalizerConfig,
