@@ -321,6 +321,10 @@ impl Localizer {
     /// Feed one IMU sample (ignored in vision-only mode). Samples must come in time order.
     pub fn on_imu(&mut self, sample: &ImuSample) {
         self.filter.on_imu(sample);
+        if let Some((_, backup)) = &mut self.probation {
+            // Keep the pre-relocalisation filter current, to fall back on.
+            backup.on_imu(sample);
+        }
         if matches!(self.filter, PoseFilter::Inertial(_)) && self.cfg.max_latency > 0.0 {
             self.history.push_back((*sample, self.filter.clone()));
             while self
