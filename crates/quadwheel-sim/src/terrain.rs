@@ -24,6 +24,9 @@ pub enum TerrainKind {
     Discrete,
     /// Random uniform heightfield noise.
     Rough,
+    /// A pyramid (heightfield) rising from the tile edge to a central platform, up to
+    /// `max_slope_deg`: continuous with its neighbours, for locomotion curricula.
+    SlopePyramid,
 }
 
 impl TerrainKind {
@@ -35,6 +38,7 @@ impl TerrainKind {
             TerrainKind::StairsDown => "stairs_down",
             TerrainKind::Discrete => "discrete",
             TerrainKind::Rough => "rough",
+            TerrainKind::SlopePyramid => "slope_pyramid",
         }
     }
 }
@@ -215,6 +219,21 @@ impl Terrain {
                 let n = (t / c.rough_resolution).round() as usize + 1;
                 let heights = (0..n * n).map(|_| rng.gen_range(0.0..=amplitude)).collect();
                 TileShape::Rough { n, heights, amplitude }
+            }
+            TerrainKind::SlopePyramid => {
+                let angle = (d * c.max_slope_deg).to_radians();
+                let n = (t / c.rough_resolution).round() as usize + 1;
+                let top = ((t - c.platform) / 2.0).max(0.0) * angle.tan();
+                let mut heights = Vec::with_capacity(n * n);
+                for j in 0..n {
+                    for i in 0..n {
+                        let x = i as f64 / (n - 1) as f64 * t - t / 2.0;
+                        let y = j as f64 / (n - 1) as f64 * t - t / 2.0;
+                        let from_edge = t / 2.0 - x.abs().max(y.abs());
+                        heights.push((from_edge * angle.tan()).min(top));
+                    }
+                }
+                TileShape::Rough { n, heights, amplitude: top.max(1e-3) }
             }
         }
     }

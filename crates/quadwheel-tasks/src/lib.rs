@@ -8,6 +8,7 @@
 
 pub mod obs;
 pub mod poses;
+pub mod locomotion;
 pub mod recovery;
 
 #[derive(Debug, thiserror::Error)]

@@ -11,15 +11,17 @@ use std::sync::Arc;
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    #[arg(long, default_value = "configs/recovery.toml")]
-    pub config: PathBuf,
+    /// Default: configs/<task>.toml
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Train until this iteration (default: the config's ppo.max_iterations).
     #[arg(long)]
     pub iterations: Option<usize>,
     #[arg(long)]
     pub envs: Option<usize>,
-    #[arg(long, default_value = "runs/recovery")]
-    pub out: PathBuf,
+    /// Default: runs/<task>
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Continue from a checkpoint (model_<iter>.safetensors).
     #[arg(long)]
     pub resume: Option<PathBuf>,
@@ -32,6 +34,12 @@ pub struct TrainArgs {
     /// Keep only the newest N checkpoints.
     #[arg(long, default_value_t = 3)]
     pub keep: usize,
+}
+
+impl TrainArgs {
+    pub fn out_dir(&self) -> &std::path::Path {
+        self.out.as_deref().unwrap_or(std::path::Path::new("runs"))
+    }
 }
 
 #[derive(clap::Args)]
@@ -53,8 +61,9 @@ pub struct EvalArgs {
     pub threads: usize,
 }
 
-pub fn train(a: TrainArgs) -> Result<()> {
-    let mut cfg = crate::poses::load_train_config(&a.config)?;
+pub fn train(mut a: TrainArgs) -> Result<()> {
+    a.out.get_or_insert_with(|| PathBuf::from("runs/recovery"));
+    let mut cfg = crate::poses::load_train_config(a.config.as_deref().unwrap_or(std::path::Path::new("configs/recovery.toml")))?;
     if let Some(n) = a.envs {
         cfg.num_envs = n;
     }
@@ -67,24 +76,30 @@ pub fn train(a: TrainArgs) -> Result<()> {
         .with_context(|| format!("loading the pose dataset (make it with `quadwheel collect-poses --out {}`)", a.poses.display()))?;
     tracing::info!("{} fallen poses from {}", poses.poses.len(), a.poses.display());
     let env = RecoveryEnv::new(cfg.task.clone(), world, Arc::new(poses), cfg.num_envs, a.threads, cfg.ppo.seed)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    quadwheel_tasks::write_atomic(&a.out.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
-    let opts = TrainerOptions { out_dir: Some(a.out.clone()) };
+    run_training(env, cfg.ppo.clone(), &toml::to_string(&cfg)?, &a, until, "recovery")
+}
+
+/// The shared training driver: resume or start, progress bar, log lines, curves, checkpoint pruning.
+pub fn run_training<E: quadwheel_rl::VecEnv + Send>(env: E, ppo: quadwheel_rl::PpoConfig, config_toml: &str, a: &TrainArgs, until: usize, name: &str) -> Result<()> {
+    std::fs::create_dir_all(a.out_dir()).with_context(|| format!("creating {}", a.out_dir().display()))?;
+    quadwheel_tasks::write_atomic(&a.out_dir().join("config.toml"), config_toml.as_bytes())?;
+    let opts = TrainerOptions { out_dir: Some(a.out_dir().to_path_buf()) };
     let mut trainer = match &a.resume {
-        Some(ckpt) => Trainer::resume(env, ckpt, Some(cfg.ppo.clone()), opts).with_context(|| format!("resuming from {}", ckpt.display()))?,
-        None => Trainer::new(env, cfg.ppo.clone(), opts)?,
+        Some(ckpt) => Trainer::resume(env, ckpt, Some(ppo), opts).with_context(|| format!("resuming from {}", ckpt.display()))?,
+        None => Trainer::new(env, ppo, opts)?,
     };
     let pool = quadwheel_sim::vec::thread_pool(a.threads);
-    let pb = crate::progress_bar(until as u64, "train recovery");
+    let pb = crate::progress_bar(until as u64, &format!("train {name}"));
     pb.set_position(trainer.iteration() as u64);
     let t0 = std::time::Instant::now();
-    let out = a.out.clone();
+    let out = a.out_dir().to_path_buf();
     let keep = a.keep;
     pool.install(|| {
         trainer.run(until, |s| {
             pb.set_position(s.iteration as u64);
+            let extra = s.extras.iter().find(|(n, _)| n == "terrain_level").map(|(_, v)| format!("  level {v:.2}")).unwrap_or_default();
             let msg = format!(
-                "{:.0} steps/s  reward {:.3}  len {:.0}  success {:.1}%  std {:.2}",
+                "{:.0} steps/s  reward {:.3}  len {:.0}  success {:.1}%  std {:.2}{extra}",
                 s.steps_per_s,
                 s.mean_reward.unwrap_or(f64::NAN),
                 s.mean_episode_length.unwrap_or(f64::NAN),
@@ -94,14 +109,14 @@ pub fn train(a: TrainArgs) -> Result<()> {
             pb.set_message(msg.clone());
             if s.iteration % 10 == 0 {
                 tracing::info!("iter {} ({:.0} s): {msg}", s.iteration, t0.elapsed().as_secs_f64());
-                let _ = crate::plot::learning_curves(&out.join("train_log.csv"), &out.join("learning_curve.png"), "recovery");
+                let _ = crate::plot::learning_curves(&out.join("train_log.csv"), &out.join("learning_curve.png"), name);
             }
             prune_checkpoints(&out, keep);
         })
     })?;
     pb.finish();
-    crate::plot::learning_curves(&a.out.join("train_log.csv"), &a.out.join("learning_curve.png"), "recovery")?;
-    println!("trained to iteration {} in {:.0} s; policy: {}", trainer.iteration(), t0.elapsed().as_secs_f64(), a.out.join("policy.safetensors").display());
+    crate::plot::learning_curves(&a.out_dir().join("train_log.csv"), &a.out_dir().join("learning_curve.png"), name)?;
+    println!("trained to iteration {} in {:.0} s; policy: {}", trainer.iteration(), t0.elapsed().as_secs_f64(), a.out_dir().join("policy.safetensors").display());
     Ok(())
 }
 

@@ -1,0 +1,8 @@
+//! quadwheel-eval: the paper's experiments on the simulated robot, glued from the sim, task,
+//! mapping, localization and navigation crates: prior-map building, localization RMSE with and
+//! without the IMU, A-to-B navigation trials, locomotion tracking and terrain robustness.
+
+pub mod locomotion;
+pub mod mapbuild;
+pub mod localization;
+pub mod nav;

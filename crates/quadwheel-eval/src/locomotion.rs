@@ -1,0 +1,1 @@
+//! locomotion (in progress)

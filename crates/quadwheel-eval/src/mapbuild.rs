@@ -1,0 +1,1 @@
+//! mapbuild (in progress)

@@ -1,0 +1,1 @@
+//! nav (in progress)
