@@ -65,8 +65,8 @@ fn main() {
     let (rd, _, _) = run(&LocalizerConfig::default());
     println!("fused (ESKF, default noise):     RMSE {:.2} mm", rd * 1e3);
     let mut best = f64::INFINITY;
-    for acc in [0.1, 0.25, 0.5, 1.5, 4.0] {
-        for ang in [2.0, 6.0, 20.0] {
+    for acc in [0.1, 0.5, 1.5, 4.0] {
+        for ang in [6.0] {
             let mut v = LocalizerConfig {
                 mode: FusionMode::VisionOnly,
                 ..Default::default()
@@ -82,4 +82,10 @@ fn main() {
         "improvement over the best vision-only: {:.1} %",
         100.0 * (1.0 - rf / best)
     );
+    let trials: Vec<_> = logs
+        .iter()
+        .map(|(init, _, log)| (log.clone(), *init))
+        .collect();
+    let c = quadwheel_loc::eval::compare(&trials, &fused, &world, 25).expect("config");
+    println!("eval::compare with the default vision-only: {c:?}");
 }
