@@ -66,7 +66,7 @@ fn main() {
     println!("fused (ESKF, default noise):     RMSE {:.2} mm", rd * 1e3);
     let mut best = f64::INFINITY;
     for acc in [0.1, 0.5, 1.5, 4.0] {
-        for ang in [6.0] {
+        for ang in [6.0, 20.0] {
             let mut v = LocalizerConfig {
                 mode: FusionMode::VisionOnly,
                 ..Default::default()
