@@ -29,3 +29,51 @@ pub fn sim(a: SimArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[derive(clap::Args)]
+pub struct SimpleArgs {
+    #[arg(long)]
+    json: bool,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// `bench mapping`: TSDF integration at 160x120 and 320x240, incremental ESDF, 2D slice, one thread.
+pub fn mapping(a: SimpleArgs) -> Result<()> {
+    let r = quadwheel_map::bench::run_mapping_bench(40, 10);
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("TSDF 160x120   {:>7.2} ms   (Open3D CPU here ~5 ms; target <= 2.5)", r.tsdf_ms.r160x120);
+        println!("TSDF 320x240   {:>7.2} ms   (Open3D CPU here ~6.3-7.5 ms; target <= 3.5)", r.tsdf_ms.r320x240);
+        println!("ESDF update    {:>7.2} ms   (target <= 5)", r.esdf_ms);
+        println!("2D slice       {:>7.2} ms", r.slice_ms);
+    }
+    Ok(())
+}
+
+/// `bench mppi`: full critic set (hz) and the peer problem (hz_simple), one thread.
+pub fn mppi(a: SimpleArgs) -> Result<()> {
+    let opts = quadwheel_nav::bench::BenchOptions { seed: a.seed, ..Default::default() };
+    let r = quadwheel_nav::bench::bench_mppi(&opts);
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("MPPI {} samples x {} steps, one thread", r.samples, r.time_steps);
+        println!("full critics   {:>8.0} Hz  (target >= 100; NAV2 advertises 50+)", r.hz);
+        println!("peer problem   {:>8.0} Hz  (pytorch-mppi ~90 Hz here; target >= 300)", r.hz_simple);
+    }
+    Ok(())
+}
+
+/// `bench ppo`: one 6,144-sample minibatch step and a 1,024-batch actor forward (1 and 2 threads), full update.
+pub fn ppo(a: SimpleArgs) -> Result<()> {
+    let r = quadwheel_rl::bench::bench_ppo(&quadwheel_rl::bench::BenchOptions::default())?;
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        println!("(PyTorch CPU here: ~174 ms per step on 1 thread, 92-98 ms on 2; actor forward ~4.4 ms)");
+    }
+    Ok(())
+}

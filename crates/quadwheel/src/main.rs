@@ -2,6 +2,7 @@
 //! crates and prints a human table (or, with `--json`, one JSON object on stdout; logs go to stderr).
 
 mod bench;
+mod locomotion;
 mod plot;
 mod poses;
 mod recovery;
@@ -62,6 +63,8 @@ enum Command {
 pub enum TrainTask {
     /// The fall-recovery policy (paper Sec. II-A).
     Recovery(recovery::TrainArgs),
+    /// The velocity-tracking locomotion policy over a terrain curriculum (paper Sec. II-B).
+    Locomotion(recovery::TrainArgs),
 }
 
 #[derive(Subcommand)]
@@ -74,6 +77,12 @@ pub enum EvalWhat {
 pub enum BenchWhat {
     /// Vectorised env vs bare mj_step, flat and rough.
     Sim(bench::SimArgs),
+    /// PPO network math: minibatch step, actor forward, full update.
+    Ppo(bench::SimpleArgs),
+    /// TSDF / ESDF / slice timings.
+    Mapping(bench::SimpleArgs),
+    /// MPPI control rate.
+    Mppi(bench::SimpleArgs),
 }
 
 fn main() -> Result<()> {
@@ -87,7 +96,11 @@ fn main() -> Result<()> {
         Command::CollectPoses { count, out, config, seed, threads } => poses::collect(count, &out, &config, seed, threads),
         Command::Train { task: TrainTask::Recovery(a) } => recovery::train(a),
         Command::Eval { what: EvalWhat::Recovery(a) } => recovery::eval(a),
+        Command::Train { task: TrainTask::Locomotion(a) } => locomotion::train(a),
         Command::Bench { what: BenchWhat::Sim(a) } => bench::sim(a),
+        Command::Bench { what: BenchWhat::Ppo(a) } => bench::ppo(a),
+        Command::Bench { what: BenchWhat::Mapping(a) } => bench::mapping(a),
+        Command::Bench { what: BenchWhat::Mppi(a) } => bench::mppi(a),
     }
 }
 
