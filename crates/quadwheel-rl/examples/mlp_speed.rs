@@ -1,6 +1,12 @@
+//! Per-network on-CPU time of forward+backward at the PPO minibatch size (robust on a busy machine).
 use quadwheel_rl::mlp::*;
 use rand::SeedableRng;
-use std::time::Instant;
+fn cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
+}
 fn main() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut a = CpuMlp::new(
@@ -16,38 +22,29 @@ fn main() {
     let xc = vec![0.2f32; b * 244];
     let ga = vec![0.01f32; b * 16];
     let gc = vec![0.01f32; b];
-    for rb in [8192usize, 8192] {
-        a.set_row_block(rb);
-        c.set_row_block(rb);
-        for _ in 0..2 {
-            a.forward(&xa, b);
-            a.backward(&xa, &ga, b);
-            c.forward(&xc, b);
-            c.backward(&xc, &gc, b);
-        }
-        let n = 6;
-        let t = Instant::now();
-        for _ in 0..n {
-            a.forward(&xa, b);
-        }
-        let fa = t.elapsed().as_secs_f64() / n as f64 * 1e3;
-        let t = Instant::now();
-        for _ in 0..n {
-            a.forward(&xa, b);
-            a.backward(&xa, &ga, b);
-        }
-        let ab = t.elapsed().as_secs_f64() / n as f64 * 1e3;
-        let t = Instant::now();
-        for _ in 0..n {
-            c.forward(&xc, b);
-            c.backward(&xc, &gc, b);
-        }
-        let cb = t.elapsed().as_secs_f64() / n as f64 * 1e3;
-        let t = Instant::now();
-        for _ in 0..30 {
-            a.forward(&xa[..1024 * 57], 1024);
-        }
-        let f1 = t.elapsed().as_secs_f64() / 30.0 * 1e3;
-        println!("rb {rb}: actor fwd {fa:.1} fwd+bwd {ab:.1}; critic fwd+bwd {cb:.1}; total {:.1} ms; actor fwd 1024 {f1:.2} ms", ab + cb);
+    let (mut best_a, mut best_c, mut best_f) = (f64::MAX, f64::MAX, f64::MAX);
+    for _ in 0..8 {
+        let t = cpu_ns();
+        a.forward(&xa, b);
+        a.backward(&xa, &ga, b);
+        best_a = best_a.min((cpu_ns() - t) as f64 / 1e6);
+        let t = cpu_ns();
+        c.forward(&xc, b);
+        c.backward(&xc, &gc, b);
+        best_c = best_c.min((cpu_ns() - t) as f64 / 1e6);
+        let t = std::time::Instant::now();
+        a.forward(&xa[..1024 * 57], 1024);
+        best_f = best_f.min(t.elapsed().as_secs_f64() * 1e3);
     }
+    for rb in [128usize, 256, 512, 1024, 128, 256, 512, 1024] {
+        a.set_row_block(rb);
+        let mut best = f64::MAX;
+        for _ in 0..50 {
+            let t = std::time::Instant::now();
+            a.forward(&xa[..1024 * 57], 1024);
+            best = best.min(t.elapsed().as_secs_f64() * 1e3);
+        }
+        println!("actor fwd 1024, row block {rb}: {best:.2} ms (best wall)");
+    }
+    println!("cpu ms (best of 8): actor fwd+bwd {best_a:.1}, critic fwd+bwd {best_c:.1}, actor fwd 1024 {best_f:.2}");
 }
