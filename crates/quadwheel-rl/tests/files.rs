@@ -179,3 +179,37 @@ impl VecEnv for Renamed {
         self.0.step(actions, out)
     }
 }
+
+#[test]
+fn policy_file_carries_the_observation_normaliser() {
+    let dir = tmp_dir("policy-norm");
+    let cfg = quadwheel_rl::PpoConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        empirical_normalization: true,
+        ..small_config(9)
+    };
+    let mut t = Trainer::new(
+        PointMass::new(8, 3),
+        cfg,
+        TrainerOptions {
+            out_dir: Some(dir.clone()),
+        },
+    )
+    .unwrap();
+    t.run(2, |_| {}).unwrap();
+    let mut p = Policy::load(&dir.join("policy.safetensors"), &t.env.layout()).unwrap();
+    let obs = [0.7f32, -0.4, 0.3, -0.1];
+    let mut a = [0.0f32; 2];
+    p.act(&obs, &mut a);
+    // trainer side: normalise with the learner's statistics, then the actor's mean
+    let mut x = obs.to_vec();
+    t.ppo.obs_norm.as_ref().unwrap().apply(&mut x);
+    assert!(x.iter().zip(&obs).any(|(n, o)| (n - o).abs() > 1e-3), "normaliser is the identity");
+    let mut actor = t.ppo.actor.clone_box();
+    let mu = actor.forward(&x, 1).to_vec();
+    for i in 0..2 {
+        assert!((mu[i] - a[i]).abs() < 1e-5, "action {i}: policy {} vs trainer {}", a[i], mu[i]);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
