@@ -136,6 +136,20 @@ pub fn normalize(x: &mut [f32]) {
     x.iter_mut().for_each(|a| *a = (*a - mean) * inv);
 }
 
+/// `dst[k] = src[idx[k]]` for rows of width `w` (grows `dst` only when needed).
+fn gather_rows(dst: &mut Vec<f32>, src: &[f32], w: usize, idx: &[usize]) {
+    dst.resize(idx.len() * w, 0.0);
+    if w == 1 {
+        for (d, &i) in dst.iter_mut().zip(idx) {
+            *d = src[i];
+        }
+    } else {
+        for (d, &i) in dst.chunks_exact_mut(w).zip(idx) {
+            d.copy_from_slice(&src[i * w..(i + 1) * w]);
+        }
+    }
+}
+
 /// Losses of one minibatch.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MinibatchStats {
@@ -533,55 +547,12 @@ impl Ppo {
         self.log_std.iter().map(|s| s.exp() as f64).sum::<f64>() / self.log_std.len() as f64
     }
 
-    fn gather(&mut self, idx: &[usize]) {
-        let st = &self.storage;
-        let (od, cd, ad) = (st.obs_dim, st.critic_obs_dim, st.action_dim);
-        let n = idx.len();
-        let mb = &mut self.mb;
-        mb.obs.resize(n * od, 0.0);
-        mb.critic_obs.resize(n * cd, 0.0);
-        mb.actions.resize(n * ad, 0.0);
-        mb.old_mu.resize(n * ad, 0.0);
-        mb.grad_mu.resize(n * ad, 0.0);
-        for v in [
-            &mut mb.old_log_prob,
-            &mut mb.adv,
-            &mut mb.returns,
-            &mut mb.old_values,
-            &mut mb.grad_v,
-        ] {
-            v.resize(n, 0.0);
-        }
-        for (k, &i) in idx.iter().enumerate() {
-            mb.obs[k * od..(k + 1) * od].copy_from_slice(&st.obs[i * od..(i + 1) * od]);
-            mb.critic_obs[k * cd..(k + 1) * cd]
-                .copy_from_slice(&st.critic_obs[i * cd..(i + 1) * cd]);
-            mb.actions[k * ad..(k + 1) * ad].copy_from_slice(&st.actions[i * ad..(i + 1) * ad]);
-            mb.old_mu[k * ad..(k + 1) * ad].copy_from_slice(&st.mu[i * ad..(i + 1) * ad]);
-            mb.old_log_prob[k] = st.log_prob[i];
-            mb.adv[k] = st.advantages[i];
-            mb.returns[k] = st.returns[i];
-            mb.old_values[k] = st.values[i];
-        }
-        if self.cfg.normalize_advantage_per_mini_batch && n > 1 {
-            let mean = mb.adv.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
-            let var = mb
-                .adv
-                .iter()
-                .map(|&a| (a as f64 - mean).powi(2))
-                .sum::<f64>()
-                / (n - 1) as f64;
-            let (mean, inv) = (mean as f32, 1.0 / (var.sqrt() as f32 + 1e-8));
-            mb.adv.iter_mut().for_each(|a| *a = (*a - mean) * inv);
-        }
-    }
-
     /// Forward + loss + backward for the storage rows `idx` (no optimiser step): leaves gradients in the
     /// networks and log-std gradient buffers. Public for gradient tests and benchmarks.
     pub fn loss_and_grads(&mut self, idx: &[usize]) -> MinibatchStats {
-        self.gather(idx);
         let n = idx.len();
         let cfg = &self.cfg;
+        let st = &self.storage;
         let mb = &mut self.mb;
         let (actor, critic) = (&mut self.actor, &mut self.critic);
         let (log_std, old_log_std, log_std_grad) =
@@ -600,6 +571,16 @@ impl Ppo {
         } = mb;
         let ((surr, ent, kl), vl) = rayon::join(
             || {
+                let ad = st.action_dim;
+                gather_rows(obs, &st.obs, st.obs_dim, idx);
+                gather_rows(actions, &st.actions, ad, idx);
+                gather_rows(old_mu, &st.mu, ad, idx);
+                gather_rows(old_log_prob, &st.log_prob, 1, idx);
+                gather_rows(adv, &st.advantages, 1, idx);
+                grad_mu.resize(n * ad, 0.0);
+                if cfg.normalize_advantage_per_mini_batch {
+                    normalize(adv);
+                }
                 let inp = ActorLossInputs {
                     actions,
                     old_mu,
@@ -616,6 +597,10 @@ impl Ppo {
                 r
             },
             || {
+                gather_rows(critic_obs, &st.critic_obs, st.critic_obs_dim, idx);
+                gather_rows(returns, &st.returns, 1, idx);
+                gather_rows(old_values, &st.values, 1, idx);
+                grad_v.resize(n, 0.0);
                 let v = critic.forward(critic_obs, n);
                 let l = value_loss(
                     v,
@@ -838,6 +823,31 @@ mod tests {
             clipped > 0 && clipped < ppo.storage.len(),
             "value clip branches {clipped}"
         );
+    }
+
+    #[test]
+    fn advantage_normalisation_is_torch_like() {
+        let mut x = [1.0f32, 2.0, 3.0, 6.0];
+        normalize(&mut x);
+        let mean: f32 = x.iter().sum::<f32>() / 4.0;
+        let var: f32 = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / 3.0;
+        assert!(
+            mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5,
+            "mean {mean} var {var}"
+        );
+        // whole-rollout mode (rsl_rl default) normalises in compute_returns
+        let cfg = PpoConfig {
+            normalize_advantage_per_mini_batch: false,
+            ..small_cfg()
+        };
+        let mut ppo = Ppo::new(cfg, 1, 1, 1, 4).unwrap();
+        for t in 0..3 {
+            ppo.process_env_step(&[t as f32, 1.0, -2.0, 0.5], &[false; 4], &[false; 4]);
+        }
+        ppo.compute_returns(&[0.1, 0.2, 0.3, 0.4]);
+        let a = &ppo.storage.advantages;
+        let m = a.iter().sum::<f32>() / a.len() as f32;
+        assert!(m.abs() < 1e-5, "rollout advantages mean {m}");
     }
 
     #[test]

@@ -205,11 +205,19 @@ fn policy_file_carries_the_observation_normaliser() {
     // trainer side: normalise with the learner's statistics, then the actor's mean
     let mut x = obs.to_vec();
     t.ppo.obs_norm.as_ref().unwrap().apply(&mut x);
-    assert!(x.iter().zip(&obs).any(|(n, o)| (n - o).abs() > 1e-3), "normaliser is the identity");
+    assert!(
+        x.iter().zip(&obs).any(|(n, o)| (n - o).abs() > 1e-3),
+        "normaliser is the identity"
+    );
     let mut actor = t.ppo.actor.clone_box();
     let mu = actor.forward(&x, 1).to_vec();
     for i in 0..2 {
-        assert!((mu[i] - a[i]).abs() < 1e-5, "action {i}: policy {} vs trainer {}", a[i], mu[i]);
+        assert!(
+            (mu[i] - a[i]).abs() < 1e-5,
+            "action {i}: policy {} vs trainer {}",
+            a[i],
+            mu[i]
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
