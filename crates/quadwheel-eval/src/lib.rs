@@ -2,7 +2,8 @@
 //! mapping, localization and navigation crates: prior-map building, localization RMSE with and
 //! without the IMU, A-to-B navigation trials, locomotion tracking and terrain robustness.
 
+pub mod localization;
 pub mod locomotion;
 pub mod mapbuild;
-pub mod localization;
 pub mod nav;
+pub mod nav_tracker;

@@ -1,1 +1,399 @@
-//! localization (in progress)
+//! `quadwheel eval localization` (issue 7, part 4): the robot drives planned A-to-B routes through
+//! the world with a [`VelocityTracker`] (pure pursuit on the global path, steered from ground truth:
+//! this is the data-collection driver, not the estimator), with legged-like body shake
+//! ([`ShakeTracker`]), depth noise (the [`DepthCameraConfig`] model) and IMU noise (white + a
+//! per-trial bias, [`ImuNoiseConfig`]) on. The sim runs with decimation 1 and the tracker's targets
+//! are held over `imu_substeps` physics steps, so the IMU is sampled at the physics rate (200 Hz)
+//! while the tracker runs at the control rate (50 Hz); depth frames at `camera_hz`. The SAME
+//! recorded stream is replayed through the [`quadwheel_loc::Localizer`] in fused (visual-inertial)
+//! and in vision-only mode ([`quadwheel_loc::eval::compare`]); translation RMSE against ground
+//! truth for both, `improvement = 1 - fused / vision`, and loss / relocalisation counts.
+
+use nalgebra::Isometry3;
+use quadwheel_loc::eval::{compare, SensorLog};
+use quadwheel_loc::{CameraMount, LocalizerConfig};
+use quadwheel_map::{DepthImage, ImuSample, VoxelMap};
+use quadwheel_nav::{plan, PlannerConfig};
+use quadwheel_robot::{RobotConfig, World};
+use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
+use quadwheel_sim::{Ground, PhysicsConfig, RobotSim, SimWorld};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::mapbuild::{camera_intrinsics, iso_from, EvalError};
+use crate::nav_tracker::{ShakeTracker, VelocityTracker};
+
+/// Legged-like body shake superimposed on the tracker's leg targets.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShakeConfig {
+    /// Hip-flexion amplitude (rad; the knee moves twice this). 0 = no shake.
+    pub amplitude: f64,
+    /// Gait frequency (Hz).
+    pub frequency: f64,
+}
+
+impl Default for ShakeConfig {
+    fn default() -> Self {
+        Self {
+            amplitude: 0.08,
+            frequency: 2.5,
+        }
+    }
+}
+
+/// Settings of the localization evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocalizationEvalConfig {
+    /// Localizer settings (`mode` is overridden per replay; `camera` is set from `camera.mount_*`).
+    pub localizer: LocalizerConfig,
+    /// Depth camera (noise on by default).
+    pub camera: DepthCameraConfig,
+    /// IMU noise.
+    pub imu_noise: ImuNoiseConfig,
+    /// Depth frame rate (Hz), rounded to a whole number of control ticks.
+    pub camera_hz: f64,
+    /// Physics steps per control tick (the IMU rate is `imu_substeps / control_dt`).
+    pub imu_substeps: usize,
+    /// Length of each trial's drive (s); a trial also ends at the goal.
+    pub duration_s: f64,
+    /// Settling time before recording (s).
+    pub settle_s: f64,
+    /// Cruise speed of the route driver (m/s).
+    pub speed: f64,
+    /// Pure-pursuit lookahead (m).
+    pub lookahead: f64,
+    /// Start positions are jittered uniformly by up to this (m) per axis.
+    pub start_jitter: f64,
+    /// Body shake.
+    pub shake: ShakeConfig,
+    /// Frames of each trial left out of the RMSE (filter start-up).
+    pub skip_frames: usize,
+    /// Global planner for the routes.
+    pub planner: PlannerConfig,
+}
+
+impl Default for LocalizationEvalConfig {
+    fn default() -> Self {
+        Self {
+            localizer: LocalizerConfig::default(),
+            camera: DepthCameraConfig {
+                width: 160,
+                height: 120,
+                ..DepthCameraConfig::default()
+            },
+            imu_noise: ImuNoiseConfig::default(),
+            camera_hz: 10.0,
+            imu_substeps: 4,
+            duration_s: 25.0,
+            settle_s: 0.5,
+            speed: 0.6,
+            lookahead: 0.6,
+            start_jitter: 0.2,
+            shake: ShakeConfig::default(),
+            skip_frames: 3,
+            planner: PlannerConfig::default(),
+        }
+    }
+}
+
+/// What `eval localization --json` prints (CLI keys first, then counts).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LocalizationEval {
+    /// Trials run.
+    pub trials: usize,
+    /// Translation RMSE, vision-only (m).
+    pub rmse_vision_m: f64,
+    /// Translation RMSE, fused (m).
+    pub rmse_fused_m: f64,
+    /// `1 - fused / vision`.
+    pub improvement: f64,
+    /// Losses declared, fused / vision-only.
+    pub losses_fused: usize,
+    /// Losses declared, vision-only.
+    pub losses_vision: usize,
+    /// Relocalisations, fused.
+    pub relocalizations_fused: usize,
+    /// Relocalisations, vision-only.
+    pub relocalizations_vision: usize,
+    /// Trials that ended lost, fused.
+    pub unrecovered_fused: usize,
+    /// Trials that ended lost, vision-only.
+    pub unrecovered_vision: usize,
+    /// Depth frames recorded (all trials).
+    pub frames: usize,
+    /// IMU samples recorded (all trials).
+    pub imu_samples: usize,
+    /// IMU rate (Hz).
+    pub imu_hz: f64,
+    /// Depth rate (Hz).
+    pub camera_hz: f64,
+    /// Distance driven (m, all trials).
+    pub distance_m: f64,
+    /// Largest body roll/pitch rate seen (rad/s): how much the body shook.
+    pub max_tilt_rate: f64,
+    /// Mean `on_depth` time, fused (ms).
+    pub mean_frame_ms_fused: f64,
+}
+
+/// Pure pursuit on `path` from `pose` (x, y, yaw): (vx, 0, wz) at `speed`, slowing on sharp turns
+/// and near the path's end. Returns zero at the end.
+pub fn pure_pursuit(path: &[(f64, f64)], pose: [f64; 3], speed: f64, lookahead: f64) -> [f64; 3] {
+    let Some(&last) = path.last() else {
+        return [0.0; 3];
+    };
+    let (x, y, yaw) = (pose[0], pose[1], pose[2]);
+    // Nearest path point, then the first point at least `lookahead` beyond it.
+    let near = path
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            let da = (a.1 .0 - x).hypot(a.1 .1 - y);
+            let db = (b.1 .0 - x).hypot(b.1 .1 - y);
+            da.total_cmp(&db)
+        })
+        .map(|(i, _)| i)
+        .unwrap_or(0);
+    let target = path[near..]
+        .iter()
+        .find(|p| (p.0 - x).hypot(p.1 - y) >= lookahead)
+        .copied()
+        .unwrap_or(last);
+    let to_end = (last.0 - x).hypot(last.1 - y);
+    let alpha = quadwheel_nav::angle_diff((target.1 - y).atan2(target.0 - x), yaw);
+    let v = speed * alpha.cos().max(0.0).powi(2) * (to_end / 0.5).min(1.0);
+    let wz = (2.0 * alpha).clamp(-1.2, 1.2);
+    [v, 0.0, wz]
+}
+
+/// A sim of `world` (all boxes) at decimation 1, for `substeps` physics steps per control tick.
+pub(crate) fn make_substep_sim(world: &World) -> Result<(SimWorld, RobotSim), EvalError> {
+    let physics = PhysicsConfig {
+        decimation: 1,
+        ..PhysicsConfig::default()
+    };
+    let sw = SimWorld::new(
+        RobotConfig::default(),
+        Ground::World(world.clone()),
+        physics,
+    )?;
+    let sim = sw.make_sim()?;
+    Ok((sw, sim))
+}
+
+/// White + bias IMU noise for one trial.
+pub(crate) struct ImuNoise {
+    gyro_bias: [f64; 3],
+    accel_bias: [f64; 3],
+    gyro: Option<Normal<f64>>,
+    accel: Option<Normal<f64>>,
+}
+
+impl ImuNoise {
+    pub(crate) fn new<R: Rng>(cfg: &ImuNoiseConfig, rng: &mut R) -> Self {
+        let draw = |rng: &mut R, sd: f64| -> [f64; 3] {
+            match Normal::new(0.0, sd) {
+                Ok(n) if sd > 0.0 => std::array::from_fn(|_| n.sample(rng)),
+                _ => [0.0; 3],
+            }
+        };
+        let gyro_bias = draw(rng, cfg.gyro_bias_std);
+        let accel_bias = draw(rng, cfg.accel_bias_std);
+        Self {
+            gyro_bias,
+            accel_bias,
+            gyro: Normal::new(0.0, cfg.gyro_std)
+                .ok()
+                .filter(|_| cfg.gyro_std > 0.0),
+            accel: Normal::new(0.0, cfg.accel_std)
+                .ok()
+                .filter(|_| cfg.accel_std > 0.0),
+        }
+    }
+
+    /// A noisy sample of the sim's IMU at `stamp`.
+    pub(crate) fn sample<R: Rng>(&self, sim: &RobotSim, stamp: f64, rng: &mut R) -> ImuSample {
+        let (g, a) = sim.imu();
+        let gyro = std::array::from_fn(|k| {
+            g[k] + self.gyro_bias[k] + self.gyro.map_or(0.0, |n| n.sample(rng))
+        });
+        let accel = std::array::from_fn(|k| {
+            a[k] + self.accel_bias[k] + self.accel.map_or(0.0, |n| n.sample(rng))
+        });
+        ImuSample { stamp, gyro, accel }
+    }
+}
+
+/// Localizer settings with the camera extrinsic of the simulated camera.
+pub fn localizer_config_for(base: &LocalizerConfig, camera: &DepthCameraConfig) -> LocalizerConfig {
+    LocalizerConfig {
+        camera: CameraMount {
+            translation: camera.mount_pos,
+            rpy: [0.0, camera.mount_pitch_deg.to_radians(), 0.0],
+        },
+        ..*base
+    }
+}
+
+/// Quaternion (w, x, y, z) of a yaw.
+pub(crate) fn yaw_quat(yaw: f64) -> [f64; 4] {
+    [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
+}
+
+/// Records one trial's sensor stream: returns the log, the initial pose and the distance driven.
+fn record_trial(
+    world: &World,
+    prior_map: &VoxelMap,
+    tracker: &mut dyn VelocityTracker,
+    cfg: &LocalizationEvalConfig,
+    trial: usize,
+    seed: u64,
+) -> Result<(SensorLog, Isometry3<f64>, f64, f64), EvalError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(trial as u64 + 1);
+    let (sw, mut sim) = make_substep_sim(world)?;
+    let robot = sw.robot.clone();
+    let substeps = cfg.imu_substeps.max(1);
+    let dt_sub = sw.physics.dt;
+    let dt = dt_sub * substeps as f64;
+    // Alternate directions: A -> B on even trials, B -> A on odd ones.
+    let (a, b) = if trial % 2 == 0 {
+        (
+            (world.start.x, world.start.y, world.start.yaw),
+            (world.goal.x, world.goal.y),
+        )
+    } else {
+        let back = (world.start.y - world.goal.y).atan2(world.start.x - world.goal.x);
+        (
+            (world.goal.x, world.goal.y, back),
+            (world.start.x, world.start.y),
+        )
+    };
+    let j = cfg.start_jitter;
+    let (sx, sy) = (a.0 + rng.gen_range(-j..=j), a.1 + rng.gen_range(-j..=j));
+    let syaw = a.2 + rng.gen_range(-0.2..=0.2);
+    let costmap = prior_map.global_costmap();
+    let path = plan(&costmap, (sx, sy), b, &cfg.planner)?;
+    let q0 = robot.default_joint_pos();
+    sim.set_pose(
+        [sx, sy, robot.nominal_base_height() + 0.02],
+        yaw_quat(syaw),
+        &q0,
+    );
+    tracker.reset();
+    let mut shake = ShakeTracker::new(tracker, cfg.shake.amplitude, cfg.shake.frequency, dt);
+    for _ in 0..(cfg.settle_s / dt).round() as usize {
+        let t = shake.inner.targets(&sim, [0.0; 3]);
+        for _ in 0..substeps {
+            sim.control_step(&t);
+        }
+    }
+    let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
+    let mut cam = DepthCamera::new(cfg.camera.clone());
+    let intr = camera_intrinsics(&cfg.camera);
+    let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
+    let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / dt).round().max(1.0) as usize;
+    let ticks = (cfg.duration_s / dt).round() as usize;
+    let mut log = SensorLog {
+        imu: Vec::new(),
+        frames: Vec::new(),
+        truth: Vec::new(),
+    };
+    let mut dist = 0.0;
+    let mut prev = sim.base_pos();
+    let mut max_tilt_rate: f64 = 0.0;
+    let mut t = 0.0;
+    for tick in 0..ticks {
+        if tick % frame_every == 0 {
+            cam.capture(&mut sim, &mut rng, &mut depth);
+            log.frames.push(DepthImage {
+                intrinsics: intr,
+                depth: depth.clone(),
+                stamp: t,
+            });
+            log.truth.push(iso_from(sim.base_pos(), sim.base_quat()));
+        }
+        let p = sim.base_pos();
+        let cmd = pure_pursuit(&path, [p[0], p[1], sim.yaw()], cfg.speed, cfg.lookahead);
+        let targets = shake.targets(&sim, cmd);
+        for _ in 0..substeps {
+            if !sim.control_step(&targets) {
+                return Err(EvalError::Config(format!(
+                    "trial {trial}: the simulation went unstable"
+                )));
+            }
+            t += dt_sub;
+            log.imu.push(noise.sample(&sim, t, &mut rng));
+        }
+        let w = sim.base_ang_vel();
+        max_tilt_rate = max_tilt_rate.max(w[0].abs()).max(w[1].abs());
+        let p = sim.base_pos();
+        dist += (p[0] - prev[0]).hypot(p[1] - prev[1]);
+        prev = p;
+        if (p[0] - b.0).hypot(p[1] - b.1) < 0.3 {
+            break;
+        }
+    }
+    let init = log
+        .truth
+        .first()
+        .copied()
+        .unwrap_or_else(Isometry3::identity);
+    Ok((log, init, dist, max_tilt_rate))
+}
+
+/// Runs the localization evaluation: `trials` routes recorded once each, replayed fused and
+/// vision-only against `prior_map`.
+pub fn eval_localization(
+    world: &World,
+    prior_map: &VoxelMap,
+    tracker: &mut dyn VelocityTracker,
+    cfg: &LocalizationEvalConfig,
+    trials: usize,
+    seed: u64,
+) -> Result<LocalizationEval, EvalError> {
+    let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
+    loc_cfg.validate()?;
+    let mut logs = Vec::with_capacity(trials);
+    let (mut distance, mut tilt) = (0.0, 0.0f64);
+    for trial in 0..trials {
+        let (log, init, d, tr) = record_trial(world, prior_map, tracker, cfg, trial, seed)?;
+        distance += d;
+        tilt = tilt.max(tr);
+        tracing::info!(
+            trial,
+            frames = log.frames.len(),
+            distance_m = d,
+            "localization trial recorded"
+        );
+        logs.push((log, init));
+    }
+    let c = compare(&logs, &loc_cfg, prior_map, cfg.skip_frames)?;
+    let substeps = cfg.imu_substeps.max(1) as f64;
+    let dt = PhysicsConfig::default().dt;
+    let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / (dt * substeps))
+        .round()
+        .max(1.0);
+    Ok(LocalizationEval {
+        trials,
+        rmse_vision_m: c.rmse_vision_m,
+        rmse_fused_m: c.rmse_fused_m,
+        improvement: c.improvement,
+        losses_fused: c.losses_fused,
+        losses_vision: c.losses_vision,
+        relocalizations_fused: c.relocalizations_fused,
+        relocalizations_vision: c.relocalizations_vision,
+        unrecovered_fused: c.unrecovered_fused,
+        unrecovered_vision: c.unrecovered_vision,
+        frames: logs.iter().map(|l| l.0.frames.len()).sum(),
+        imu_samples: logs.iter().map(|l| l.0.imu.len()).sum(),
+        imu_hz: 1.0 / dt,
+        camera_hz: 1.0 / (frame_every * dt * substeps),
+        distance_m: distance,
+        max_tilt_rate: tilt,
+        mean_frame_ms_fused: c.mean_frame_ms_fused,
+    })
+}

@@ -1,0 +1,124 @@
+//! The interface through which the navigation stack's body velocity command (vx, vy, wz) reaches
+//! the simulated robot: a [`VelocityTracker`] turns it into joint targets every control tick
+//! (50 Hz). [`WheelTracker`] is a scripted differential (skid-steer) base with the legs held at the
+//! default pose; [`ShakeTracker`] wraps any tracker and superimposes a trot-like periodic leg
+//! motion so the trunk (and with it the depth camera and the IMU) shakes as a legged gait does.
+
+use quadwheel_robot::{RobotConfig, NUM_LEG_JOINTS};
+use quadwheel_sim::{JointTargets, RobotSim};
+
+/// Turns a body velocity command into joint targets, once per control tick.
+pub trait VelocityTracker {
+    /// Joint targets for this tick, tracking `cmd` = (vx m/s, vy m/s, wz rad/s) in the body frame.
+    fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets;
+    /// Forget internal state (last action, phase) at the start of an episode or after a fall.
+    fn reset(&mut self);
+    /// Whether the tracker realises lateral velocity `vy` (an omnidirectional base). The
+    /// navigation loop limits MPPI's `vy` when it does not.
+    fn omnidirectional(&self) -> bool {
+        true
+    }
+}
+
+/// Legs held at the default pose, wheels as a skid-steer base: wheel speed
+/// `(vx -/+ wz * track / 2) / wheel_radius` (left / right), `vy` ignored.
+#[derive(Debug, Clone)]
+pub struct WheelTracker {
+    default_leg: [f64; NUM_LEG_JOINTS],
+    /// Lateral distance between the left and right wheel centres (m).
+    pub track: f64,
+    /// Wheel radius (m).
+    pub wheel_radius: f64,
+    /// Multiplies `wz * track / 2`: > 1 makes up for the lateral slip of a four-wheel skid-steer.
+    pub turn_gain: f64,
+}
+
+impl WheelTracker {
+    /// A tracker for `robot`: track from the leg geometry (hip + thigh offsets + the wheel's
+    /// lateral offset on the calf, as the MJCF places it).
+    pub fn new(robot: &RobotConfig) -> Self {
+        let l = &robot.leg;
+        let wheel_y =
+            l.hip_offset[1] + l.thigh_offset_y + l.link_radius + robot.wheel.width / 2.0 + 0.005;
+        let q = robot.default_joint_pos();
+        Self {
+            default_leg: std::array::from_fn(|i| q[i]),
+            track: 2.0 * wheel_y,
+            wheel_radius: robot.wheel.radius,
+            turn_gain: 1.5,
+        }
+    }
+}
+
+impl VelocityTracker for WheelTracker {
+    fn targets(&mut self, _sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
+        let half = self.turn_gain * cmd[2] * self.track / 2.0;
+        let left = (cmd[0] - half) / self.wheel_radius;
+        let right = (cmd[0] + half) / self.wheel_radius;
+        // Project order FL, FR, RL, RR: left wheels are 0 and 2.
+        JointTargets {
+            leg_pos: self.default_leg,
+            wheel_vel: [left, right, left, right],
+            wheel_hold: None,
+        }
+    }
+    fn reset(&mut self) {}
+    fn omnidirectional(&self) -> bool {
+        false
+    }
+}
+
+/// Wraps a tracker and adds a trot-like periodic offset to the leg targets (diagonal pairs FL+RR
+/// and FR+RL in antiphase): hip flexion `+a sin(phi)`, knee `-2a sin(phi)`, so each leg shortens and
+/// lengthens and the trunk pitches, rolls and bobs at the gait frequency, as a legged robot's does.
+pub struct ShakeTracker<'a> {
+    /// The wrapped tracker.
+    pub inner: &'a mut dyn VelocityTracker,
+    /// Hip-flexion amplitude (rad); the knee moves twice as much in the other direction.
+    pub amplitude: f64,
+    /// Gait frequency (Hz).
+    pub frequency: f64,
+    /// Control period (s).
+    pub dt: f64,
+    phase: f64,
+}
+
+impl<'a> ShakeTracker<'a> {
+    /// A shaking wrapper around `inner`.
+    pub fn new(
+        inner: &'a mut dyn VelocityTracker,
+        amplitude: f64,
+        frequency: f64,
+        dt: f64,
+    ) -> Self {
+        Self {
+            inner,
+            amplitude,
+            frequency,
+            dt,
+            phase: 0.0,
+        }
+    }
+}
+
+impl VelocityTracker for ShakeTracker<'_> {
+    fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
+        let mut t = self.inner.targets(sim, cmd);
+        self.phase += std::f64::consts::TAU * self.frequency * self.dt;
+        for leg in 0..4 {
+            // FL (0) and RR (3) together, FR (1) and RL (2) in antiphase.
+            let sign = if leg == 0 || leg == 3 { 1.0 } else { -1.0 };
+            let s = sign * self.amplitude * self.phase.sin();
+            t.leg_pos[3 * leg + 1] += s;
+            t.leg_pos[3 * leg + 2] -= 2.0 * s;
+        }
+        t
+    }
+    fn reset(&mut self) {
+        self.phase = 0.0;
+        self.inner.reset();
+    }
+    fn omnidirectional(&self) -> bool {
+        self.inner.omnidirectional()
+    }
+}

@@ -1,0 +1,107 @@
+//! End-to-end checks of the navigation glue on the default world: prior map, localization
+//! evaluation, and a short A-to-B navigation trial with the wheel tracker. One prior map is built
+//! and shared by all tests (the survey is the slow part).
+
+use std::sync::OnceLock;
+
+use quadwheel_eval::localization::{eval_localization, LocalizationEvalConfig};
+use quadwheel_eval::mapbuild::{
+    build_prior_map, footprint_distance, MapBuildConfig, MapBuildReport,
+};
+use quadwheel_eval::nav_tracker::WheelTracker;
+use quadwheel_map::costmap::LETHAL;
+use quadwheel_map::VoxelMap;
+use quadwheel_robot::{RobotConfig, World};
+
+fn prior() -> &'static (VoxelMap, MapBuildReport) {
+    static MAP: OnceLock<(VoxelMap, MapBuildReport)> = OnceLock::new();
+    MAP.get_or_init(|| {
+        build_prior_map(&World::default_world(), &MapBuildConfig::default()).expect("map builds")
+    })
+}
+
+#[test]
+fn prior_map_marks_obstacles_and_walls() {
+    let world = World::default_world();
+    let (map, report) = prior();
+    eprintln!("{report:?}");
+    assert!(report.frames > 100, "{report:?}");
+    let cm = map.global_costmap();
+    // Points just inside each box's footprint edge (all four sides) are lethal, its centre is
+    // never free (the interior of a solid box is unobserved: unknown or lethal).
+    for b in &world.boxes {
+        let (s, c) = b.yaw.sin_cos();
+        let (hx, hy) = (b.size[0] / 2.0 - 0.03, b.size[1] / 2.0 - 0.03);
+        let (mut lethal, mut n) = (0, 0);
+        for k in 0..400 {
+            let u = k as f64 / 100.0; // 4 sides, 100 points each
+            let f = u.fract() * 2.0 - 1.0;
+            let (lx, ly) = match k / 100 {
+                0 => (hx, f * hy),
+                1 => (-hx, f * hy),
+                2 => (f * hx, hy),
+                _ => (f * hx, -hy),
+            };
+            let (x, y) = (b.center[0] + c * lx - s * ly, b.center[1] + s * lx + c * ly);
+            if cm.world_to_cell(x, y).is_some() {
+                n += 1;
+                lethal += (cm.at_world(x, y) == LETHAL) as usize;
+            }
+        }
+        let frac = lethal as f64 / n.max(1) as f64;
+        eprintln!("box {:?}: {frac:.3} of {n} edge points lethal", b.center);
+        assert!(
+            frac > 0.9,
+            "box at {:?}: only {frac} of its footprint edge is lethal",
+            b.center
+        );
+        assert_ne!(
+            cm.at_world(b.center[0], b.center[1]),
+            0,
+            "box centre {:?} is free",
+            b.center
+        );
+    }
+    // Free space far from every box (> inflation radius) is free: no phantom obstacles.
+    let mut free = 0;
+    let mut checked = 0;
+    for cy in 0..cm.height {
+        for cx in 0..cm.width {
+            let (x, y) = cm.cell_center(cx, cy);
+            let d = world
+                .boxes
+                .iter()
+                .map(|b| footprint_distance(b, x, y))
+                .fold(f64::INFINITY, f64::min);
+            if d > 1.0 && x > -1.5 && x < 15.5 && y.abs() < 2.5 {
+                checked += 1;
+                free += (cm.get(cx, cy) == 0) as usize;
+            }
+        }
+    }
+    let frac = free as f64 / checked.max(1) as f64;
+    eprintln!("free fraction far from boxes: {frac:.4} of {checked}");
+    assert!(frac > 0.99, "only {frac} of far cells are free");
+}
+
+#[test]
+fn localization_eval_fused_beats_vision() {
+    let world = World::default_world();
+    let (map, _) = prior();
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let cfg = LocalizationEvalConfig {
+        duration_s: 8.0,
+        ..LocalizationEvalConfig::default()
+    };
+    let t0 = std::time::Instant::now();
+    let r = eval_localization(&world, map, &mut tracker, &cfg, 1, 7).expect("eval runs");
+    eprintln!(
+        "{} in {:.1}s",
+        serde_json::to_string(&r).unwrap_or_default(),
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(r.frames >= 70, "{r:?}");
+    assert!(r.distance_m > 2.5, "{r:?}");
+    assert!(r.rmse_fused_m < 0.05, "{r:?}");
+    assert!(r.rmse_fused_m <= r.rmse_vision_m, "{r:?}");
+}
