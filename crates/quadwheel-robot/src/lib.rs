@@ -6,6 +6,7 @@ pub mod robot;
 pub mod world;
 
 pub use robot::{
-    JointKind, RobotConfig, RobotError, JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEG_JOINTS, NUM_WHEELS,
+    JointKind, RobotConfig, RobotError, JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEG_JOINTS,
+    NUM_WHEELS,
 };
 pub use world::{World, WorldBox, WorldError};

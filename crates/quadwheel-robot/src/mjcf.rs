@@ -24,7 +24,11 @@ pub fn robot_body_xml(cfg: &RobotConfig, z0: f64) -> String {
     let [tx, ty, tz] = cfg.trunk.size;
     let l = &cfg.leg;
     let w = &cfg.wheel;
-    let _ = writeln!(s, r#"<body name="base" pos="0 0 {}" childclass="robot">"#, f(z0));
+    let _ = writeln!(
+        s,
+        r#"<body name="base" pos="0 0 {}" childclass="robot">"#,
+        f(z0)
+    );
     let _ = writeln!(s, r#"  <freejoint name="root"/>"#);
     let _ = writeln!(
         s,
@@ -35,13 +39,24 @@ pub fn robot_body_xml(cfg: &RobotConfig, z0: f64) -> String {
         f(cfg.trunk.mass)
     );
     let _ = writeln!(s, r#"  <site name="imu" pos="0 0 0" size="0.01"/>"#);
-    let _ = writeln!(s, r#"  <camera name="depth" pos="{} 0 {}" xyaxes="0 -1 0 0 0 1"/>"#, f(tx / 2.0), f(0.0));
+    let _ = writeln!(
+        s,
+        r#"  <camera name="depth" pos="{} 0 {}" xyaxes="0 -1 0 0 0 1"/>"#,
+        f(tx / 2.0),
+        f(0.0)
+    );
     for (i, leg) in LEG_NAMES.iter().enumerate() {
         let sx = if i < 2 { 1.0 } else { -1.0 };
         let sy = if i % 2 == 0 { 1.0 } else { -1.0 };
         let [hx, hy, hz] = l.hip_offset;
         let lim = &cfg.limits;
-        let _ = writeln!(s, r#"  <body name="{leg}_hip" pos="{} {} {}">"#, f(sx * hx), f(sy * hy), f(hz));
+        let _ = writeln!(
+            s,
+            r#"  <body name="{leg}_hip" pos="{} {} {}">"#,
+            f(sx * hx),
+            f(sy * hy),
+            f(hz)
+        );
         let _ = writeln!(
             s,
             r#"    <joint name="{}" axis="1 0 0" range="{} {}"/>"#,
@@ -54,7 +69,11 @@ pub fn robot_body_xml(cfg: &RobotConfig, z0: f64) -> String {
             r#"    <geom class="visual" type="cylinder" size="0.045 0.02" zaxis="0 1 0" mass="{}" rgba="0.6 0.6 0.6 1"/>"#,
             f(l.hip_mass)
         );
-        let _ = writeln!(s, r#"    <body name="{leg}_thigh" pos="0 {} 0">"#, f(sy * l.thigh_offset_y));
+        let _ = writeln!(
+            s,
+            r#"    <body name="{leg}_thigh" pos="0 {} 0">"#,
+            f(sy * l.thigh_offset_y)
+        );
         let _ = writeln!(
             s,
             r#"      <joint name="{}" axis="0 1 0" range="{} {}"/>"#,
@@ -69,7 +88,11 @@ pub fn robot_body_xml(cfg: &RobotConfig, z0: f64) -> String {
             f(l.link_radius),
             f(l.thigh_mass)
         );
-        let _ = writeln!(s, r#"      <body name="{leg}_calf" pos="0 0 {}">"#, f(-l.thigh_length));
+        let _ = writeln!(
+            s,
+            r#"      <body name="{leg}_calf" pos="0 0 {}">"#,
+            f(-l.thigh_length)
+        );
         let _ = writeln!(
             s,
             r#"        <joint name="{}" axis="0 1 0" range="{} {}"/>"#,
@@ -85,8 +108,17 @@ pub fn robot_body_xml(cfg: &RobotConfig, z0: f64) -> String {
             f(l.calf_mass)
         );
         let wy = sy * (l.link_radius + w.width / 2.0 + 0.005);
-        let _ = writeln!(s, r#"        <body name="{leg}_wheel" pos="0 {} {}">"#, f(wy), f(-l.calf_length));
-        let _ = writeln!(s, r#"          <joint name="{}" axis="0 1 0" limited="false"/>"#, JOINT_NAMES[12 + i]);
+        let _ = writeln!(
+            s,
+            r#"        <body name="{leg}_wheel" pos="0 {} {}">"#,
+            f(wy),
+            f(-l.calf_length)
+        );
+        let _ = writeln!(
+            s,
+            r#"          <joint name="{}" axis="0 1 0" limited="false"/>"#,
+            JOINT_NAMES[12 + i]
+        );
         let _ = writeln!(
             s,
             r#"          <geom name="{leg}_wheel" type="sphere" size="{}" mass="{}" rgba="0.1 0.1 0.1 0"/>"#,
@@ -130,7 +162,11 @@ pub fn robot_defaults_xml(cfg: &RobotConfig) -> String {
 pub fn robot_actuators_sensors_xml(cfg: &RobotConfig) -> String {
     let mut s = String::from("<actuator>\n");
     for (i, name) in JOINT_NAMES.iter().enumerate() {
-        let cap = if i < 12 { cfg.actuators.leg_torque_max } else { cfg.actuators.wheel_torque_max };
+        let cap = if i < 12 {
+            cfg.actuators.leg_torque_max
+        } else {
+            cfg.actuators.wheel_torque_max
+        };
         let _ = writeln!(
             s,
             r#"  <motor name="{name}" joint="{name}" ctrllimited="true" ctrlrange="{} {}"/>"#,
@@ -144,20 +180,34 @@ pub fn robot_actuators_sensors_xml(cfg: &RobotConfig) -> String {
 
 /// Checks that a user's MJCF text names everything the sim needs; the error names what is missing.
 pub fn validate_user_mjcf(text: &str, path: &str) -> Result<(), RobotError> {
-    let has = |attr: &str| text.contains(&format!("name=\"{attr}\"")) || text.contains(&format!("name='{attr}'"));
+    let has = |attr: &str| {
+        text.contains(&format!("name=\"{attr}\"")) || text.contains(&format!("name='{attr}'"))
+    };
     if !has("base") {
-        return Err(RobotError::MjcfMissing { path: path.into(), what: "body `base`".into() });
+        return Err(RobotError::MjcfMissing {
+            path: path.into(),
+            what: "body `base`".into(),
+        });
     }
     if !text.contains("freejoint") && !text.contains("type=\"free\"") {
-        return Err(RobotError::MjcfMissing { path: path.into(), what: "a free joint on `base`".into() });
+        return Err(RobotError::MjcfMissing {
+            path: path.into(),
+            what: "a free joint on `base`".into(),
+        });
     }
     let missing: Vec<&str> = JOINT_NAMES.iter().copied().filter(|j| !has(j)).collect();
     if !missing.is_empty() {
-        return Err(RobotError::MjcfMissing { path: path.into(), what: format!("joints {}", missing.join(", ")) });
+        return Err(RobotError::MjcfMissing {
+            path: path.into(),
+            what: format!("joints {}", missing.join(", ")),
+        });
     }
     for what in ["trunk", "imu", "imu_gyro", "imu_accel"] {
         if !has(what) {
-            return Err(RobotError::MjcfMissing { path: path.into(), what: format!("`{what}`") });
+            return Err(RobotError::MjcfMissing {
+                path: path.into(),
+                what: format!("`{what}`"),
+            });
         }
     }
     Ok(())

@@ -12,11 +12,22 @@ pub const NUM_JOINTS: usize = NUM_LEG_JOINTS + NUM_WHEELS;
 
 /// The 16 joint names in the project's one order.
 pub const JOINT_NAMES: [&str; NUM_JOINTS] = [
-    "FL_hip_abduction", "FL_hip_flexion", "FL_knee",
-    "FR_hip_abduction", "FR_hip_flexion", "FR_knee",
-    "RL_hip_abduction", "RL_hip_flexion", "RL_knee",
-    "RR_hip_abduction", "RR_hip_flexion", "RR_knee",
-    "FL_wheel", "FR_wheel", "RL_wheel", "RR_wheel",
+    "FL_hip_abduction",
+    "FL_hip_flexion",
+    "FL_knee",
+    "FR_hip_abduction",
+    "FR_hip_flexion",
+    "FR_knee",
+    "RL_hip_abduction",
+    "RL_hip_flexion",
+    "RL_knee",
+    "RR_hip_abduction",
+    "RR_hip_flexion",
+    "RR_knee",
+    "FL_wheel",
+    "FR_wheel",
+    "RL_wheel",
+    "RR_wheel",
 ];
 
 /// What a joint index is.
@@ -45,7 +56,10 @@ impl JointKind {
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
     #[error("cannot read robot file {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("robot file {path}: {message}")]
     Parse { path: String, message: String },
     #[error("robot parameter `{field}` is invalid: {reason}")]
@@ -148,22 +162,27 @@ pub const DEFAULT_ROBOT_TOML: &str = include_str!("../../../configs/robot.toml")
 impl Default for RobotConfig {
     fn default() -> Self {
         // The shipped file is parsed and validated by a test; a failure here is a build defect.
-        Self::from_toml_str(DEFAULT_ROBOT_TOML, "configs/robot.toml").expect("shipped configs/robot.toml is valid")
+        Self::from_toml_str(DEFAULT_ROBOT_TOML, "configs/robot.toml")
+            .expect("shipped configs/robot.toml is valid")
     }
 }
 
 impl RobotConfig {
     /// Parse and validate robot parameters. `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RobotError> {
-        let cfg: RobotConfig = toml::from_str(text)
-            .map_err(|e| RobotError::Parse { path: origin.to_string(), message: e.to_string() })?;
+        let cfg: RobotConfig = toml::from_str(text).map_err(|e| RobotError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     pub fn from_file(path: &Path) -> Result<Self, RobotError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| RobotError::Io { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -185,12 +204,18 @@ impl RobotConfig {
             ("wheel.mass", self.wheel.mass),
             ("actuators.leg_kp", self.actuators.leg_kp),
             ("actuators.leg_torque_max", self.actuators.leg_torque_max),
-            ("actuators.wheel_torque_max", self.actuators.wheel_torque_max),
+            (
+                "actuators.wheel_torque_max",
+                self.actuators.wheel_torque_max,
+            ),
             ("friction", self.friction),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(RobotError::Invalid { field: field.into(), reason: format!("must be > 0, got {v}") });
+                return Err(RobotError::Invalid {
+                    field: field.into(),
+                    reason: format!("must be > 0, got {v}"),
+                });
             }
         }
         let non_negative = [
@@ -202,17 +227,31 @@ impl RobotConfig {
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(RobotError::Invalid { field: field.into(), reason: format!("must be >= 0, got {v}") });
+                return Err(RobotError::Invalid {
+                    field: field.into(),
+                    reason: format!("must be >= 0, got {v}"),
+                });
             }
         }
         let limits = [
-            ("limits.hip_abduction", self.limits.hip_abduction, self.default_pose.hip_abduction),
-            ("limits.hip_flexion", self.limits.hip_flexion, self.default_pose.hip_flexion),
+            (
+                "limits.hip_abduction",
+                self.limits.hip_abduction,
+                self.default_pose.hip_abduction,
+            ),
+            (
+                "limits.hip_flexion",
+                self.limits.hip_flexion,
+                self.default_pose.hip_flexion,
+            ),
             ("limits.knee", self.limits.knee, self.default_pose.knee),
         ];
         for (field, [lo, hi], def) in limits {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(RobotError::Invalid { field: field.into(), reason: format!("needs lower < upper, got [{lo}, {hi}]") });
+                return Err(RobotError::Invalid {
+                    field: field.into(),
+                    reason: format!("needs lower < upper, got [{lo}, {hi}]"),
+                });
             }
             if !(lo..=hi).contains(&def) {
                 return Err(RobotError::Invalid {
@@ -222,7 +261,10 @@ impl RobotConfig {
             }
         }
         if self.name.trim().is_empty() {
-            return Err(RobotError::Invalid { field: "name".into(), reason: "must not be empty".into() });
+            return Err(RobotError::Invalid {
+                field: "name".into(),
+                reason: "must not be empty".into(),
+            });
         }
         Ok(())
     }
@@ -270,7 +312,8 @@ impl RobotConfig {
 
     /// Total mass, kg.
     pub fn total_mass(&self) -> f64 {
-        self.trunk.mass + 4.0 * (self.leg.hip_mass + self.leg.thigh_mass + self.leg.calf_mass + self.wheel.mass)
+        self.trunk.mass
+            + 4.0 * (self.leg.hip_mass + self.leg.thigh_mass + self.leg.calf_mass + self.wheel.mass)
     }
 }
 
@@ -295,26 +338,39 @@ mod tests {
     #[test]
     fn bad_robot_toml_is_refused_naming_the_field() {
         let missing = DEFAULT_ROBOT_TOML.replace("mass = 6.5\n", "");
-        let e = RobotConfig::from_toml_str(&missing, "r.toml").unwrap_err().to_string();
+        let e = RobotConfig::from_toml_str(&missing, "r.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("mass"), "{e}");
         let negative = DEFAULT_ROBOT_TOML.replace("mass = 6.5", "mass = -6.5");
-        let e = RobotConfig::from_toml_str(&negative, "r.toml").unwrap_err().to_string();
+        let e = RobotConfig::from_toml_str(&negative, "r.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("trunk.mass"), "{e}");
         let unknown = DEFAULT_ROBOT_TOML.replace("[wheel]\n", "[wheel]\ncolour = 3\n");
-        let e = RobotConfig::from_toml_str(&unknown, "r.toml").unwrap_err().to_string();
+        let e = RobotConfig::from_toml_str(&unknown, "r.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("colour"), "{e}");
         let outside = DEFAULT_ROBOT_TOML.replace("knee = -1.5", "knee = 0.5");
-        let e = RobotConfig::from_toml_str(&outside, "r.toml").unwrap_err().to_string();
+        let e = RobotConfig::from_toml_str(&outside, "r.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("default_pose.knee"), "{e}");
     }
 
     #[test]
     fn user_mjcf_missing_joints_is_refused() {
         let body = crate::mjcf::robot_body_xml(&RobotConfig::default(), 0.4);
-        let full = format!("{body}{}", crate::mjcf::robot_actuators_sensors_xml(&RobotConfig::default()));
+        let full = format!(
+            "{body}{}",
+            crate::mjcf::robot_actuators_sensors_xml(&RobotConfig::default())
+        );
         assert!(crate::mjcf::validate_user_mjcf(&full, "r.xml").is_ok());
         let broken = full.replace("name=\"RL_knee\"", "name=\"RL_kneeX\"");
-        let e = crate::mjcf::validate_user_mjcf(&broken, "r.xml").unwrap_err().to_string();
+        let e = crate::mjcf::validate_user_mjcf(&broken, "r.xml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("RL_knee"), "{e}");
     }
 }

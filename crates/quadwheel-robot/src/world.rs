@@ -16,12 +16,19 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
     #[error("cannot read world file {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     /// toml's message names the field and the line.
     #[error("world file {path}: {message}")]
     Parse { path: String, message: String },
     #[error("world file {path}: `{field}` is invalid: {reason}")]
-    Invalid { path: String, field: String, reason: String },
+    Invalid {
+        path: String,
+        field: String,
+        reason: String,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -85,33 +92,48 @@ pub const DEFAULT_WORLD_TOML: &str = include_str!("../../../worlds/indoor_ab.tom
 
 impl World {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, WorldError> {
-        let w: World =
-            toml::from_str(text).map_err(|e| WorldError::Parse { path: origin.into(), message: e.to_string() })?;
+        let w: World = toml::from_str(text).map_err(|e| WorldError::Parse {
+            path: origin.into(),
+            message: e.to_string(),
+        })?;
         w.validate(origin)?;
         Ok(w)
     }
 
     pub fn from_file(path: &Path) -> Result<Self, WorldError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| WorldError::Io { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| WorldError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
     /// The shipped default world.
     pub fn default_world() -> Self {
         // Parsed and validated by a test; a failure is a build defect.
-        Self::from_toml_str(DEFAULT_WORLD_TOML, "worlds/indoor_ab.toml").expect("shipped world is valid")
+        Self::from_toml_str(DEFAULT_WORLD_TOML, "worlds/indoor_ab.toml")
+            .expect("shipped world is valid")
     }
 
     fn validate(&self, origin: &str) -> Result<(), WorldError> {
-        let bad = |field: String, reason: String| WorldError::Invalid { path: origin.into(), field, reason };
+        let bad = |field: String, reason: String| WorldError::Invalid {
+            path: origin.into(),
+            field,
+            reason,
+        };
         for (i, b) in self.boxes.iter().enumerate() {
             for k in 0..3 {
                 if !(b.size[k].is_finite() && b.size[k] > 0.0) {
-                    return Err(bad(format!("box[{i}].size[{k}]"), format!("must be > 0, got {}", b.size[k])));
+                    return Err(bad(
+                        format!("box[{i}].size[{k}]"),
+                        format!("must be > 0, got {}", b.size[k]),
+                    ));
                 }
                 if !b.center[k].is_finite() {
-                    return Err(bad(format!("box[{i}].center[{k}]"), "must be finite".into()));
+                    return Err(bad(
+                        format!("box[{i}].center[{k}]"),
+                        "must be finite".into(),
+                    ));
                 }
             }
         }
@@ -120,7 +142,7 @@ impl World {
                 return Err(bad(name.into(), "must be finite".into()));
             }
         }
-        if !(self.ground.friction > 0.0) {
+        if !self.ground.friction.is_finite() || self.ground.friction <= 0.0 {
             return Err(bad("ground.friction".into(), "must be > 0".into()));
         }
         Ok(())
@@ -136,18 +158,27 @@ mod tests {
         let w = World::default_world();
         let d = ((w.goal.x - w.start.x).powi(2) + (w.goal.y - w.start.y).powi(2)).sqrt();
         assert!((d - 14.0).abs() < 1e-9, "A to B is {d} m");
-        assert!(w.boxes.iter().filter(|b| b.size[2] < 1.5).count() >= 3, "three obstacles on the route");
+        assert!(
+            w.boxes.iter().filter(|b| b.size[2] < 1.5).count() >= 3,
+            "three obstacles on the route"
+        );
     }
 
     #[test]
     fn bad_world_names_field_and_line() {
         let text = "name = \"x\"\nstart = { x = 0.0, y = 0.0 }\ngoal = { x = 1.0, y = 0.0 }\n[[box]]\ncenter = [0.0, 0.0, 0.0]\nsize = [1.0, 1.0]\n";
-        let e = World::from_toml_str(text, "w.toml").unwrap_err().to_string();
+        let e = World::from_toml_str(text, "w.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 6") && e.contains("size"), "{e}");
         let text = "name = \"x\"\nstart = { x = 0.0, y = 0.0 }\ngoal = { x = 1.0, y = 0.0 }\n[[box]]\ncenter = [0.0, 0.0, 0.0]\nsize = [1.0, -1.0, 1.0]\n";
-        let e = World::from_toml_str(text, "w.toml").unwrap_err().to_string();
+        let e = World::from_toml_str(text, "w.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("box[0].size[1]"), "{e}");
-        let e = World::from_toml_str("name = \"x\"\nstart = { x = 0.0, y = 0.0 }\n", "w.toml").unwrap_err().to_string();
+        let e = World::from_toml_str("name = \"x\"\nstart = { x = 0.0, y = 0.0 }\n", "w.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("goal"), "{e}");
     }
 }

@@ -33,8 +33,16 @@ pub struct SimBench {
 }
 
 fn world(kind: TerrainKind) -> Result<SimWorld, SimError> {
-    let tc = TerrainConfig { columns: vec![kind; 4], rows: 4, ..TerrainConfig::default() };
-    SimWorld::new(RobotConfig::default(), Ground::Terrain(Terrain::generate(&tc)), PhysicsConfig::default())
+    let tc = TerrainConfig {
+        columns: vec![kind; 4],
+        rows: 4,
+        ..TerrainConfig::default()
+    };
+    SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(Terrain::generate(&tc)),
+        PhysicsConfig::default(),
+    )
 }
 
 struct BenchEnv {
@@ -50,17 +58,31 @@ fn reset(e: &mut BenchEnv, terrain: &Terrain) {
     let t = &terrain.tiles[e.rng.gen_range(0..terrain.tiles.len())];
     let q = e.sim.robot.default_joint_pos();
     let z = terrain.height_at(t.center[0], t.center[1]) + e.sim.robot.nominal_base_height() + 0.02;
-    e.sim.set_pose([t.center[0], t.center[1], z], [1.0, 0.0, 0.0, 0.0], &q);
+    e.sim
+        .set_pose([t.center[0], t.center[1], z], [1.0, 0.0, 0.0, 0.0], &q);
 }
 
-fn case(kind: TerrainKind, threads: usize, envs: usize, steps: usize) -> Result<SimBenchCase, SimError> {
+fn case(
+    kind: TerrainKind,
+    threads: usize,
+    envs: usize,
+    steps: usize,
+) -> Result<SimBenchCase, SimError> {
     let w = world(kind)?;
-    let Ground::Terrain(terrain) = w.ground.as_ref() else { unreachable!("bench worlds are terrains") };
+    let Ground::Terrain(terrain) = w.ground.as_ref() else {
+        unreachable!("bench worlds are terrains")
+    };
     let pool = crate::vec::thread_pool(threads);
     let scan_cfg = HeightScanConfig::default();
     let mut bench: Vec<BenchEnv> = (0..envs)
         .map(|i| {
-            let mut e = BenchEnv { sim: w.make_sim()?, rng: ChaCha8Rng::seed_from_u64(i as u64), scan: vec![0.0; scan_cfg.len()], obs: [0.0; 57], tape: Vec::new() };
+            let mut e = BenchEnv {
+                sim: w.make_sim()?,
+                rng: ChaCha8Rng::seed_from_u64(i as u64),
+                scan: vec![0.0; scan_cfg.len()],
+                obs: [0.0; 57],
+                tape: Vec::new(),
+            };
             reset(&mut e, terrain);
             Ok(e)
         })
@@ -73,7 +95,13 @@ fn case(kind: TerrainKind, threads: usize, envs: usize, steps: usize) -> Result<
     // Record the states the env visits and the torques it applies (untimed), so the bare loop below
     // replays exactly the same physics work.
     for e in bench.iter_mut() {
-        let mut probe = BenchEnv { sim: w.make_sim()?, rng: e.rng.clone(), scan: Vec::new(), obs: [0.0; 57], tape: Vec::with_capacity(steps * rec) };
+        let mut probe = BenchEnv {
+            sim: w.make_sim()?,
+            rng: e.rng.clone(),
+            scan: Vec::new(),
+            obs: [0.0; 57],
+            tape: Vec::with_capacity(steps * rec),
+        };
         let (q, v) = e.sim.state();
         probe.sim.set_state(&q, &v)?;
         for s in 0..steps {
@@ -94,7 +122,9 @@ fn case(kind: TerrainKind, threads: usize, envs: usize, steps: usize) -> Result<
                 probe.sim.control_step(&one);
                 let ix = probe.sim.index.clone();
                 let ctrl = probe.sim.physics.ctrl();
-                probe.tape.extend((0..NUM_JOINTS).map(|i| ctrl[ix.actuator[i]]));
+                probe
+                    .tape
+                    .extend((0..NUM_JOINTS).map(|i| ctrl[ix.actuator[i]]));
             }
             probe.sim.physics_cfg.decimation = saved;
             if s % 250 == 249 {
@@ -115,7 +145,13 @@ fn case(kind: TerrainKind, threads: usize, envs: usize, steps: usize) -> Result<
             if !e.sim.control_step(&t) || s % 250 == 249 {
                 reset(e, terrain);
             }
-            let (v, wv, g, q, qd) = (e.sim.base_lin_vel(), e.sim.base_ang_vel(), e.sim.projected_gravity(), e.sim.joint_pos(), e.sim.joint_vel());
+            let (v, wv, g, q, qd) = (
+                e.sim.base_lin_vel(),
+                e.sim.base_ang_vel(),
+                e.sim.projected_gravity(),
+                e.sim.joint_pos(),
+                e.sim.joint_vel(),
+            );
             for k in 0..3 {
                 e.obs[k] = v[k] as f32;
                 e.obs[3 + k] = wv[k] as f32;
@@ -125,7 +161,13 @@ fn case(kind: TerrainKind, threads: usize, envs: usize, steps: usize) -> Result<
                 e.obs[9 + k] = q[k] as f32;
                 e.obs[25 + k] = qd[k] as f32;
             }
-            height_scan(&scan_cfg, &w.ground, e.sim.base_pos(), e.sim.yaw(), &mut e.scan);
+            height_scan(
+                &scan_cfg,
+                &w.ground,
+                e.sim.base_pos(),
+                e.sim.yaw(),
+                &mut e.scan,
+            );
             o[0] = e.scan[0] + e.obs[0] + e.sim.contacts.feet_in_contact() as f32;
         });
     }

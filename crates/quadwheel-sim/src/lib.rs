@@ -25,7 +25,12 @@ pub enum SimError {
     #[error("the model has no object named `{0}` (a user MJCF must name it)")]
     MissingName(String),
     #[error("state size mismatch: model has nq={nq} nv={nv}, got {got_q} and {got_v}")]
-    StateSize { nq: usize, nv: usize, got_q: usize, got_v: usize },
+    StateSize {
+        nq: usize,
+        nv: usize,
+        got_q: usize,
+        got_v: usize,
+    },
 }
 
 /// A compiled world shared by many envs.
@@ -40,15 +45,31 @@ pub struct SimWorld {
 }
 
 impl SimWorld {
-    pub fn new(robot: RobotConfig, ground: Ground, physics: PhysicsConfig) -> Result<Self, SimError> {
+    pub fn new(
+        robot: RobotConfig,
+        ground: Ground,
+        physics: PhysicsConfig,
+    ) -> Result<Self, SimError> {
         let xml = model::build_mjcf(&robot, &ground, &physics);
         let model = model::compile(&xml)?;
         let index = Arc::new(RobotIndex::of(&model)?);
-        Ok(SimWorld { model, index, robot: Arc::new(robot), ground: Arc::new(ground), physics, xml: Arc::new(xml) })
+        Ok(SimWorld {
+            model,
+            index,
+            robot: Arc::new(robot),
+            ground: Arc::new(ground),
+            physics,
+            xml: Arc::new(xml),
+        })
     }
 
     /// A new simulation state of this world, robot in the default pose at the origin.
     pub fn make_sim(&self) -> Result<RobotSim, SimError> {
-        RobotSim::new(self.model.clone(), self.index.clone(), self.robot.clone(), self.physics.clone())
+        RobotSim::new(
+            self.model.clone(),
+            self.index.clone(),
+            self.robot.clone(),
+            self.physics.clone(),
+        )
     }
 }

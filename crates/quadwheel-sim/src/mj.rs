@@ -102,10 +102,23 @@ impl Physics {
     pub fn new(model: Arc<MjModel>) -> Result<Self, SimError> {
         let (nq, nv, nu, nbody, nsd) = {
             let m = model.ffi();
-            (m.nq as usize, m.nv as usize, m.nu as usize, m.nbody as usize, m.nsensordata as usize)
+            (
+                m.nq as usize,
+                m.nv as usize,
+                m.nu as usize,
+                m.nbody as usize,
+                m.nsensordata as usize,
+            )
         };
         let data = MjData::new(model);
-        Ok(Physics { data, nq, nv, nu, nbody, nsensordata: nsd })
+        Ok(Physics {
+            data,
+            nq,
+            nv,
+            nu,
+            nbody,
+            nsensordata: nsd,
+        })
     }
 
     pub fn model(&self) -> &MjModel {
@@ -154,7 +167,12 @@ impl Physics {
         let n = d.ncon.max(0) as usize;
         // SAFETY: module note; `contact` holds ncon valid entries after a step/forward.
         let s = unsafe { std::slice::from_raw_parts(d.contact, n) };
-        s.iter().map(|c| ContactInfo { geom1: c.geom[0] as usize, geom2: c.geom[1] as usize, pos: c.pos, dist: c.dist })
+        s.iter().map(|c| ContactInfo {
+            geom1: c.geom[0] as usize,
+            geom2: c.geom[1] as usize,
+            pos: c.pos,
+            dist: c.dist,
+        })
     }
 
     pub fn time(&self) -> f64 {
@@ -182,9 +200,19 @@ impl Physics {
 
     /// Casts `dirs.len() / 3` rays from `origin` (world frame), hitting only geoms in group 0
     /// (the world: terrain, walls, obstacles), and writes distances (`-1` = no hit within `cutoff`).
-    pub fn multi_ray(&mut self, origin: [f64; 3], dirs: &[f64], dist: &mut [f64], geomid: &mut [i32], cutoff: f64) {
+    pub fn multi_ray(
+        &mut self,
+        origin: [f64; 3],
+        dirs: &[f64],
+        dist: &mut [f64],
+        geomid: &mut [i32],
+        cutoff: f64,
+    ) {
         let nray = dirs.len() / 3;
-        assert!(dist.len() >= nray && geomid.len() >= nray, "ray output buffers too small");
+        assert!(
+            dist.len() >= nray && geomid.len() >= nray,
+            "ray output buffers too small"
+        );
         let groups: [u8; 6] = [1, 0, 0, 0, 0, 0];
         // The data borrow and the model pointer are both live; mj_multiRay reads `nray` directions
         // and writes `nray` distances / geom ids into buffers of at least that length (asserted).

@@ -24,7 +24,12 @@ pub struct PhysicsConfig {
 
 impl Default for PhysicsConfig {
     fn default() -> Self {
-        PhysicsConfig { dt: 0.005, decimation: 4, solver_iterations: 8, ls_iterations: 8 }
+        PhysicsConfig {
+            dt: 0.005,
+            decimation: 4,
+            solver_iterations: 8,
+            ls_iterations: 8,
+        }
     }
 }
 
@@ -85,12 +90,21 @@ pub fn build_mjcf(robot: &RobotConfig, ground: &Ground, physics: &PhysicsConfig)
                 let _ = writeln!(
                     s,
                     r#"<body name="box{i}" pos="{} {} {}" euler="0 0 {}"><geom type="box" size="{} {} {}" contype="{WORLD_CONTYPE}" conaffinity="{WORLD_CONAFFINITY}" group="0" rgba="0.3 0.4 0.8 1"/></body>"#,
-                    b.center[0], b.center[1], b.center[2], b.yaw, b.size[0] / 2.0, b.size[1] / 2.0, b.size[2] / 2.0
+                    b.center[0],
+                    b.center[1],
+                    b.center[2],
+                    b.yaw,
+                    b.size[0] / 2.0,
+                    b.size[1] / 2.0,
+                    b.size[2] / 2.0
                 );
             }
         }
     }
-    s.push_str(&mjcf::robot_body_xml(robot, robot.nominal_base_height() + 0.05));
+    s.push_str(&mjcf::robot_body_xml(
+        robot,
+        robot.nominal_base_height() + 0.05,
+    ));
     let _ = writeln!(s, "</worldbody>");
     s.push_str(&mjcf::robot_actuators_sensors_xml(robot));
     let _ = writeln!(s, "</mujoco>");
@@ -99,5 +113,7 @@ pub fn build_mjcf(robot: &RobotConfig, ground: &Ground, physics: &PhysicsConfig)
 
 /// Compiles the model; MuJoCo's message on failure.
 pub fn compile(xml: &str) -> Result<Arc<MjModel>, SimError> {
-    MjModel::from_xml_string(xml).map(Arc::new).map_err(|e| SimError::Compile(e.to_string()))
+    MjModel::from_xml_string(xml)
+        .map(Arc::new)
+        .map_err(|e| SimError::Compile(e.to_string()))
 }

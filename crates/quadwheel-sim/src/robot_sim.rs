@@ -119,7 +119,13 @@ impl ContactState {
     /// Mean world z of the feet in contact, `None` if none touch.
     pub fn mean_contact_foot_z(&self) -> Option<f64> {
         let n = self.feet_in_contact();
-        (n > 0).then(|| (0..4).filter(|&i| self.foot_contact[i]).map(|i| self.foot_z[i]).sum::<f64>() / n as f64)
+        (n > 0).then(|| {
+            (0..4)
+                .filter(|&i| self.foot_contact[i])
+                .map(|i| self.foot_z[i])
+                .sum::<f64>()
+                / n as f64
+        })
     }
 }
 
@@ -142,7 +148,12 @@ fn clampf(v: f64, cap: f64) -> f64 {
 }
 
 impl RobotSim {
-    pub fn new(model: Arc<MjModel>, index: Arc<RobotIndex>, robot: Arc<RobotConfig>, physics_cfg: PhysicsConfig) -> Result<Self, SimError> {
+    pub fn new(
+        model: Arc<MjModel>,
+        index: Arc<RobotIndex>,
+        robot: Arc<RobotConfig>,
+        physics_cfg: PhysicsConfig,
+    ) -> Result<Self, SimError> {
         let physics = Physics::new(model)?;
         Ok(RobotSim {
             physics,
@@ -178,7 +189,12 @@ impl RobotSim {
     /// Restores a full state; refuses a state of the wrong size.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), SimError> {
         if qpos.len() != self.index.nq || qvel.len() != self.index.nv {
-            return Err(SimError::StateSize { nq: self.index.nq, nv: self.index.nv, got_q: qpos.len(), got_v: qvel.len() });
+            return Err(SimError::StateSize {
+                nq: self.index.nq,
+                nv: self.index.nv,
+                got_q: qpos.len(),
+                got_v: qvel.len(),
+            });
         }
         self.physics.reset();
         self.physics.qpos_mut().copy_from_slice(qpos);
@@ -193,7 +209,11 @@ impl RobotSim {
     /// `false` if the state went unstable (NaN / huge velocities); the caller resets.
     pub fn control_step(&mut self, targets: &JointTargets) -> bool {
         let a = &self.robot.actuators;
-        let (kp, kd, kdw) = (a.leg_kp * self.scale.kp, a.leg_kd * self.scale.kd, a.wheel_kd * self.scale.kd);
+        let (kp, kd, kdw) = (
+            a.leg_kp * self.scale.kp,
+            a.leg_kd * self.scale.kd,
+            a.wheel_kd * self.scale.kd,
+        );
         let (leg_cap, wheel_cap) = (a.leg_torque_max, a.wheel_torque_max);
         let ix = self.index.clone();
         for _ in 0..self.physics_cfg.decimation {
@@ -209,7 +229,9 @@ impl RobotSim {
                     let qd = qvel[ix.joint_dof[i]];
                     self.torques[i] = match targets.wheel_hold {
                         None => clampf(kdw * (targets.wheel_vel[w] - qd), wheel_cap),
-                        Some(hold) => clampf(kp * (hold[w] - qpos[ix.joint_qpos[i]]) - kd * qd, wheel_cap),
+                        Some(hold) => {
+                            clampf(kp * (hold[w] - qpos[ix.joint_qpos[i]]) - kd * qd, wheel_cap)
+                        }
                     };
                 }
             }
@@ -225,7 +247,11 @@ impl RobotSim {
 
     fn is_stable(&self) -> bool {
         self.physics.qpos().iter().all(|v| v.is_finite())
-            && self.physics.qvel().iter().all(|v| v.is_finite() && v.abs() < 1e3)
+            && self
+                .physics
+                .qvel()
+                .iter()
+                .all(|v| v.is_finite() && v.abs() < 1e3)
             && self.physics.instability_warnings() == 0
     }
 
@@ -345,7 +371,8 @@ impl RobotSim {
     /// A constant downward force on the base standing for an added payload of `mass` kg.
     pub fn set_added_mass(&mut self, mass: f64) {
         let b = self.index.base_body;
-        self.physics.set_xfrc_applied(b, [0.0, 0.0, -9.81 * mass, 0.0, 0.0, 0.0]);
+        self.physics
+            .set_xfrc_applied(b, [0.0, 0.0, -9.81 * mass, 0.0, 0.0, 0.0]);
     }
 }
 
@@ -358,7 +385,11 @@ pub fn rotate_inv(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
 pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
     let [w, x, y, z] = q;
     // t = 2 * cross(q.xyz, v); v' = v + w t + cross(q.xyz, t)
-    let t = [2.0 * (y * v[2] - z * v[1]), 2.0 * (z * v[0] - x * v[2]), 2.0 * (x * v[1] - y * v[0])];
+    let t = [
+        2.0 * (y * v[2] - z * v[1]),
+        2.0 * (z * v[0] - x * v[2]),
+        2.0 * (x * v[1] - y * v[0]),
+    ];
     [
         v[0] + w * t[0] + (y * t[2] - z * t[1]),
         v[1] + w * t[1] + (z * t[0] - x * t[2]),

@@ -19,7 +19,11 @@ pub struct HeightScanConfig {
 
 impl Default for HeightScanConfig {
     fn default() -> Self {
-        HeightScanConfig { nx: 17, ny: 11, resolution: 0.1 }
+        HeightScanConfig {
+            nx: 17,
+            ny: 11,
+            resolution: 0.1,
+        }
     }
 }
 
@@ -34,7 +38,13 @@ impl HeightScanConfig {
 
 /// Writes, for each scan point, the terrain height below it relative to the base: `base_z - h`.
 /// Points are yaw-aligned around the base, x-major (x forward, then y left).
-pub fn height_scan(cfg: &HeightScanConfig, ground: &Ground, base: [f64; 3], yaw: f64, out: &mut [f32]) {
+pub fn height_scan(
+    cfg: &HeightScanConfig,
+    ground: &Ground,
+    base: [f64; 3],
+    yaw: f64,
+    out: &mut [f32],
+) {
     let (s, c) = yaw.sin_cos();
     let x0 = -((cfg.nx - 1) as f64) * cfg.resolution / 2.0;
     let y0 = -((cfg.ny - 1) as f64) * cfg.resolution / 2.0;
@@ -112,7 +122,13 @@ impl DepthCamera {
                 rays_cam.push([d[0] / n, d[1] / n, d[2] / n]);
             }
         }
-        DepthCamera { config, rays_cam, dirs_world: vec![0.0; 3 * w * h], dist: vec![0.0; w * h], geomid: vec![0; w * h] }
+        DepthCamera {
+            config,
+            rays_cam,
+            dirs_world: vec![0.0; 3 * w * h],
+            dist: vec![0.0; w * h],
+            geomid: vec![0; w * h],
+        }
     }
 
     /// Focal length in pixels (square pixels).
@@ -129,28 +145,51 @@ impl DepthCamera {
         let zc = [cp, 0.0, -sp];
         let xc = [0.0, -1.0, 0.0];
         let yc = [-sp, 0.0, -cp];
-        mat_to_quat([[xc[0], yc[0], zc[0]], [xc[1], yc[1], zc[1]], [xc[2], yc[2], zc[2]]])
+        mat_to_quat([
+            [xc[0], yc[0], zc[0]],
+            [xc[1], yc[1], zc[1]],
+            [xc[2], yc[2], zc[2]],
+        ])
     }
 
     /// World pose of the optical frame given the base pose.
     pub fn world_pose(&self, base_pos: [f64; 3], base_quat: [f64; 4]) -> ([f64; 3], [f64; 4]) {
         let off = rotate(base_quat, self.config.mount_pos);
-        let pos = [base_pos[0] + off[0], base_pos[1] + off[1], base_pos[2] + off[2]];
+        let pos = [
+            base_pos[0] + off[0],
+            base_pos[1] + off[1],
+            base_pos[2] + off[2],
+        ];
         (pos, quat_mul(base_quat, self.optical_in_base()))
     }
 
     /// Renders into `depth` (len width*height) from the robot's current pose, adding noise.
-    pub fn capture<R: Rng>(&mut self, sim: &mut RobotSim, rng: &mut R, depth: &mut [f32]) -> ([f64; 3], [f64; 4]) {
+    pub fn capture<R: Rng>(
+        &mut self,
+        sim: &mut RobotSim,
+        rng: &mut R,
+        depth: &mut [f32],
+    ) -> ([f64; 3], [f64; 4]) {
         let (pos, q) = self.world_pose(sim.base_pos(), sim.base_quat());
         for (k, r) in self.rays_cam.iter().enumerate() {
             let d = rotate(q, *r);
             self.dirs_world[3 * k..3 * k + 3].copy_from_slice(&d);
         }
-        sim.physics.multi_ray(pos, &self.dirs_world, &mut self.dist, &mut self.geomid, self.config.max_range);
+        sim.physics.multi_ray(
+            pos,
+            &self.dirs_world,
+            &mut self.dist,
+            &mut self.geomid,
+            self.config.max_range,
+        );
         let c = &self.config;
         for (k, r) in self.rays_cam.iter().enumerate() {
             let t = self.dist[k];
-            let mut z = if self.geomid[k] >= 0 && t >= 0.0 { t * r[2] } else { 0.0 };
+            let mut z = if self.geomid[k] >= 0 && t >= 0.0 {
+                t * r[2]
+            } else {
+                0.0
+            };
             if z > 0.0 {
                 if z < c.min_range || z > c.max_range || rng.gen::<f64>() < c.dropout {
                     z = 0.0;
@@ -179,7 +218,12 @@ pub struct ImuNoiseConfig {
 
 impl Default for ImuNoiseConfig {
     fn default() -> Self {
-        ImuNoiseConfig { gyro_std: 0.01, accel_std: 0.05, gyro_bias_std: 0.005, accel_bias_std: 0.05 }
+        ImuNoiseConfig {
+            gyro_std: 0.01,
+            accel_std: 0.05,
+            gyro_bias_std: 0.005,
+            accel_bias_std: 0.05,
+        }
     }
 }
 
@@ -206,16 +250,36 @@ pub fn mat_to_quat(m: [[f64; 3]; 3]) -> [f64; 4] {
     let tr = m[0][0] + m[1][1] + m[2][2];
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
-        [0.25 * s, (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s]
+        [
+            0.25 * s,
+            (m[2][1] - m[1][2]) / s,
+            (m[0][2] - m[2][0]) / s,
+            (m[1][0] - m[0][1]) / s,
+        ]
     } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
         let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
-        [(m[2][1] - m[1][2]) / s, 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s]
+        [
+            (m[2][1] - m[1][2]) / s,
+            0.25 * s,
+            (m[0][1] + m[1][0]) / s,
+            (m[0][2] + m[2][0]) / s,
+        ]
     } else if m[1][1] > m[2][2] {
         let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
-        [(m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s]
+        [
+            (m[0][2] - m[2][0]) / s,
+            (m[0][1] + m[1][0]) / s,
+            0.25 * s,
+            (m[1][2] + m[2][1]) / s,
+        ]
     } else {
         let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
-        [(m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s]
+        [
+            (m[1][0] - m[0][1]) / s,
+            (m[0][2] + m[2][0]) / s,
+            (m[1][2] + m[2][1]) / s,
+            0.25 * s,
+        ]
     };
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     [q[0] / n, q[1] / n, q[2] / n, q[3] / n]

@@ -113,11 +113,23 @@ pub struct AaBox {
 pub enum TileShape {
     Flat,
     /// Ramp: height = tan(angle) * (x - x0), x0 the tile's low edge.
-    Slope { angle: f64 },
-    Stairs { boxes: Vec<AaBox>, step_height: f64, up: bool },
-    Discrete { boxes: Vec<AaBox> },
+    Slope {
+        angle: f64,
+    },
+    Stairs {
+        boxes: Vec<AaBox>,
+        step_height: f64,
+        up: bool,
+    },
+    Discrete {
+        boxes: Vec<AaBox>,
+    },
     /// Row-major heights (m above 0) on an n x n grid spanning the tile.
-    Rough { n: usize, heights: Vec<f64>, amplitude: f64 },
+    Rough {
+        n: usize,
+        heights: Vec<f64>,
+        amplitude: f64,
+    },
 }
 
 /// One generated tile.
@@ -147,14 +159,28 @@ impl Terrain {
         let t = config.tile_size;
         let mut tiles = Vec::new();
         for row in 0..config.rows {
-            let difficulty = if config.rows > 1 { row as f64 / (config.rows - 1) as f64 } else { 1.0 };
+            let difficulty = if config.rows > 1 {
+                row as f64 / (config.rows - 1) as f64
+            } else {
+                1.0
+            };
             for (col, &kind) in config.columns.iter().enumerate() {
                 let center = [(col as f64 + 0.5) * t, (row as f64 + 0.5) * t];
                 let shape = Self::shape(config, kind, difficulty, center, &mut rng);
-                tiles.push(Tile { row, col, kind, difficulty, center, shape });
+                tiles.push(Tile {
+                    row,
+                    col,
+                    kind,
+                    difficulty,
+                    center,
+                    shape,
+                });
             }
         }
-        Terrain { config: config.clone(), tiles }
+        Terrain {
+            config: config.clone(),
+            tiles,
+        }
     }
 
     /// One tile of `kind` at `difficulty` centred at the origin (for evaluations).
@@ -164,14 +190,32 @@ impl Terrain {
         let mut cfg = config.clone();
         cfg.rows = 1;
         cfg.columns = vec![kind];
-        Terrain { config: cfg, tiles: vec![Tile { row: 0, col: 0, kind, difficulty, center: [0.0, 0.0], shape }] }
+        Terrain {
+            config: cfg,
+            tiles: vec![Tile {
+                row: 0,
+                col: 0,
+                kind,
+                difficulty,
+                center: [0.0, 0.0],
+                shape,
+            }],
+        }
     }
 
-    fn shape(c: &TerrainConfig, kind: TerrainKind, d: f64, center: [f64; 2], rng: &mut ChaCha8Rng) -> TileShape {
+    fn shape(
+        c: &TerrainConfig,
+        kind: TerrainKind,
+        d: f64,
+        center: [f64; 2],
+        rng: &mut ChaCha8Rng,
+    ) -> TileShape {
         let t = c.tile_size;
         match kind {
             TerrainKind::Flat => TileShape::Flat,
-            TerrainKind::Slope => TileShape::Slope { angle: (d * c.max_slope_deg).to_radians() },
+            TerrainKind::Slope => TileShape::Slope {
+                angle: (d * c.max_slope_deg).to_radians(),
+            },
             TerrainKind::StairsUp | TerrainKind::StairsDown => {
                 let h = c.min_step_height + d * (c.max_step_height - c.min_step_height);
                 let up = kind == TerrainKind::StairsUp;
@@ -182,7 +226,10 @@ impl Terrain {
                     for k in 1..=n {
                         let half = t / 2.0 - (k - 1) as f64 * c.step_width;
                         let top = k as f64 * h;
-                        boxes.push(AaBox { center: [center[0], center[1], top / 2.0], half: [half, half, top / 2.0] });
+                        boxes.push(AaBox {
+                            center: [center[0], center[1], top / 2.0],
+                            half: [half, half, top / 2.0],
+                        });
                     }
                 } else {
                     // Frames around the pit: ring k spans half extents [a_k, t/2], top k*h.
@@ -193,13 +240,29 @@ impl Terrain {
                         let w = (b - a) / 2.0;
                         let m = a + w;
                         let hz = top / 2.0;
-                        boxes.push(AaBox { center: [center[0] + m, center[1], hz], half: [w, b, hz] });
-                        boxes.push(AaBox { center: [center[0] - m, center[1], hz], half: [w, b, hz] });
-                        boxes.push(AaBox { center: [center[0], center[1] + m, hz], half: [a, w, hz] });
-                        boxes.push(AaBox { center: [center[0], center[1] - m, hz], half: [a, w, hz] });
+                        boxes.push(AaBox {
+                            center: [center[0] + m, center[1], hz],
+                            half: [w, b, hz],
+                        });
+                        boxes.push(AaBox {
+                            center: [center[0] - m, center[1], hz],
+                            half: [w, b, hz],
+                        });
+                        boxes.push(AaBox {
+                            center: [center[0], center[1] + m, hz],
+                            half: [a, w, hz],
+                        });
+                        boxes.push(AaBox {
+                            center: [center[0], center[1] - m, hz],
+                            half: [a, w, hz],
+                        });
                     }
                 }
-                TileShape::Stairs { boxes, step_height: h, up }
+                TileShape::Stairs {
+                    boxes,
+                    step_height: h,
+                    up,
+                }
             }
             TerrainKind::Discrete => {
                 let hmax = c.min_block_height + d * (c.max_block_height - c.min_block_height);
@@ -210,15 +273,23 @@ impl Terrain {
                     let x = center[0] + rng.gen_range(-(t / 2.0 - sx)..=(t / 2.0 - sx));
                     let y = center[1] + rng.gen_range(-(t / 2.0 - sy)..=(t / 2.0 - sy));
                     let h = rng.gen_range((0.25 * hmax)..=hmax);
-                    boxes.push(AaBox { center: [x, y, h / 2.0], half: [sx, sy, h / 2.0] });
+                    boxes.push(AaBox {
+                        center: [x, y, h / 2.0],
+                        half: [sx, sy, h / 2.0],
+                    });
                 }
                 TileShape::Discrete { boxes }
             }
             TerrainKind::Rough => {
-                let amplitude = c.rough_min_amplitude + d * (c.rough_max_amplitude - c.rough_min_amplitude);
+                let amplitude =
+                    c.rough_min_amplitude + d * (c.rough_max_amplitude - c.rough_min_amplitude);
                 let n = (t / c.rough_resolution).round() as usize + 1;
                 let heights = (0..n * n).map(|_| rng.gen_range(0.0..=amplitude)).collect();
-                TileShape::Rough { n, heights, amplitude }
+                TileShape::Rough {
+                    n,
+                    heights,
+                    amplitude,
+                }
             }
             TerrainKind::SlopePyramid => {
                 let angle = (d * c.max_slope_deg).to_radians();
@@ -233,7 +304,11 @@ impl Terrain {
                         heights.push((from_edge * angle.tan()).min(top));
                     }
                 }
-                TileShape::Rough { n, heights, amplitude: top.max(1e-3) }
+                TileShape::Rough {
+                    n,
+                    heights,
+                    amplitude: top.max(1e-3),
+                }
             }
         }
     }
@@ -243,7 +318,8 @@ impl Terrain {
         let t = self.config.tile_size;
         if self.tiles.len() == 1 {
             let tile = &self.tiles[0];
-            let inside = (x - tile.center[0]).abs() <= t / 2.0 && (y - tile.center[1]).abs() <= t / 2.0;
+            let inside =
+                (x - tile.center[0]).abs() <= t / 2.0 && (y - tile.center[1]).abs() <= t / 2.0;
             return inside.then_some(tile);
         }
         if x < 0.0 || y < 0.0 {
@@ -260,27 +336,35 @@ impl Terrain {
     /// Terrain height (m) at a world point: the exact surface of the tile's geometry (the ground
     /// plane at 0 outside the grid).
     pub fn height_at(&self, x: f64, y: f64) -> f64 {
-        let Some(tile) = self.tile_at(x, y) else { return 0.0 };
+        let Some(tile) = self.tile_at(x, y) else {
+            return 0.0;
+        };
         let t = self.config.tile_size;
         match &tile.shape {
             TileShape::Flat => 0.0,
-            TileShape::Slope { angle } => angle.tan() * (x - (tile.center[0] - t / 2.0)).clamp(0.0, t),
+            TileShape::Slope { angle } => {
+                angle.tan() * (x - (tile.center[0] - t / 2.0)).clamp(0.0, t)
+            }
             TileShape::Stairs { boxes, .. } | TileShape::Discrete { boxes } => {
                 let mut h = 0.0f64;
                 for b in boxes {
-                    if (x - b.center[0]).abs() <= b.half[0] && (y - b.center[1]).abs() <= b.half[1] {
+                    if (x - b.center[0]).abs() <= b.half[0] && (y - b.center[1]).abs() <= b.half[1]
+                    {
                         h = h.max(b.center[2] + b.half[2]);
                     }
                 }
                 h
             }
             TileShape::Rough { n, heights, .. } => {
-                let u = ((x - (tile.center[0] - t / 2.0)) / t * (*n - 1) as f64).clamp(0.0, (*n - 1) as f64);
-                let v = ((y - (tile.center[1] - t / 2.0)) / t * (*n - 1) as f64).clamp(0.0, (*n - 1) as f64);
+                let u = ((x - (tile.center[0] - t / 2.0)) / t * (*n - 1) as f64)
+                    .clamp(0.0, (*n - 1) as f64);
+                let v = ((y - (tile.center[1] - t / 2.0)) / t * (*n - 1) as f64)
+                    .clamp(0.0, (*n - 1) as f64);
                 let (i, j) = ((u as usize).min(n - 2), (v as usize).min(n - 2));
                 let (fu, fv) = (u - i as f64, v - j as f64);
                 let h = |a: usize, b: usize| heights[b * n + a];
-                (1.0 - fv) * ((1.0 - fu) * h(i, j) + fu * h(i + 1, j)) + fv * ((1.0 - fu) * h(i, j + 1) + fu * h(i + 1, j + 1))
+                (1.0 - fv) * ((1.0 - fu) * h(i, j) + fu * h(i + 1, j))
+                    + fv * ((1.0 - fu) * h(i, j + 1) + fu * h(i + 1, j + 1))
             }
         }
     }
@@ -289,7 +373,12 @@ impl Terrain {
     pub fn assets_xml(&self) -> String {
         let mut s = String::new();
         for (i, tile) in self.tiles.iter().enumerate() {
-            if let TileShape::Rough { n, amplitude, heights } = &tile.shape {
+            if let TileShape::Rough {
+                n,
+                amplitude,
+                heights,
+            } = &tile.shape
+            {
                 let half = self.config.tile_size / 2.0;
                 let amp = amplitude.max(1e-3);
                 let mut elevation = String::with_capacity(heights.len() * 7);
@@ -311,7 +400,9 @@ impl Terrain {
         let mut s = String::new();
         let fr = self.config.friction;
         let t = self.config.tile_size;
-        let geom = format!(r#"contype="{contype}" conaffinity="{conaffinity}" friction="{fr} 0.005 0.0001" group="0""#);
+        let geom = format!(
+            r#"contype="{contype}" conaffinity="{conaffinity}" friction="{fr} 0.005 0.0001" group="0""#
+        );
         for (i, tile) in self.tiles.iter().enumerate() {
             let [cx, cy] = tile.center;
             match &tile.shape {

@@ -4,8 +4,18 @@
 use rayon::prelude::*;
 
 /// Runs `f(i, env, out_chunk)` for every env in parallel, with `out` split into equal chunks.
-pub fn par_for_each<E: Send, T: Send>(pool: &rayon::ThreadPool, envs: &mut [E], out: &mut [T], chunk: usize, f: impl Fn(usize, &mut E, &mut [T]) + Sync) {
-    assert_eq!(out.len(), envs.len() * chunk, "output buffer does not match env count");
+pub fn par_for_each<E: Send, T: Send>(
+    pool: &rayon::ThreadPool,
+    envs: &mut [E],
+    out: &mut [T],
+    chunk: usize,
+    f: impl Fn(usize, &mut E, &mut [T]) + Sync,
+) {
+    assert_eq!(
+        out.len(),
+        envs.len() * chunk,
+        "output buffer does not match env count"
+    );
     pool.install(|| {
         envs.par_iter_mut()
             .zip(out.par_chunks_mut(chunk.max(1)))
@@ -20,5 +30,10 @@ pub fn thread_pool(threads: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .unwrap_or_else(|_| rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("one thread"))
+        .unwrap_or_else(|_| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("one thread")
+        })
 }

@@ -1,8 +1,11 @@
 //! Physics tests of the robot in MuJoCo (the foundation issue's required tests).
+#![allow(clippy::field_reassign_with_default, clippy::needless_range_loop)]
 
 use quadwheel_robot::{RobotConfig, NUM_JOINTS};
-use quadwheel_sim::terrain::{TileShape};
-use quadwheel_sim::{Ground, JointTargets, PhysicsConfig, SimWorld, Terrain, TerrainConfig, TerrainKind};
+use quadwheel_sim::terrain::TileShape;
+use quadwheel_sim::{
+    Ground, JointTargets, PhysicsConfig, SimWorld, Terrain, TerrainConfig, TerrainKind,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -10,12 +13,21 @@ fn flat_world() -> SimWorld {
     let mut tc = TerrainConfig::default();
     tc.columns = vec![TerrainKind::Flat];
     tc.rows = 1;
-    SimWorld::new(RobotConfig::default(), Ground::Terrain(Terrain::generate(&tc)), PhysicsConfig::default()).expect("world")
+    SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(Terrain::generate(&tc)),
+        PhysicsConfig::default(),
+    )
+    .expect("world")
 }
 
 fn default_targets(robot: &RobotConfig) -> JointTargets {
     let q = robot.default_joint_pos();
-    JointTargets { leg_pos: std::array::from_fn(|i| q[i]), wheel_vel: [0.0; 4], wheel_hold: None }
+    JointTargets {
+        leg_pos: std::array::from_fn(|i| q[i]),
+        wheel_vel: [0.0; 4],
+        wheel_hold: None,
+    }
 }
 
 #[test]
@@ -23,7 +35,11 @@ fn holds_default_pose_on_flat_ground() {
     let world = flat_world();
     let mut sim = world.make_sim().unwrap();
     let h = world.robot.nominal_base_height();
-    sim.set_pose([2.0, 2.0, h + 0.01], [1.0, 0.0, 0.0, 0.0], &world.robot.default_joint_pos());
+    sim.set_pose(
+        [2.0, 2.0, h + 0.01],
+        [1.0, 0.0, 0.0, 0.0],
+        &world.robot.default_joint_pos(),
+    );
     // Legs at the default pose, wheels braked where they are (a parked robot).
     let mut t = default_targets(&world.robot);
     t.wheel_hold = Some([0.0; 4]);
@@ -36,8 +52,16 @@ fn holds_default_pose_on_flat_ground() {
         assert!(sim.control_step(&t));
         worst = worst.max((sim.base_pos()[2] - h).abs());
     }
-    eprintln!("nominal {h:.3} m, final {:.3} m, worst deviation {worst:.4} m, q {:?} pos {:?}", sim.base_pos()[2], sim.joint_pos(), sim.base_pos());
-    assert!(worst < 0.02, "base height deviates {worst} m from nominal {h}");
+    eprintln!(
+        "nominal {h:.3} m, final {:.3} m, worst deviation {worst:.4} m, q {:?} pos {:?}",
+        sim.base_pos()[2],
+        sim.joint_pos(),
+        sim.base_pos()
+    );
+    assert!(
+        worst < 0.02,
+        "base height deviates {worst} m from nominal {h}"
+    );
     assert_eq!(sim.contacts.feet_in_contact(), 4);
     assert!(sim.projected_gravity()[2] < -0.99);
 }
@@ -47,7 +71,11 @@ fn torques_never_exceed_caps() {
     let world = flat_world();
     let mut sim = world.make_sim().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    sim.set_pose([2.0, 2.0, 0.5], [1.0, 0.0, 0.0, 0.0], &world.robot.default_joint_pos());
+    sim.set_pose(
+        [2.0, 2.0, 0.5],
+        [1.0, 0.0, 0.0, 0.0],
+        &world.robot.default_joint_pos(),
+    );
     let caps = world.robot.torque_limits();
     for _ in 0..300 {
         let t = JointTargets {
@@ -57,7 +85,12 @@ fn torques_never_exceed_caps() {
         };
         assert!(sim.control_step(&t));
         for i in 0..NUM_JOINTS {
-            assert!(sim.torques[i].abs() <= caps[i] + 1e-12, "joint {i}: {} > {}", sim.torques[i], caps[i]);
+            assert!(
+                sim.torques[i].abs() <= caps[i] + 1e-12,
+                "joint {i}: {} > {}",
+                sim.torques[i],
+                caps[i]
+            );
         }
         // What MuJoCo applied equals what we commanded (the motor ctrlrange is the same cap).
         let applied = sim.physics.qfrc_actuator();
@@ -93,27 +126,56 @@ fn dropped_from_two_metres_settles_on_every_terrain() {
     ];
     tc.rows = 3;
     let terrain = Terrain::generate(&tc);
-    let world = SimWorld::new(RobotConfig::default(), Ground::Terrain(terrain.clone()), PhysicsConfig::default()).unwrap();
+    let world = SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(terrain.clone()),
+        PhysicsConfig::default(),
+    )
+    .unwrap();
     let mut sim = world.make_sim().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let limits = world.robot.joint_limits();
     for tile in &terrain.tiles {
-        let (x, y) = (tile.center[0] + rng.gen_range(-0.5..0.5), tile.center[1] + rng.gen_range(-0.5..0.5));
+        let (x, y) = (
+            tile.center[0] + rng.gen_range(-0.5..0.5),
+            tile.center[1] + rng.gen_range(-0.5..0.5),
+        );
         let z = terrain.height_at(x, y) + 2.0;
         let q: [f64; NUM_JOINTS] = std::array::from_fn(|i| {
             let [lo, hi] = limits[i];
-            if lo.is_finite() { rng.gen_range(lo..hi) } else { 0.0 }
+            if lo.is_finite() {
+                rng.gen_range(lo..hi)
+            } else {
+                0.0
+            }
         });
         sim.set_pose([x, y, z], random_quat(&mut rng), &q);
-        let t = JointTargets { leg_pos: std::array::from_fn(|i| q[i]), wheel_vel: [0.0; 4], wheel_hold: None };
+        let t = JointTargets {
+            leg_pos: std::array::from_fn(|i| q[i]),
+            wheel_vel: [0.0; 4],
+            wheel_hold: None,
+        };
         for _ in 0..150 {
-            assert!(sim.control_step(&t), "unstable on {:?} row {}", tile.kind, tile.row);
+            assert!(
+                sim.control_step(&t),
+                "unstable on {:?} row {}",
+                tile.kind,
+                tile.row
+            );
         }
         let v = sim.base_lin_vel_world();
         let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         let zb = sim.base_pos()[2];
-        assert!(zb.is_finite() && zb > terrain.height_at(sim.base_pos()[0], sim.base_pos()[1]) - 0.05, "fell through {:?}", tile.kind);
-        assert!(speed < 1.0 || tile.kind == TerrainKind::Slope, "{:?} still moving at {speed} m/s", tile.kind);
+        assert!(
+            zb.is_finite() && zb > terrain.height_at(sim.base_pos()[0], sim.base_pos()[1]) - 0.05,
+            "fell through {:?}",
+            tile.kind
+        );
+        assert!(
+            speed < 1.0 || tile.kind == TerrainKind::Slope,
+            "{:?} still moving at {speed} m/s",
+            tile.kind
+        );
     }
 }
 
@@ -122,41 +184,74 @@ fn stairs_and_blocks_have_the_heights_their_difficulty_asks_for() {
     let tc = TerrainConfig::default();
     for d in [0.0, 0.5, 1.0] {
         let t = Terrain::single(&tc, TerrainKind::StairsUp, d);
-        let world = SimWorld::new(RobotConfig::default(), Ground::Terrain(t.clone()), PhysicsConfig::default()).unwrap();
+        let world = SimWorld::new(
+            RobotConfig::default(),
+            Ground::Terrain(t.clone()),
+            PhysicsConfig::default(),
+        )
+        .unwrap();
         let mut sim = world.make_sim().unwrap();
-        sim.set_pose([50.0, 50.0, 0.5], [1.0, 0.0, 0.0, 0.0], &world.robot.default_joint_pos());
-        let TileShape::Stairs { step_height, .. } = &t.tiles[0].shape else { panic!("not stairs") };
+        sim.set_pose(
+            [50.0, 50.0, 0.5],
+            [1.0, 0.0, 0.0, 0.0],
+            &world.robot.default_joint_pos(),
+        );
+        let TileShape::Stairs { step_height, .. } = &t.tiles[0].shape else {
+            panic!("not stairs")
+        };
         let want = tc.min_step_height + d * (tc.max_step_height - tc.min_step_height);
         assert!((step_height - want).abs() < 1e-12);
         // Cast rays down at the centre of the first two steps: the difference is one step height.
         let probe = |sim: &mut quadwheel_sim::RobotSim, x: f64| {
             let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
-            sim.physics.multi_ray([x, 0.0, 10.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
+            sim.physics
+                .multi_ray([x, 0.0, 10.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
             10.0 - dist[0]
         };
         let x1 = tc.tile_size / 2.0 - 0.5 * tc.step_width;
         let x2 = x1 - tc.step_width;
         let (h1, h2) = (probe(&mut sim, x1), probe(&mut sim, x2));
         assert!((h1 - want).abs() < 1e-6, "first step {h1} vs {want}");
-        assert!((h2 - h1 - want).abs() < 1e-6, "second step rise {} vs {want}", h2 - h1);
+        assert!(
+            (h2 - h1 - want).abs() < 1e-6,
+            "second step rise {} vs {want}",
+            h2 - h1
+        );
         // The terrain's own height function agrees with the ray cast.
         assert!((t.height_at(x2, 0.0) - h2).abs() < 1e-6);
     }
     let t = Terrain::single(&tc, TerrainKind::Discrete, 1.0);
-    let world = SimWorld::new(RobotConfig::default(), Ground::Terrain(t.clone()), PhysicsConfig::default()).unwrap();
+    let world = SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(t.clone()),
+        PhysicsConfig::default(),
+    )
+    .unwrap();
     let mut sim = world.make_sim().unwrap();
-    sim.set_pose([50.0, 50.0, 0.5], [1.0, 0.0, 0.0, 0.0], &world.robot.default_joint_pos());
+    sim.set_pose(
+        [50.0, 50.0, 0.5],
+        [1.0, 0.0, 0.0, 0.0],
+        &world.robot.default_joint_pos(),
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut max_h = 0.0f64;
     for _ in 0..400 {
         let (x, y) = (rng.gen_range(-1.9..1.9), rng.gen_range(-1.9..1.9));
         let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
-        sim.physics.multi_ray([x, y, 5.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
+        sim.physics
+            .multi_ray([x, y, 5.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
         let h = 5.0 - dist[0];
-        assert!((h - t.height_at(x, y)).abs() < 1e-6, "ray {h} vs height function {} at ({x}, {y})", t.height_at(x, y));
+        assert!(
+            (h - t.height_at(x, y)).abs() < 1e-6,
+            "ray {h} vs height function {} at ({x}, {y})",
+            t.height_at(x, y)
+        );
         max_h = max_h.max(h);
     }
-    assert!(max_h <= tc.max_block_height + 1e-9 && max_h > 0.5 * tc.max_block_height, "block heights up to {max_h}");
+    assert!(
+        max_h <= tc.max_block_height + 1e-9 && max_h > 0.5 * tc.max_block_height,
+        "block heights up to {max_h}"
+    );
 }
 
 #[test]
@@ -172,7 +267,10 @@ fn height_scan_matches_known_heights() {
     // A 22.5 degree ramp along +x through the tile: the scan's first and last x rows differ by 1.6 * tan(22.5 deg).
     let want = 1.6 * 22.5f64.to_radians().tan();
     let got = out[0] - out[out.len() - 1];
-    assert!((got as f64 - want).abs() < 1e-4, "scan rise {got} vs {want}");
+    assert!(
+        (got as f64 - want).abs() < 1e-4,
+        "scan rise {got} vs {want}"
+    );
 }
 
 #[test]
@@ -183,7 +281,11 @@ fn same_seed_same_trajectory_with_one_and_two_threads() {
         let mut envs: Vec<(quadwheel_sim::RobotSim, ChaCha8Rng)> = (0..4)
             .map(|i| {
                 let mut s = world.make_sim().unwrap();
-                s.set_pose([2.0, 2.0, 0.45], [1.0, 0.0, 0.0, 0.0], &world.robot.default_joint_pos());
+                s.set_pose(
+                    [2.0, 2.0, 0.45],
+                    [1.0, 0.0, 0.0, 0.0],
+                    &world.robot.default_joint_pos(),
+                );
                 (s, ChaCha8Rng::seed_from_u64(100 + i))
             })
             .collect();
@@ -191,7 +293,9 @@ fn same_seed_same_trajectory_with_one_and_two_threads() {
         for _ in 0..1000 {
             quadwheel_sim::vec::par_for_each(&pool, &mut envs, &mut out, 3, |_, (sim, rng), o| {
                 let t = JointTargets {
-                    leg_pos: std::array::from_fn(|i| sim.robot.default_joint_pos()[i] + rng.gen_range(-0.3..0.3)),
+                    leg_pos: std::array::from_fn(|i| {
+                        sim.robot.default_joint_pos()[i] + rng.gen_range(-0.3..0.3)
+                    }),
                     wheel_vel: std::array::from_fn(|_| rng.gen_range(-5.0..5.0)),
                     wheel_hold: None,
                 };

@@ -6,9 +6,9 @@
 //! - [`recovery`]: the fall-recovery task of the paper's Sec. II-A and Table I;
 //! - [`obs`]: observation terms shared by the tasks.
 
+pub mod locomotion;
 pub mod obs;
 pub mod poses;
-pub mod locomotion;
 pub mod recovery;
 
 #[derive(Debug, thiserror::Error)]
@@ -16,7 +16,10 @@ pub enum TaskError {
     #[error(transparent)]
     Sim(#[from] quadwheel_sim::SimError),
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: {msg}")]
     BadFile { path: String, msg: String },
     #[error("config {origin}: {msg}")]
@@ -25,13 +28,19 @@ pub enum TaskError {
 
 /// Writes `bytes` to `path` atomically (temp file in the same folder, then rename).
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), TaskError> {
-    let io = |source| TaskError::Io { path: path.display().to_string(), source };
+    let io = |source| TaskError::Io {
+        path: path.display().to_string(),
+        source,
+    };
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
     }
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
     std::fs::write(&tmp, bytes).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(io)
 }

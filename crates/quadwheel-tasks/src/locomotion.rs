@@ -96,7 +96,13 @@ pub struct DomainRand {
 
 impl Default for DomainRand {
     fn default() -> Self {
-        DomainRand { friction: vec![0.6, 0.9, 1.2], added_mass: [-1.0, 2.0], gain_scale: [0.85, 1.15], push_interval_s: 8.0, push_vel: 0.5 }
+        DomainRand {
+            friction: vec![0.6, 0.9, 1.2],
+            added_mass: [-1.0, 2.0],
+            gain_scale: [0.85, 1.15],
+            push_interval_s: 8.0,
+            push_vel: 0.5,
+        }
     }
 }
 
@@ -161,7 +167,14 @@ pub fn locomotion_layout(cfg: &LocomotionConfig) -> PolicyLayout {
     let mut critic = actor.clone();
     critic.push(Term::new("base_lin_vel", 3));
     critic.push(Term::new("height_scan", cfg.height_scan.len()));
-    PolicyLayout { obs_terms: actor, critic_obs_terms: critic, action_terms: vec![Term::new("leg_pos", NUM_LEG_JOINTS), Term::new("wheel_vel", 4)] }
+    PolicyLayout {
+        obs_terms: actor,
+        critic_obs_terms: critic,
+        action_terms: vec![
+            Term::new("leg_pos", NUM_LEG_JOINTS),
+            Term::new("wheel_vel", 4),
+        ],
+    }
 }
 
 /// Per-env state.
@@ -182,17 +195,46 @@ pub struct LocoEnvState {
 }
 
 /// Writes the actor and critic observations of one env.
-pub fn write_loco_obs(e: &mut LocoEnvState, cfg: &LocomotionConfig, ground: &Ground, h_star: f64, default_q: &[f64; NUM_JOINTS], obs: &mut [f32], critic: &mut [f32]) {
+pub fn write_loco_obs(
+    e: &mut LocoEnvState,
+    cfg: &LocomotionConfig,
+    ground: &Ground,
+    h_star: f64,
+    default_q: &[f64; NUM_JOINTS],
+    obs: &mut [f32],
+    critic: &mut [f32],
+) {
     let p = Proprio::read(&e.sim, default_q);
     let (n, s) = (&cfg.noise, &cfg.scales);
     let mut k = 0;
     {
         let mut rng = if n.enabled { Some(&mut e.rng) } else { None };
-        put(obs, &mut k, &p.base_ang_vel, n.base_ang_vel, s.base_ang_vel, rng.as_deref_mut());
-        put(obs, &mut k, &p.projected_gravity, n.projected_gravity, 1.0, rng.as_deref_mut());
+        put(
+            obs,
+            &mut k,
+            &p.base_ang_vel,
+            n.base_ang_vel,
+            s.base_ang_vel,
+            rng.as_deref_mut(),
+        );
+        put(
+            obs,
+            &mut k,
+            &p.projected_gravity,
+            n.projected_gravity,
+            1.0,
+            rng.as_deref_mut(),
+        );
         put::<ChaCha8Rng>(obs, &mut k, &e.command, 0.0, 1.0, None);
-        put(obs, &mut k, &p.joint_pos_rel, n.joint_pos, 1.0, rng.as_deref_mut());
-        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng.as_deref_mut());
+        put(
+            obs,
+            &mut k,
+            &p.joint_pos_rel,
+            n.joint_pos,
+            1.0,
+            rng.as_deref_mut(),
+        );
+        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
     }
     obs[k..k + NUM_JOINTS].copy_from_slice(&e.last_action);
     let mut c = 0;
@@ -205,14 +247,26 @@ pub fn write_loco_obs(e: &mut LocoEnvState, cfg: &LocomotionConfig, ground: &Gro
     c += NUM_JOINTS;
     put::<ChaCha8Rng>(critic, &mut c, &p.base_lin_vel, 0.0, s.base_lin_vel, None);
     let scan = &mut critic[c..c + cfg.height_scan.len()];
-    height_scan(&cfg.height_scan, ground, e.sim.base_pos(), e.sim.yaw(), scan);
+    height_scan(
+        &cfg.height_scan,
+        ground,
+        e.sim.base_pos(),
+        e.sim.yaw(),
+        scan,
+    );
     for v in scan.iter_mut() {
         *v = (*v - h_star as f32).clamp(-1.0, 1.0);
     }
 }
 
 /// The locomotion reward terms of one step, unweighted.
-pub fn loco_terms(e: &LocoEnvState, action: &[f32], default_q: &[f64; NUM_JOINTS], limits: &[[f64; 2]; NUM_JOINTS], sigma2: f64) -> [f64; 13] {
+pub fn loco_terms(
+    e: &LocoEnvState,
+    action: &[f32],
+    default_q: &[f64; NUM_JOINTS],
+    limits: &[[f64; 2]; NUM_JOINTS],
+    sigma2: f64,
+) -> [f64; 13] {
     let sim = &e.sim;
     let v = sim.base_lin_vel();
     let w = sim.base_ang_vel();
@@ -220,8 +274,15 @@ pub fn loco_terms(e: &LocoEnvState, action: &[f32], default_q: &[f64; NUM_JOINTS
     let lin_err = (cmd[0] - v[0]).powi(2) + (cmd[1] - v[1]).powi(2);
     let ang_err = (cmd[2] - w[2]).powi(2);
     let tau2: f64 = sim.torques[..NUM_LEG_JOINTS].iter().map(|t| t * t).sum();
-    let acc2: f64 = sim.joint_acc()[..NUM_LEG_JOINTS].iter().map(|a| a * a).sum();
-    let rate: f64 = action.iter().zip(&e.last_action).map(|(a, b)| ((a - b) as f64).powi(2)).sum();
+    let acc2: f64 = sim.joint_acc()[..NUM_LEG_JOINTS]
+        .iter()
+        .map(|a| a * a)
+        .sum();
+    let rate: f64 = action
+        .iter()
+        .zip(&e.last_action)
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum();
     let undesired = sim.contacts.leg_link_contacts as f64 + sim.contacts.trunk_contact as u8 as f64;
     let q = sim.joint_pos();
     let mut lim = 0.0;
@@ -231,7 +292,9 @@ pub fn loco_terms(e: &LocoEnvState, action: &[f32], default_q: &[f64; NUM_JOINTS
         lim += (lo + margin - q[i]).max(0.0) + (q[i] - (hi - margin)).max(0.0);
     }
     let g = sim.projected_gravity();
-    let dev: f64 = (0..NUM_LEG_JOINTS).map(|i| (q[i] - default_q[i]).abs()).sum();
+    let dev: f64 = (0..NUM_LEG_JOINTS)
+        .map(|i| (q[i] - default_q[i]).abs())
+        .sum();
     let still = (cmd[0].abs() + cmd[1].abs() + cmd[2].abs()) < 0.1;
     [
         (-lin_err / sigma2).exp(),
@@ -269,10 +332,20 @@ fn sample_command<R: Rng>(rng: &mut R, cfg: &LocomotionConfig) -> [f64; 3] {
     if rng.gen::<f64>() < cfg.zero_command_prob {
         return [0.0; 3];
     }
-    [rng.gen_range(cfg.vx[0]..=cfg.vx[1]), rng.gen_range(cfg.vy[0]..=cfg.vy[1]), rng.gen_range(cfg.wz[0]..=cfg.wz[1])]
+    [
+        rng.gen_range(cfg.vx[0]..=cfg.vx[1]),
+        rng.gen_range(cfg.vy[0]..=cfg.vy[1]),
+        rng.gen_range(cfg.wz[0]..=cfg.wz[1]),
+    ]
 }
 
-fn reset_loco(e: &mut LocoEnvState, terrain: &Terrain, cfg: &LocomotionConfig, h_star: f64, default_q: &[f64; NUM_JOINTS]) {
+fn reset_loco(
+    e: &mut LocoEnvState,
+    terrain: &Terrain,
+    cfg: &LocomotionConfig,
+    h_star: f64,
+    default_q: &[f64; NUM_JOINTS],
+) {
     let cols = terrain.config.columns.len();
     let col = e.rng.gen_range(0..cols);
     let row = e.level.min(terrain.config.rows - 1);
@@ -281,7 +354,11 @@ fn reset_loco(e: &mut LocoEnvState, terrain: &Terrain, cfg: &LocomotionConfig, h
     let y = tile.center[1] + e.rng.gen_range(-1.0..1.0);
     let z = terrain.height_at(x, y) + h_star + 0.05;
     let yaw: f64 = e.rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
-    e.sim.set_pose([x, y, z], [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()], default_q);
+    e.sim.set_pose(
+        [x, y, z],
+        [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
+        default_q,
+    );
     let dr = &cfg.domain_rand;
     e.sim.scale.kp = e.rng.gen_range(dr.gain_scale[0]..=dr.gain_scale[1]);
     e.sim.scale.kd = e.rng.gen_range(dr.gain_scale[0]..=dr.gain_scale[1]);
@@ -298,14 +375,30 @@ fn reset_loco(e: &mut LocoEnvState, terrain: &Terrain, cfg: &LocomotionConfig, h
 }
 
 impl LocomotionEnv {
-    pub fn new(cfg: LocomotionConfig, robot: RobotConfig, terrain_cfg: &TerrainConfig, physics: quadwheel_sim::PhysicsConfig, num_envs: usize, threads: usize, seed: u64) -> Result<Self, TaskError> {
+    pub fn new(
+        cfg: LocomotionConfig,
+        robot: RobotConfig,
+        terrain_cfg: &TerrainConfig,
+        physics: quadwheel_sim::PhysicsConfig,
+        num_envs: usize,
+        threads: usize,
+        seed: u64,
+    ) -> Result<Self, TaskError> {
         let terrain = Terrain::generate(terrain_cfg);
-        let frictions = if cfg.domain_rand.friction.is_empty() { vec![terrain_cfg.friction] } else { cfg.domain_rand.friction.clone() };
+        let frictions = if cfg.domain_rand.friction.is_empty() {
+            vec![terrain_cfg.friction]
+        } else {
+            cfg.domain_rand.friction.clone()
+        };
         let mut worlds = Vec::new();
         for f in &frictions {
             let mut t = terrain.clone();
             t.config.friction = *f;
-            worlds.push(SimWorld::new(robot.clone(), Ground::Terrain(t), physics.clone())?);
+            worlds.push(SimWorld::new(
+                robot.clone(),
+                Ground::Terrain(t),
+                physics.clone(),
+            )?);
         }
         let h_star = robot.nominal_base_height();
         let default_q = robot.default_joint_pos();
@@ -316,7 +409,8 @@ impl LocomotionEnv {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(i as u64 + 1);
             let w = i % worlds.len();
-            let level = rng.gen_range(0..=cfg.max_init_level.min(terrain_cfg.rows.saturating_sub(1)));
+            let level =
+                rng.gen_range(0..=cfg.max_init_level.min(terrain_cfg.rows.saturating_sub(1)));
             let mut e = LocoEnvState {
                 sim: worlds[w].make_sim()?,
                 world: w,
@@ -387,13 +481,25 @@ impl VecEnv for LocomotionEnv {
 
     fn step(&mut self, actions: &[f32], out: &mut StepResult) {
         let cfg = &self.cfg;
-        let (dq, limits, h_star, max_steps) = (self.default_q, self.limits, self.h_star, self.max_steps);
+        let (dq, limits, h_star, max_steps) =
+            (self.default_q, self.limits, self.h_star, self.max_steps);
         let dt = self.worlds[0].physics.control_dt();
         let terrain = &self.terrain;
         let r = &cfg.rewards;
         let weights = [
-            r.track_lin_vel_xy, r.track_ang_vel_z, r.lin_vel_z, r.ang_vel_xy, r.dof_torques, r.dof_acc, r.action_rate,
-            r.undesired_contacts, r.joint_pos_limits, r.flat_orientation, r.joint_deviation, r.stand_still, r.termination,
+            r.track_lin_vel_xy,
+            r.track_ang_vel_z,
+            r.lin_vel_z,
+            r.ang_vel_xy,
+            r.dof_torques,
+            r.dof_acc,
+            r.action_rate,
+            r.undesired_contacts,
+            r.joint_pos_limits,
+            r.flat_orientation,
+            r.joint_deviation,
+            r.stand_still,
+            r.termination,
         ];
         let resample = (cfg.resample_s / dt).round().max(1.0) as u32;
         let push_every = (cfg.domain_rand.push_interval_s / dt).round().max(1.0) as u32;
@@ -401,72 +507,92 @@ impl VecEnv for LocomotionEnv {
         let half_tile = terrain.config.tile_size / 2.0;
         self.pool.install(|| {
             use rayon::prelude::*;
-            self.envs.par_iter_mut().zip(actions.par_chunks(NUM_JOINTS)).zip(self.scratch.par_iter_mut()).for_each(|((e, a), s)| {
-                let mut scaled = [0.0f32; NUM_JOINTS];
-                scaled.copy_from_slice(a);
-                // Hip abduction joints use their own (smaller) scale: fold it into the action.
-                for leg in 0..4 {
-                    scaled[3 * leg] *= (cfg.hip_action_scale / cfg.leg_action_scale) as f32;
-                }
-                let targets = action_to_targets(&scaled, cfg.action_clip, cfg.leg_action_scale, cfg.wheel_action_scale, &dq, &limits);
-                let stable = e.sim.control_step(&targets);
-                e.step += 1;
-                if !stable {
-                    e.sim.unstable_resets += 1;
-                    reset_loco(e, terrain, cfg, h_star, &dq);
-                    *s = (0.0, true, true, None);
-                    return;
-                }
-                let mut terms = loco_terms(e, a, &dq, &limits, r.tracking_sigma2);
-                let fell = e.sim.contacts.trunk_contact || e.sim.projected_gravity()[2] > cfg.fall_gz;
-                terms[12] = fell as u8 as f64;
-                let mut rew = 0.0;
-                for k in 0..13 {
-                    let v = weights[k] * terms[k] * dt;
-                    e.term_sums[k] += v as f32;
-                    rew += v;
-                }
-                let v = e.sim.base_lin_vel();
-                let w = e.sim.base_ang_vel();
-                e.tracking_err[0] += (e.command[0] - v[0]).abs();
-                e.tracking_err[1] += (e.command[1] - v[1]).abs();
-                e.tracking_err[2] += (e.command[2] - w[2]).abs();
-                e.last_action.copy_from_slice(a);
-                e.ret += rew as f32;
-                e.commanded_distance += (e.command[0].powi(2) + e.command[1].powi(2)).sqrt() * dt;
-                if e.step % resample == 0 {
-                    e.command = sample_command(&mut e.rng, cfg);
-                }
-                if e.step % push_every == 0 && cfg.domain_rand.push_vel > 0.0 {
-                    let pv = cfg.domain_rand.push_vel;
-                    let dv = [e.rng.gen_range(-pv..=pv), e.rng.gen_range(-pv..=pv), 0.0];
-                    e.sim.push(dv);
-                }
-                let time_out = e.step >= max_steps;
-                let done = fell || time_out;
-                let mut episode = None;
-                if done {
-                    // Curriculum: promote beyond half a tile, demote below half the commanded distance.
-                    let p = e.sim.base_pos();
-                    let walked = ((p[0] - e.start_xy[0]).powi(2) + (p[1] - e.start_xy[1]).powi(2)).sqrt();
-                    let mut extras = e.term_sums.to_vec();
-                    extras.push(e.level as f32);
-                    for k in 0..3 {
-                        extras.push((e.tracking_err[k] / e.step.max(1) as f64) as f32);
+            self.envs
+                .par_iter_mut()
+                .zip(actions.par_chunks(NUM_JOINTS))
+                .zip(self.scratch.par_iter_mut())
+                .for_each(|((e, a), s)| {
+                    let mut scaled = [0.0f32; NUM_JOINTS];
+                    scaled.copy_from_slice(a);
+                    // Hip abduction joints use their own (smaller) scale: fold it into the action.
+                    for leg in 0..4 {
+                        scaled[3 * leg] *= (cfg.hip_action_scale / cfg.leg_action_scale) as f32;
                     }
-                    if walked > half_tile {
-                        e.level += 1;
-                        if e.level >= rows {
-                            e.level = e.rng.gen_range(0..rows);
+                    let targets = action_to_targets(
+                        &scaled,
+                        cfg.action_clip,
+                        cfg.leg_action_scale,
+                        cfg.wheel_action_scale,
+                        &dq,
+                        &limits,
+                    );
+                    let stable = e.sim.control_step(&targets);
+                    e.step += 1;
+                    if !stable {
+                        e.sim.unstable_resets += 1;
+                        reset_loco(e, terrain, cfg, h_star, &dq);
+                        *s = (0.0, true, true, None);
+                        return;
+                    }
+                    let mut terms = loco_terms(e, a, &dq, &limits, r.tracking_sigma2);
+                    let fell =
+                        e.sim.contacts.trunk_contact || e.sim.projected_gravity()[2] > cfg.fall_gz;
+                    terms[12] = fell as u8 as f64;
+                    let mut rew = 0.0;
+                    for k in 0..13 {
+                        let v = weights[k] * terms[k] * dt;
+                        e.term_sums[k] += v as f32;
+                        rew += v;
+                    }
+                    let v = e.sim.base_lin_vel();
+                    let w = e.sim.base_ang_vel();
+                    e.tracking_err[0] += (e.command[0] - v[0]).abs();
+                    e.tracking_err[1] += (e.command[1] - v[1]).abs();
+                    e.tracking_err[2] += (e.command[2] - w[2]).abs();
+                    e.last_action.copy_from_slice(a);
+                    e.ret += rew as f32;
+                    e.commanded_distance +=
+                        (e.command[0].powi(2) + e.command[1].powi(2)).sqrt() * dt;
+                    if e.step % resample == 0 {
+                        e.command = sample_command(&mut e.rng, cfg);
+                    }
+                    if e.step % push_every == 0 && cfg.domain_rand.push_vel > 0.0 {
+                        let pv = cfg.domain_rand.push_vel;
+                        let dv = [e.rng.gen_range(-pv..=pv), e.rng.gen_range(-pv..=pv), 0.0];
+                        e.sim.push(dv);
+                    }
+                    let time_out = e.step >= max_steps;
+                    let done = fell || time_out;
+                    let mut episode = None;
+                    if done {
+                        // Curriculum: promote beyond half a tile, demote below half the commanded distance.
+                        let p = e.sim.base_pos();
+                        let walked = ((p[0] - e.start_xy[0]).powi(2)
+                            + (p[1] - e.start_xy[1]).powi(2))
+                        .sqrt();
+                        let mut extras = e.term_sums.to_vec();
+                        extras.push(e.level as f32);
+                        for k in 0..3 {
+                            extras.push((e.tracking_err[k] / e.step.max(1) as f64) as f32);
                         }
-                    } else if walked < 0.5 * e.commanded_distance {
-                        e.level = e.level.saturating_sub(1);
+                        if walked > half_tile {
+                            e.level += 1;
+                            if e.level >= rows {
+                                e.level = e.rng.gen_range(0..rows);
+                            }
+                        } else if walked < 0.5 * e.commanded_distance {
+                            e.level = e.level.saturating_sub(1);
+                        }
+                        episode = Some(EpisodeStats {
+                            ret: e.ret,
+                            length: e.step,
+                            success: Some(!fell),
+                            extras,
+                        });
+                        reset_loco(e, terrain, cfg, h_star, &dq);
                     }
-                    episode = Some(EpisodeStats { ret: e.ret, length: e.step, success: Some(!fell), extras });
-                    reset_loco(e, terrain, cfg, h_star, &dq);
-                }
-                *s = (rew as f32, done, time_out, episode);
-            });
+                    *s = (rew as f32, done, time_out, episode);
+                });
         });
         out.episodes.clear();
         for (i, s) in self.scratch.iter_mut().enumerate() {
@@ -498,7 +624,13 @@ impl Default for LocomotionTrainConfig {
             terrain: TerrainConfig {
                 tile_size: 8.0,
                 rows: 10,
-                columns: vec![TerrainKind::Flat, TerrainKind::SlopePyramid, TerrainKind::StairsUp, TerrainKind::Discrete, TerrainKind::Rough],
+                columns: vec![
+                    TerrainKind::Flat,
+                    TerrainKind::SlopePyramid,
+                    TerrainKind::StairsUp,
+                    TerrainKind::Discrete,
+                    TerrainKind::Rough,
+                ],
                 max_slope_deg: 25.0,
                 max_step_height: 0.2,
                 max_block_height: 0.15,
@@ -514,7 +646,13 @@ impl Default for LocomotionTrainConfig {
 impl LocomotionTrainConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self, TaskError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io { path: origin.clone(), source })?;
-        toml::from_str(&text).map_err(|e| TaskError::Config { origin, msg: e.to_string() })
+        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io {
+            path: origin.clone(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| TaskError::Config {
+            origin,
+            msg: e.to_string(),
+        })
     }
 }

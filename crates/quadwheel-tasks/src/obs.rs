@@ -42,7 +42,11 @@ pub struct ObsScales {
 
 impl Default for ObsScales {
     fn default() -> Self {
-        ObsScales { base_lin_vel: 1.0, base_ang_vel: 0.25, joint_vel: 0.05 }
+        ObsScales {
+            base_lin_vel: 1.0,
+            base_ang_vel: 0.25,
+            joint_vel: 0.05,
+        }
     }
 }
 
@@ -74,7 +78,14 @@ impl Proprio {
 }
 
 /// Writes values with noise U[-n, n] (when `n > 0` and a rng is given) times `scale`, advancing `k`.
-pub fn put<R: rand::Rng>(out: &mut [f32], k: &mut usize, values: &[f64], n: f32, scale: f32, rng: Option<&mut R>) {
+pub fn put<R: rand::Rng>(
+    out: &mut [f32],
+    k: &mut usize,
+    values: &[f64],
+    n: f32,
+    scale: f32,
+    rng: Option<&mut R>,
+) {
     match rng {
         Some(rng) if n > 0.0 => {
             for v in values {

@@ -84,7 +84,14 @@ pub struct DropConfig {
 
 impl Default for DropConfig {
     fn default() -> Self {
-        DropConfig { min_height: 1.0, max_height: 2.0, spread: 1.0, gain_scale: 0.3, max_settle_s: 3.0, settle_speed: 0.05 }
+        DropConfig {
+            min_height: 1.0,
+            max_height: 2.0,
+            spread: 1.0,
+            gain_scale: 0.3,
+            max_settle_s: 3.0,
+            settle_speed: 0.05,
+        }
     }
 }
 
@@ -102,15 +109,30 @@ pub fn random_quat<R: Rng>(rng: &mut R) -> [f64; 4] {
 
 /// Drops the robot once with pose-index-derived randomness and returns the settled state
 /// (`None` if the sim went unstable or did not settle).
-pub fn drop_once(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u64, index: u64) -> Option<Pose> {
+pub fn drop_once(
+    sim: &mut RobotSim,
+    terrain: &Terrain,
+    cfg: &DropConfig,
+    seed: u64,
+    index: u64,
+) -> Option<Pose> {
     drop_on(sim, terrain, cfg, seed, index, None)
 }
 
 /// As [`drop_once`], restricted to tiles of the given kinds.
-pub fn drop_on(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u64, index: u64, kinds: Option<&[quadwheel_sim::TerrainKind]>) -> Option<Pose> {
+pub fn drop_on(
+    sim: &mut RobotSim,
+    terrain: &Terrain,
+    cfg: &DropConfig,
+    seed: u64,
+    index: u64,
+    kinds: Option<&[quadwheel_sim::TerrainKind]>,
+) -> Option<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index);
-    let candidates: Vec<usize> = (0..terrain.tiles.len()).filter(|&i| kinds.is_none_or(|k| k.contains(&terrain.tiles[i].kind))).collect();
+    let candidates: Vec<usize> = (0..terrain.tiles.len())
+        .filter(|&i| kinds.is_none_or(|k| k.contains(&terrain.tiles[i].kind)))
+        .collect();
     if candidates.is_empty() {
         return None;
     }
@@ -131,7 +153,11 @@ pub fn drop_on(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u6
     sim.set_pose([x, y, z], random_quat(&mut rng), &q);
     let saved = sim.scale;
     sim.scale.kp = cfg.gain_scale;
-    let targets = JointTargets { leg_pos: std::array::from_fn(|i| q[i]), wheel_vel: [0.0; 4], wheel_hold: None };
+    let targets = JointTargets {
+        leg_pos: std::array::from_fn(|i| q[i]),
+        wheel_vel: [0.0; 4],
+        wheel_hold: None,
+    };
     let steps = (cfg.max_settle_s / sim.physics_cfg.control_dt()).ceil() as usize;
     let mut still = 0;
     let mut result = None;
@@ -143,10 +169,18 @@ pub fn drop_on(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u6
         let w = sim.base_ang_vel();
         let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         let spin = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-        still = if speed < cfg.settle_speed && spin < 4.0 * cfg.settle_speed { still + 1 } else { 0 };
+        still = if speed < cfg.settle_speed && spin < 4.0 * cfg.settle_speed {
+            still + 1
+        } else {
+            0
+        };
         if step >= 25 && still >= 10 {
             let (qpos, qvel) = sim.state();
-            result = Some(Pose { tile: tile_ix as u32, qpos, qvel });
+            result = Some(Pose {
+                tile: tile_ix as u32,
+                qpos,
+                qvel,
+            });
             break;
         }
     }
@@ -157,7 +191,10 @@ pub fn drop_on(sim: &mut RobotSim, terrain: &Terrain, cfg: &DropConfig, seed: u6
 impl PoseDataset {
     pub fn new_header(world: &SimWorld, seed: u64) -> Result<PoseHeader, TaskError> {
         let Ground::Terrain(terrain) = world.ground.as_ref() else {
-            return Err(TaskError::Config { origin: "collect-poses".into(), msg: "needs a terrain ground".into() });
+            return Err(TaskError::Config {
+                origin: "collect-poses".into(),
+                msg: "needs a terrain ground".into(),
+            });
         };
         Ok(PoseHeader {
             format: "quadwheel-poses".into(),
@@ -186,7 +223,10 @@ impl PoseDataset {
         progress: &(dyn Fn(usize) + Sync),
     ) -> Result<PoseDataset, TaskError> {
         let Ground::Terrain(terrain) = world.ground.as_ref() else {
-            return Err(TaskError::Config { origin: "collect-poses".into(), msg: "needs a terrain ground".into() });
+            return Err(TaskError::Config {
+                origin: "collect-poses".into(),
+                msg: "needs a terrain ground".into(),
+            });
         };
         let pool = quadwheel_sim::vec::thread_pool(threads);
         let chunk = 2000;
@@ -196,7 +236,8 @@ impl PoseDataset {
         while dataset.poses.len() < target {
             let want = (target - dataset.poses.len()).min(chunk);
             // ~10% of drops do not settle in time; ask for a little more than needed.
-            let attempts: Vec<u64> = (next_attempt..next_attempt + (want as u64) * 11 / 10 + 8).collect();
+            let attempts: Vec<u64> =
+                (next_attempt..next_attempt + (want as u64) * 11 / 10 + 8).collect();
             next_attempt += attempts.len() as u64;
             dataset.header.attempts = next_attempt;
             let results: Vec<Option<Pose>> = pool.install(|| {
@@ -204,7 +245,10 @@ impl PoseDataset {
                     .par_chunks(64)
                     .map(|ixs| {
                         let mut sim = world.make_sim()?;
-                        Ok(ixs.iter().map(|&i| drop_once(&mut sim, terrain, drop, seed, i)).collect::<Vec<_>>())
+                        Ok(ixs
+                            .iter()
+                            .map(|&i| drop_once(&mut sim, terrain, drop, seed, i))
+                            .collect::<Vec<_>>())
                     })
                     .collect::<Result<Vec<Vec<_>>, TaskError>>()
                     .map(|v| v.into_iter().flatten().collect())
@@ -223,7 +267,9 @@ impl PoseDataset {
 
     pub fn to_bytes(&self) -> Vec<u8> {
         let header = serde_json::to_vec(&self.header).unwrap_or_default();
-        let mut b = Vec::with_capacity(12 + header.len() + self.poses.len() * (4 + 8 * (self.header.nq + self.header.nv)));
+        let mut b = Vec::with_capacity(
+            12 + header.len() + self.poses.len() * (4 + 8 * (self.header.nq + self.header.nv)),
+        );
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&(header.len() as u32).to_le_bytes());
         b.extend_from_slice(&header);
@@ -243,8 +289,14 @@ impl PoseDataset {
     /// Loads and checks a dataset against the robot and terrain it will be used with.
     pub fn load(path: &Path, world: &SimWorld) -> Result<PoseDataset, TaskError> {
         let p = path.display().to_string();
-        let bad = |msg: String| TaskError::BadFile { path: p.clone(), msg };
-        let bytes = std::fs::read(path).map_err(|source| TaskError::Io { path: p.clone(), source })?;
+        let bad = |msg: String| TaskError::BadFile {
+            path: p.clone(),
+            msg,
+        };
+        let bytes = std::fs::read(path).map_err(|source| TaskError::Io {
+            path: p.clone(),
+            source,
+        })?;
         if bytes.len() < 12 || &bytes[..8] != MAGIC {
             return Err(bad("not a quadwheel pose dataset (bad magic)".into()));
         }
@@ -254,11 +306,20 @@ impl PoseDataset {
             .ok_or_else(|| bad("truncated header".into()))
             .and_then(|h| serde_json::from_slice(h).map_err(|e| bad(format!("bad header: {e}"))))?;
         if header.version != FORMAT_VERSION {
-            return Err(bad(format!("format version {} (this build reads {FORMAT_VERSION})", header.version)));
+            return Err(bad(format!(
+                "format version {} (this build reads {FORMAT_VERSION})",
+                header.version
+            )));
         }
         let expect = Self::new_header(world, header.seed)?;
-        if header.robot_hash != expect.robot_hash || header.nq != expect.nq || header.nv != expect.nv {
-            return Err(bad(format!("made for robot `{}` with other parameters than `{}`", header.robot, expect.robot)));
+        if header.robot_hash != expect.robot_hash
+            || header.nq != expect.nq
+            || header.nv != expect.nv
+        {
+            return Err(bad(format!(
+                "made for robot `{}` with other parameters than `{}`",
+                header.robot, expect.robot
+            )));
         }
         if header.terrain_hash != expect.terrain_hash {
             return Err(bad("made for another terrain config".into()));
@@ -266,14 +327,25 @@ impl PoseDataset {
         let rec = 4 + 8 * (header.nq + header.nv);
         let body = &bytes[12 + hl..];
         if body.len() != header.count * rec {
-            return Err(bad(format!("truncated: header says {} poses, file holds {} bytes of records", header.count, body.len())));
+            return Err(bad(format!(
+                "truncated: header says {} poses, file holds {} bytes of records",
+                header.count,
+                body.len()
+            )));
         }
         let poses = body
             .chunks_exact(rec)
             .map(|r| {
                 let tile = u32::from_le_bytes([r[0], r[1], r[2], r[3]]);
-                let vals: Vec<f64> = r[4..].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
-                Pose { tile, qpos: vals[..header.nq].to_vec(), qvel: vals[header.nq..].to_vec() }
+                let vals: Vec<f64> = r[4..]
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                    .collect();
+                Pose {
+                    tile,
+                    qpos: vals[..header.nq].to_vec(),
+                    qvel: vals[header.nq..].to_vec(),
+                }
             })
             .collect();
         Ok(PoseDataset { header, poses })

@@ -53,8 +53,15 @@ impl Default for RecoveryRewards {
 }
 
 /// Names of the reward terms, in the order of [`reward_terms`].
-pub const REWARD_TERMS: [&str; 7] =
-    ["r_dof_torq", "r_dof_acc", "r_action_rate", "r_wheel_vel", "r_orientation", "r_joint_track", "r_standing"];
+pub const REWARD_TERMS: [&str; 7] = [
+    "r_dof_torq",
+    "r_dof_acc",
+    "r_action_rate",
+    "r_wheel_vel",
+    "r_orientation",
+    "r_joint_track",
+    "r_standing",
+];
 
 /// The recovery task's settings (everything the paper leaves open is chosen here, in one place).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,9 +105,14 @@ impl Default for RecoveryConfig {
 pub fn clearance(sim: &RobotSim, h_star: f64, epsilon: f64) -> (Option<f64>, bool) {
     let z = sim.base_pos()[2];
     let gz = sim.projected_gravity()[2];
-    let Some(zf) = sim.contacts.mean_contact_foot_z() else { return (None, false) };
+    let Some(zf) = sim.contacts.mean_contact_foot_z() else {
+        return (None, false);
+    };
     let c = z + gz * h_star - zf;
-    let ok = c.is_finite() && c.abs() < epsilon && sim.contacts.feet_in_contact() == 4 && gz <= -1.0 + epsilon / 2.0;
+    let ok = c.is_finite()
+        && c.abs() < epsilon
+        && sim.contacts.feet_in_contact() == 4
+        && gz <= -1.0 + epsilon / 2.0;
     (Some(c), ok)
 }
 
@@ -116,16 +128,29 @@ pub struct RecoveryEnvState {
 }
 
 /// Reward terms of one step, unweighted (paper formulas).
-pub fn reward_terms(sim: &RobotSim, action: &[f32], last: &[f32], h_star: f64, eps: f64, default_q: &[f64; NUM_JOINTS]) -> [f64; 7] {
+pub fn reward_terms(
+    sim: &RobotSim,
+    action: &[f32],
+    last: &[f32],
+    h_star: f64,
+    eps: f64,
+    default_q: &[f64; NUM_JOINTS],
+) -> [f64; 7] {
     let tau2: f64 = sim.torques.iter().map(|t| t * t).sum();
     let acc2: f64 = sim.joint_acc().iter().map(|a| a * a).sum();
-    let rate: f64 = action.iter().zip(last).map(|(a, b)| ((a - b) as f64).powi(2)).sum();
+    let rate: f64 = action
+        .iter()
+        .zip(last)
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum();
     let qd = sim.joint_vel();
     let wheel: f64 = qd[NUM_LEG_JOINTS..].iter().map(|v| v.abs()).sum();
     let gz = sim.projected_gravity()[2].clamp(-1.0, 1.0);
     let orientation = (-gz - 1.0).exp();
     let q = sim.joint_pos();
-    let l1: f64 = (0..NUM_LEG_JOINTS).map(|i| (q[i] - default_q[i]).abs()).sum();
+    let l1: f64 = (0..NUM_LEG_JOINTS)
+        .map(|i| (q[i] - default_q[i]).abs())
+        .sum();
     let joint_track = if gz < -0.75 { (-l1).exp() } else { 0.0 };
     // r_standing: |z + g_bz h* - z_feet| < eps, 4 contacts, g_bz < -1 + eps.
     let standing = match sim.contacts.mean_contact_foot_z() {
@@ -175,14 +200,27 @@ pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
     PolicyLayout {
         obs_terms: proprio,
         critic_obs_terms: critic,
-        action_terms: vec![Term::new("leg_pos", NUM_LEG_JOINTS), Term::new("wheel_vel", 4)],
+        action_terms: vec![
+            Term::new("leg_pos", NUM_LEG_JOINTS),
+            Term::new("wheel_vel", 4),
+        ],
     }
 }
 
 impl RecoveryEnv {
-    pub fn new(cfg: RecoveryConfig, world: SimWorld, poses: Arc<PoseDataset>, num_envs: usize, threads: usize, seed: u64) -> Result<Self, TaskError> {
+    pub fn new(
+        cfg: RecoveryConfig,
+        world: SimWorld,
+        poses: Arc<PoseDataset>,
+        num_envs: usize,
+        threads: usize,
+        seed: u64,
+    ) -> Result<Self, TaskError> {
         if poses.poses.is_empty() {
-            return Err(TaskError::Config { origin: "recovery".into(), msg: "the pose dataset is empty".into() });
+            return Err(TaskError::Config {
+                origin: "recovery".into(),
+                msg: "the pose dataset is empty".into(),
+            });
         }
         let h_star = world.robot.nominal_base_height();
         let default_q = world.robot.default_joint_pos();
@@ -238,26 +276,53 @@ fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset) {
 }
 
 /// Writes the actor (noisy) and critic (clean + height scan) observations of one env.
-#[allow(clippy::too_many_arguments)]
-pub fn write_obs(e: &mut RecoveryEnvState, cfg: &RecoveryConfig, world: &SimWorld, default_q: &[f64; NUM_JOINTS], obs: &mut [f32], critic: &mut [f32]) {
+pub fn write_obs(
+    e: &mut RecoveryEnvState,
+    cfg: &RecoveryConfig,
+    world: &SimWorld,
+    default_q: &[f64; NUM_JOINTS],
+    obs: &mut [f32],
+    critic: &mut [f32],
+) {
     let p = Proprio::read(&e.sim, default_q);
     let n = &cfg.noise;
     let s = &cfg.scales;
     let mut k = 0;
-    let rng = if n.enabled { Some(&mut e.rng) } else { None };
-    if let Some(rng) = rng {
-        put(obs, &mut k, &p.base_lin_vel, n.base_lin_vel, s.base_lin_vel, Some(&mut *rng));
-        put(obs, &mut k, &p.base_ang_vel, n.base_ang_vel, s.base_ang_vel, Some(&mut *rng));
-        put(obs, &mut k, &p.projected_gravity, n.projected_gravity, 1.0, Some(&mut *rng));
-        put(obs, &mut k, &p.joint_pos_rel, n.joint_pos, 1.0, Some(&mut *rng));
-        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, Some(&mut *rng));
-    } else {
-        let none: Option<&mut ChaCha8Rng> = None;
-        put(obs, &mut k, &p.base_lin_vel, 0.0, s.base_lin_vel, none);
-        put::<ChaCha8Rng>(obs, &mut k, &p.base_ang_vel, 0.0, s.base_ang_vel, None);
-        put::<ChaCha8Rng>(obs, &mut k, &p.projected_gravity, 0.0, 1.0, None);
-        put::<ChaCha8Rng>(obs, &mut k, &p.joint_pos_rel, 0.0, 1.0, None);
-        put::<ChaCha8Rng>(obs, &mut k, &p.joint_vel, 0.0, s.joint_vel, None);
+    {
+        let mut rng = if n.enabled { Some(&mut e.rng) } else { None };
+        put(
+            obs,
+            &mut k,
+            &p.base_lin_vel,
+            n.base_lin_vel,
+            s.base_lin_vel,
+            rng.as_deref_mut(),
+        );
+        put(
+            obs,
+            &mut k,
+            &p.base_ang_vel,
+            n.base_ang_vel,
+            s.base_ang_vel,
+            rng.as_deref_mut(),
+        );
+        put(
+            obs,
+            &mut k,
+            &p.projected_gravity,
+            n.projected_gravity,
+            1.0,
+            rng.as_deref_mut(),
+        );
+        put(
+            obs,
+            &mut k,
+            &p.joint_pos_rel,
+            n.joint_pos,
+            1.0,
+            rng.as_deref_mut(),
+        );
+        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
     }
     obs[k..k + NUM_JOINTS].copy_from_slice(&e.last_action);
     // Critic: the same terms without noise, then the privileged height scan.
@@ -270,7 +335,13 @@ pub fn write_obs(e: &mut RecoveryEnvState, cfg: &RecoveryConfig, world: &SimWorl
     critic[c..c + NUM_JOINTS].copy_from_slice(&e.last_action);
     c += NUM_JOINTS;
     let scan = &mut critic[c..c + cfg.height_scan.len()];
-    height_scan(&cfg.height_scan, &world.ground, e.sim.base_pos(), e.sim.yaw(), scan);
+    height_scan(
+        &cfg.height_scan,
+        &world.ground,
+        e.sim.base_pos(),
+        e.sim.yaw(),
+        scan,
+    );
     if n.enabled && n.height_scan > 0.0 {
         for v in scan.iter_mut() {
             *v += e.rng.gen_range(-n.height_scan..=n.height_scan);
@@ -279,10 +350,19 @@ pub fn write_obs(e: &mut RecoveryEnvState, cfg: &RecoveryConfig, world: &SimWorl
 }
 
 /// Maps a policy action to joint targets (clipped to the action clip and the joint limits).
-pub fn action_to_targets(action: &[f32], clip: f64, leg_scale: f64, wheel_scale: f64, default_q: &[f64; NUM_JOINTS], limits: &[[f64; 2]; NUM_JOINTS]) -> JointTargets {
+pub fn action_to_targets(
+    action: &[f32],
+    clip: f64,
+    leg_scale: f64,
+    wheel_scale: f64,
+    default_q: &[f64; NUM_JOINTS],
+    limits: &[[f64; 2]; NUM_JOINTS],
+) -> JointTargets {
     let a = |i: usize| (action[i] as f64).clamp(-clip, clip);
     JointTargets {
-        leg_pos: std::array::from_fn(|i| (default_q[i] + leg_scale * a(i)).clamp(limits[i][0], limits[i][1])),
+        leg_pos: std::array::from_fn(|i| {
+            (default_q[i] + leg_scale * a(i)).clamp(limits[i][0], limits[i][1])
+        }),
         wheel_vel: std::array::from_fn(|w| wheel_scale * a(NUM_LEG_JOINTS + w)),
         wheel_hold: None,
     }
@@ -324,7 +404,15 @@ impl VecEnv for RecoveryEnv {
         let dt = self.world.physics.control_dt();
         let poses = self.poses.clone();
         let w = &cfg.rewards;
-        let weights = [w.dof_torq, w.dof_acc, w.action_rate, w.wheel_vel, w.orientation, w.joint_track, w.standing];
+        let weights = [
+            w.dof_torq,
+            w.dof_acc,
+            w.action_rate,
+            w.wheel_vel,
+            w.orientation,
+            w.joint_track,
+            w.standing,
+        ];
         let scale = if w.scale_by_dt { dt } else { 1.0 };
         self.pool.install(|| {
             use rayon::prelude::*;
@@ -333,13 +421,25 @@ impl VecEnv for RecoveryEnv {
                 .zip(actions.par_chunks(ad))
                 .zip(self.scratch.par_iter_mut())
                 .for_each(|((e, a), s)| {
-                    let targets = action_to_targets(a, cfg.action_clip, cfg.leg_action_scale, cfg.wheel_action_scale, &dq, &limits);
+                    let targets = action_to_targets(
+                        a,
+                        cfg.action_clip,
+                        cfg.leg_action_scale,
+                        cfg.wheel_action_scale,
+                        &dq,
+                        &limits,
+                    );
                     let stable = e.sim.control_step(&targets);
                     e.step += 1;
                     if !stable {
                         // Unstable physics: end the episode (as a timeout, no blame), reset, count it.
                         e.sim.unstable_resets += 1;
-                        *s = StepScratch { reward: 0.0, done: true, time_out: true, episode: None };
+                        *s = StepScratch {
+                            reward: 0.0,
+                            done: true,
+                            time_out: true,
+                            episode: None,
+                        };
                         reset_env(e, &poses);
                         return;
                     }
@@ -358,8 +458,17 @@ impl VecEnv for RecoveryEnv {
                     let mut episode = None;
                     if done {
                         let mut extras = e.term_sums.to_vec();
-                        extras.push(if success { e.step as f32 * dt as f32 } else { f32::NAN });
-                        episode = Some(EpisodeStats { ret: e.ret, length: e.step, success: Some(success), extras });
+                        extras.push(if success {
+                            e.step as f32 * dt as f32
+                        } else {
+                            f32::NAN
+                        });
+                        episode = Some(EpisodeStats {
+                            ret: e.ret,
+                            length: e.step,
+                            success: Some(success),
+                            extras,
+                        });
                         reset_env(e, &poses);
                     }
                     *s = StepScratch {
@@ -411,14 +520,24 @@ impl Default for RecoveryTrainConfig {
 impl RecoveryTrainConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self, TaskError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io { path: origin.clone(), source })?;
-        toml::from_str(&text).map_err(|e| TaskError::Config { origin, msg: e.to_string() })
+        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io {
+            path: origin.clone(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| TaskError::Config {
+            origin,
+            msg: e.to_string(),
+        })
     }
 
     /// The terrain world the task runs on.
     pub fn world(&self, robot: quadwheel_robot::RobotConfig) -> Result<SimWorld, TaskError> {
         let terrain = quadwheel_sim::Terrain::generate(&self.terrain);
-        Ok(SimWorld::new(robot, quadwheel_sim::Ground::Terrain(terrain), self.physics.clone())?)
+        Ok(SimWorld::new(
+            robot,
+            quadwheel_sim::Ground::Terrain(terrain),
+            self.physics.clone(),
+        )?)
     }
 }
 
@@ -452,7 +571,10 @@ pub fn evaluate_recovery(
 ) -> Result<RecoveryEvalRow, TaskError> {
     use rayon::prelude::*;
     let quadwheel_sim::Ground::Terrain(terrain) = world.ground.as_ref() else {
-        return Err(TaskError::Config { origin: "eval recovery".into(), msg: "needs a terrain world".into() });
+        return Err(TaskError::Config {
+            origin: "eval recovery".into(),
+            msg: "needs a terrain world".into(),
+        });
     };
     let pool = quadwheel_sim::vec::thread_pool(threads);
     let h_star = world.robot.nominal_base_height();
@@ -484,7 +606,14 @@ pub fn evaluate_recovery(
                 let mut out = Vec::with_capacity(chunk.len());
                 for &t in chunk {
                     state.rng.set_stream(t as u64 + 1);
-                    let Some(_) = crate::poses::drop_on(&mut state.sim, terrain, drop, eval_seed, t as u64, Some(kinds)) else {
+                    let Some(_) = crate::poses::drop_on(
+                        &mut state.sim,
+                        terrain,
+                        drop,
+                        eval_seed,
+                        t as u64,
+                        Some(kinds),
+                    ) else {
                         out.push(None);
                         continue;
                     };
@@ -493,7 +622,14 @@ pub fn evaluate_recovery(
                     for step in 1..=max_steps {
                         write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
                         pol.act(&obs, &mut action);
-                        let targets = action_to_targets(&action, cfg.action_clip, cfg.leg_action_scale, cfg.wheel_action_scale, &default_q, &limits);
+                        let targets = action_to_targets(
+                            &action,
+                            cfg.action_clip,
+                            cfg.leg_action_scale,
+                            cfg.wheel_action_scale,
+                            &default_q,
+                            &limits,
+                        );
                         if !state.sim.control_step(&targets) {
                             break;
                         }
@@ -516,8 +652,16 @@ pub fn evaluate_recovery(
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
         trials: valid.len(),
-        success_rate: if valid.is_empty() { 0.0 } else { ok.len() as f64 / valid.len() as f64 },
-        mean_time_s: if ok.is_empty() { f64::NAN } else { ok.iter().sum::<f64>() / ok.len() as f64 },
+        success_rate: if valid.is_empty() {
+            0.0
+        } else {
+            ok.len() as f64 / valid.len() as f64
+        },
+        mean_time_s: if ok.is_empty() {
+            f64::NAN
+        } else {
+            ok.iter().sum::<f64>() / ok.len() as f64
+        },
         skipped: results.len() - valid.len(),
     })
 }

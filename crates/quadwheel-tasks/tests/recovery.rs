@@ -1,4 +1,5 @@
 //! Recovery task tests: the clearance test, the reward table and the pose dataset.
+#![allow(clippy::field_reassign_with_default, clippy::needless_range_loop)]
 
 use quadwheel_robot::RobotConfig;
 use quadwheel_tasks::poses::{DropConfig, PoseDataset};
@@ -18,23 +19,49 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
     let h = world.robot.nominal_base_height();
     let q = world.robot.default_joint_pos();
     let tile = &{
-        let quadwheel_sim::Ground::Terrain(t) = world.ground.as_ref() else { panic!() };
+        let quadwheel_sim::Ground::Terrain(t) = world.ground.as_ref() else {
+            panic!()
+        };
         t.clone()
     }
     .tiles[0];
-    sim.set_pose([tile.center[0], tile.center[1], h + 0.01], [1.0, 0.0, 0.0, 0.0], &q);
-    let t = quadwheel_sim::JointTargets { leg_pos: std::array::from_fn(|i| q[i]), wheel_vel: [0.0; 4], wheel_hold: Some([0.0; 4]) };
+    sim.set_pose(
+        [tile.center[0], tile.center[1], h + 0.01],
+        [1.0, 0.0, 0.0, 0.0],
+        &q,
+    );
+    let t = quadwheel_sim::JointTargets {
+        leg_pos: std::array::from_fn(|i| q[i]),
+        wheel_vel: [0.0; 4],
+        wheel_hold: Some([0.0; 4]),
+    };
     for _ in 0..50 {
         sim.control_step(&t);
     }
     let (c, ok) = clearance(&sim, h, 0.1);
-    assert!(ok, "standing robot: c = {c:?}, feet {}", sim.contacts.feet_in_contact());
+    assert!(
+        ok,
+        "standing robot: c = {c:?}, feet {}",
+        sim.contacts.feet_in_contact()
+    );
     let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, 0.1, &q);
     assert_eq!(terms[6], 1.0, "r_standing fires when standing");
-    assert!((terms[4] - 1.0).abs() < 0.01, "r_orientation = exp(0) upright: {}", terms[4]);
-    assert!(terms[5] > 0.5, "r_joint_track high in the (PD-sagged) default pose: {}", terms[5]);
+    assert!(
+        (terms[4] - 1.0).abs() < 0.01,
+        "r_orientation = exp(0) upright: {}",
+        terms[4]
+    );
+    assert!(
+        terms[5] > 0.5,
+        "r_joint_track high in the (PD-sagged) default pose: {}",
+        terms[5]
+    );
     // Upside down: no success, no standing bonus, orientation term exp(-2).
-    sim.set_pose([tile.center[0], tile.center[1], 0.3], [0.0, 1.0, 0.0, 0.0], &q);
+    sim.set_pose(
+        [tile.center[0], tile.center[1], 0.3],
+        [0.0, 1.0, 0.0, 0.0],
+        &q,
+    );
     for _ in 0..50 {
         sim.control_step(&t);
     }
@@ -53,7 +80,10 @@ fn pose_dataset_round_trips_resumes_and_refuses_foreign_files() {
     let dir = std::env::temp_dir().join(format!("qw-poses-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("p.qwposes");
-    let empty = PoseDataset { header: PoseDataset::new_header(&world, 5).unwrap(), poses: vec![] };
+    let empty = PoseDataset {
+        header: PoseDataset::new_header(&world, 5).unwrap(),
+        poses: vec![],
+    };
     let drop = DropConfig::default();
     let a = PoseDataset::collect(&world, &drop, empty.clone(), 24, &path, 2, &|_| {}).unwrap();
     assert_eq!(a.poses.len(), 24);
@@ -68,12 +98,23 @@ fn pose_dataset_round_trips_resumes_and_refuses_foreign_files() {
     // Resume: 12 then on to 24 gives the same poses as one run of 24... with 1 thread.
     let path2 = dir.join("q.qwposes");
     let half = PoseDataset::collect(&world, &drop, empty, 12, &path2, 1, &|_| {}).unwrap();
-    let resumed = PoseDataset::collect(&world, &drop, PoseDataset::load(&path2, &world).unwrap(), 24, &path2, 1, &|_| {}).unwrap();
+    let resumed = PoseDataset::collect(
+        &world,
+        &drop,
+        PoseDataset::load(&path2, &world).unwrap(),
+        24,
+        &path2,
+        1,
+        &|_| {},
+    )
+    .unwrap();
     assert_eq!(half.poses[..], resumed.poses[..12]);
     // Truncated file refused.
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(dir.join("t.qwposes"), &bytes[..bytes.len() - 10]).unwrap();
-    let e = PoseDataset::load(&dir.join("t.qwposes"), &world).unwrap_err().to_string();
+    let e = PoseDataset::load(&dir.join("t.qwposes"), &world)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("truncated"), "{e}");
     // Another robot refused.
     let mut other = RobotConfig::default();

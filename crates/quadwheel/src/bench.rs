@@ -22,9 +22,20 @@ pub fn sim(a: SimArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
-        println!("{:<8} {:>8} {:>16} {:>18} {:>7}", "ground", "threads", "env steps/s", "bare mj_step/s", "ratio");
-        for (name, c) in [("flat", &r.flat), ("rough", &r.rough), ("flat", &r.flat_1thread), ("rough", &r.rough_1thread)] {
-            println!("{:<8} {:>8} {:>16.0} {:>18.0} {:>7.3}", name, c.threads, c.env_steps_per_s, c.bare_mj_steps_per_s, c.ratio);
+        println!(
+            "{:<8} {:>8} {:>16} {:>18} {:>7}",
+            "ground", "threads", "env steps/s", "bare mj_step/s", "ratio"
+        );
+        for (name, c) in [
+            ("flat", &r.flat),
+            ("rough", &r.rough),
+            ("flat", &r.flat_1thread),
+            ("rough", &r.rough_1thread),
+        ] {
+            println!(
+                "{:<8} {:>8} {:>16.0} {:>18.0} {:>7.3}",
+                name, c.threads, c.env_steps_per_s, c.bare_mj_steps_per_s, c.ratio
+            );
         }
     }
     Ok(())
@@ -44,8 +55,14 @@ pub fn mapping(a: SimpleArgs) -> Result<()> {
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
-        println!("TSDF 160x120   {:>7.2} ms   (Open3D CPU here ~5 ms; target <= 2.5)", r.tsdf_ms.r160x120);
-        println!("TSDF 320x240   {:>7.2} ms   (Open3D CPU here ~6.3-7.5 ms; target <= 3.5)", r.tsdf_ms.r320x240);
+        println!(
+            "TSDF 160x120   {:>7.2} ms   (Open3D CPU here ~5 ms; target <= 2.5)",
+            r.tsdf_ms.r160x120
+        );
+        println!(
+            "TSDF 320x240   {:>7.2} ms   (Open3D CPU here ~6.3-7.5 ms; target <= 3.5)",
+            r.tsdf_ms.r320x240
+        );
         println!("ESDF update    {:>7.2} ms   (target <= 5)", r.esdf_ms);
         println!("2D slice       {:>7.2} ms", r.slice_ms);
     }
@@ -54,14 +71,26 @@ pub fn mapping(a: SimpleArgs) -> Result<()> {
 
 /// `bench mppi`: full critic set (hz) and the peer problem (hz_simple), one thread.
 pub fn mppi(a: SimpleArgs) -> Result<()> {
-    let opts = quadwheel_nav::bench::BenchOptions { seed: a.seed, ..Default::default() };
+    let opts = quadwheel_nav::bench::BenchOptions {
+        seed: a.seed,
+        ..Default::default()
+    };
     let r = quadwheel_nav::bench::bench_mppi(&opts);
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
-        println!("MPPI {} samples x {} steps, one thread", r.samples, r.time_steps);
-        println!("full critics   {:>8.0} Hz  (target >= 100; NAV2 advertises 50+)", r.hz);
-        println!("peer problem   {:>8.0} Hz  (pytorch-mppi ~90 Hz here; target >= 300)", r.hz_simple);
+        println!(
+            "MPPI {} samples x {} steps, one thread",
+            r.samples, r.time_steps
+        );
+        println!(
+            "full critics   {:>8.0} Hz  (target >= 100; NAV2 advertises 50+)",
+            r.hz
+        );
+        println!(
+            "peer problem   {:>8.0} Hz  (pytorch-mppi ~90 Hz here; target >= 300)",
+            r.hz_simple
+        );
     }
     Ok(())
 }

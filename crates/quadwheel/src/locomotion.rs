@@ -11,8 +11,13 @@ pub fn load_config(path: &Path) -> Result<LocomotionTrainConfig> {
 }
 
 pub fn train(mut a: TrainArgs) -> Result<()> {
-    a.out.get_or_insert_with(|| PathBuf::from("runs/locomotion"));
-    let mut cfg = load_config(a.config.as_deref().unwrap_or(Path::new("configs/locomotion.toml")))?;
+    a.out
+        .get_or_insert_with(|| PathBuf::from("runs/locomotion"));
+    let mut cfg = load_config(
+        a.config
+            .as_deref()
+            .unwrap_or(Path::new("configs/locomotion.toml")),
+    )?;
     if let Some(n) = a.envs {
         cfg.num_envs = n;
     }
@@ -20,6 +25,21 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
         cfg.ppo.seed = s;
     }
     let until = a.iterations.unwrap_or(cfg.ppo.max_iterations);
-    let env = LocomotionEnv::new(cfg.task.clone(), RobotConfig::default(), &cfg.terrain, cfg.physics.clone(), cfg.num_envs, a.threads, cfg.ppo.seed)?;
-    run_training(env, cfg.ppo.clone(), &toml::to_string(&cfg)?, &a, until, "locomotion")
+    let env = LocomotionEnv::new(
+        cfg.task.clone(),
+        RobotConfig::default(),
+        &cfg.terrain,
+        cfg.physics.clone(),
+        cfg.num_envs,
+        a.threads,
+        cfg.ppo.seed,
+    )?;
+    run_training(
+        env,
+        cfg.ppo.clone(),
+        &toml::to_string(&cfg)?,
+        &a,
+        until,
+        "locomotion",
+    )
 }

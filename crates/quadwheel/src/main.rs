@@ -12,7 +12,11 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "quadwheel", version, about = "Stand, walk, navigate: a wheeled-quadruped autonomy stack on MuJoCo")]
+#[command(
+    name = "quadwheel",
+    version,
+    about = "Stand, walk, navigate: a wheeled-quadruped autonomy stack on MuJoCo"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -88,19 +92,41 @@ pub enum BenchWhat {
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .init();
     let cli = Cli::parse();
     match cli.command {
         Command::Demo { out, seed } => poses::demo_drop(&out, seed),
-        Command::CollectPoses { count, out, config, seed, threads } => poses::collect(count, &out, &config, seed, threads),
-        Command::Train { task: TrainTask::Recovery(a) } => recovery::train(a),
-        Command::Eval { what: EvalWhat::Recovery(a) } => recovery::eval(a),
-        Command::Train { task: TrainTask::Locomotion(a) } => locomotion::train(a),
-        Command::Bench { what: BenchWhat::Sim(a) } => bench::sim(a),
-        Command::Bench { what: BenchWhat::Ppo(a) } => bench::ppo(a),
-        Command::Bench { what: BenchWhat::Mapping(a) } => bench::mapping(a),
-        Command::Bench { what: BenchWhat::Mppi(a) } => bench::mppi(a),
+        Command::CollectPoses {
+            count,
+            out,
+            config,
+            seed,
+            threads,
+        } => poses::collect(count, &out, &config, seed, threads),
+        Command::Train {
+            task: TrainTask::Recovery(a),
+        } => recovery::train(a),
+        Command::Eval {
+            what: EvalWhat::Recovery(a),
+        } => recovery::eval(a),
+        Command::Train {
+            task: TrainTask::Locomotion(a),
+        } => locomotion::train(a),
+        Command::Bench {
+            what: BenchWhat::Sim(a),
+        } => bench::sim(a),
+        Command::Bench {
+            what: BenchWhat::Ppo(a),
+        } => bench::ppo(a),
+        Command::Bench {
+            what: BenchWhat::Mapping(a),
+        } => bench::mapping(a),
+        Command::Bench {
+            what: BenchWhat::Mppi(a),
+        } => bench::mppi(a),
     }
 }
 
@@ -108,8 +134,10 @@ fn main() -> Result<()> {
 pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::new(len);
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta}) {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta}) {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     pb.set_prefix(what.to_string());
     pb

@@ -5,7 +5,10 @@ use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
 
-const FONT_PATHS: [&str; 2] = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf"];
+const FONT_PATHS: [&str; 2] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
 static FONT: Once = Once::new();
 
 /// Registers the sans-serif font once; plots without a font would fail to draw their labels.
@@ -25,10 +28,22 @@ pub fn ensure_font() {
 
 /// Reads a CSV written by the trainer into (header, rows); empty cells become NaN.
 pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap_or("").split(',').map(|s| s.to_string()).collect();
-    let rows = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap_or(f64::NAN)).collect()).collect();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .map(|s| s.to_string())
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse::<f64>().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
     Ok((header, rows))
 }
 
@@ -48,9 +63,20 @@ pub fn learning_curves(csv: &Path, png: &Path, title: &str) -> Result<()> {
         root.fill(&WHITE)?;
         let areas = root.split_evenly((panels.len(), 1));
         for ((name, c), area) in panels.iter().zip(areas.iter()) {
-            let pts: Vec<(f64, f64)> = rows.iter().filter_map(|r| Some((*r.get(it)?, *r.get(*c)?))).filter(|p| p.1.is_finite()).collect();
-            let (x0, x1) = (pts.first().map_or(0.0, |p| p.0), pts.last().map_or(1.0, |p| p.0).max(1.0));
-            let (mut y0, mut y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .filter_map(|r| Some((*r.get(it)?, *r.get(*c)?)))
+                .filter(|p| p.1.is_finite())
+                .collect();
+            let (x0, x1) = (
+                pts.first().map_or(0.0, |p| p.0),
+                pts.last().map_or(1.0, |p| p.0).max(1.0),
+            );
+            let (mut y0, mut y1) = pts
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                    (a.min(p.1), b.max(p.1))
+                });
             if !y0.is_finite() {
                 (y0, y1) = (0.0, 1.0);
             }

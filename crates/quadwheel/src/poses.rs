@@ -19,26 +19,44 @@ pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usiz
     let cfg = load_train_config(config)?;
     let world = cfg.world(RobotConfig::default())?;
     let dataset = if out.exists() {
-        let d = PoseDataset::load(out, &world).with_context(|| format!("resuming from {}", out.display()))?;
+        let d = PoseDataset::load(out, &world)
+            .with_context(|| format!("resuming from {}", out.display()))?;
         if d.header.seed != seed {
-            anyhow::bail!("{} was made with seed {}, not {seed}: pick another --out or the same --seed", out.display(), d.header.seed);
+            anyhow::bail!(
+                "{} was made with seed {}, not {seed}: pick another --out or the same --seed",
+                out.display(),
+                d.header.seed
+            );
         }
-        tracing::info!("resuming: {} poses already in {}", d.poses.len(), out.display());
+        tracing::info!(
+            "resuming: {} poses already in {}",
+            d.poses.len(),
+            out.display()
+        );
         d
     } else {
-        PoseDataset { header: PoseDataset::new_header(&world, seed)?, poses: Vec::new() }
+        PoseDataset {
+            header: PoseDataset::new_header(&world, seed)?,
+            poses: Vec::new(),
+        }
     };
     let pb = crate::progress_bar(count as u64, "collect-poses");
     pb.set_position(dataset.poses.len() as u64);
     let t0 = std::time::Instant::now();
     let have = dataset.poses.len();
-    let d = PoseDataset::collect(&world, &cfg.drop, dataset, count, out, threads, &|n| pb.set_position(n as u64))?;
+    let d = PoseDataset::collect(&world, &cfg.drop, dataset, count, out, threads, &|n| {
+        pb.set_position(n as u64)
+    })?;
     pb.finish();
     let secs = t0.elapsed().as_secs_f64();
     let mut per_kind = std::collections::BTreeMap::new();
-    let Ground::Terrain(t) = world.ground.as_ref() else { unreachable!("recovery worlds are terrains") };
+    let Ground::Terrain(t) = world.ground.as_ref() else {
+        unreachable!("recovery worlds are terrains")
+    };
     for p in &d.poses {
-        *per_kind.entry(t.tiles[p.tile as usize].kind.name()).or_insert(0usize) += 1;
+        *per_kind
+            .entry(t.tiles[p.tile as usize].kind.name())
+            .or_insert(0usize) += 1;
     }
     println!(
         "{} poses in {} ({:.1} s for {} new, {:.0} poses/s, {} drop attempts); per terrain: {:?}",
@@ -55,22 +73,57 @@ pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usiz
 
 /// Interim demo: drop the robot from 2 m onto each terrain kind and report how it settled.
 pub fn demo_drop(out: &Path, seed: u64) -> Result<()> {
-    let kinds = [TerrainKind::Flat, TerrainKind::Slope, TerrainKind::StairsUp, TerrainKind::StairsDown, TerrainKind::Discrete, TerrainKind::Rough];
-    let tc = TerrainConfig { columns: kinds.to_vec(), rows: 3, seed, ..TerrainConfig::default() };
+    let kinds = [
+        TerrainKind::Flat,
+        TerrainKind::Slope,
+        TerrainKind::StairsUp,
+        TerrainKind::StairsDown,
+        TerrainKind::Discrete,
+        TerrainKind::Rough,
+    ];
+    let tc = TerrainConfig {
+        columns: kinds.to_vec(),
+        rows: 3,
+        seed,
+        ..TerrainConfig::default()
+    };
     let terrain = Terrain::generate(&tc);
-    let world = quadwheel_sim::SimWorld::new(RobotConfig::default(), Ground::Terrain(terrain.clone()), quadwheel_sim::PhysicsConfig::default())?;
+    let world = quadwheel_sim::SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(terrain.clone()),
+        quadwheel_sim::PhysicsConfig::default(),
+    )?;
     let mut sim = world.make_sim()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    println!("{:<12} {:>5} {:>10} {:>10} {:>8} {:>6}", "terrain", "diff", "settled", "g_b.z", "feet", "upright");
-    let drop = quadwheel_tasks::poses::DropConfig { min_height: 2.0, max_height: 2.0, ..Default::default() };
+    println!(
+        "{:<12} {:>5} {:>10} {:>10} {:>8} {:>6}",
+        "terrain", "diff", "settled", "g_b.z", "feet", "upright"
+    );
+    let drop = quadwheel_tasks::poses::DropConfig {
+        min_height: 2.0,
+        max_height: 2.0,
+        ..Default::default()
+    };
     let mut lines = Vec::new();
     for (i, tile) in terrain.tiles.iter().enumerate() {
         let p = drop_once(&mut sim, &terrain, &drop, seed, i as u64);
         let (settled, gz, feet) = match &p {
-            Some(_) => ("yes", sim.projected_gravity()[2], sim.contacts.feet_in_contact()),
+            Some(_) => (
+                "yes",
+                sim.projected_gravity()[2],
+                sim.contacts.feet_in_contact(),
+            ),
             None => ("no", f64::NAN, 0),
         };
-        let line = format!("{:<12} {:>5.2} {:>10} {:>10.3} {:>8} {:>6}", tile.kind.name(), tile.difficulty, settled, gz, feet, gz < -0.9);
+        let line = format!(
+            "{:<12} {:>5.2} {:>10} {:>10.3} {:>8} {:>6}",
+            tile.kind.name(),
+            tile.difficulty,
+            settled,
+            gz,
+            feet,
+            gz < -0.9
+        );
         println!("{line}");
         lines.push(line);
     }

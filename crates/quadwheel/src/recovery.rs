@@ -63,7 +63,11 @@ pub struct EvalArgs {
 
 pub fn train(mut a: TrainArgs) -> Result<()> {
     a.out.get_or_insert_with(|| PathBuf::from("runs/recovery"));
-    let mut cfg = crate::poses::load_train_config(a.config.as_deref().unwrap_or(std::path::Path::new("configs/recovery.toml")))?;
+    let mut cfg = crate::poses::load_train_config(
+        a.config
+            .as_deref()
+            .unwrap_or(std::path::Path::new("configs/recovery.toml")),
+    )?;
     if let Some(n) = a.envs {
         cfg.num_envs = n;
     }
@@ -72,20 +76,53 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
     }
     let until = a.iterations.unwrap_or(cfg.ppo.max_iterations);
     let world = cfg.world(RobotConfig::default())?;
-    let poses = PoseDataset::load(&a.poses, &world)
-        .with_context(|| format!("loading the pose dataset (make it with `quadwheel collect-poses --out {}`)", a.poses.display()))?;
-    tracing::info!("{} fallen poses from {}", poses.poses.len(), a.poses.display());
-    let env = RecoveryEnv::new(cfg.task.clone(), world, Arc::new(poses), cfg.num_envs, a.threads, cfg.ppo.seed)?;
-    run_training(env, cfg.ppo.clone(), &toml::to_string(&cfg)?, &a, until, "recovery")
+    let poses = PoseDataset::load(&a.poses, &world).with_context(|| {
+        format!(
+            "loading the pose dataset (make it with `quadwheel collect-poses --out {}`)",
+            a.poses.display()
+        )
+    })?;
+    tracing::info!(
+        "{} fallen poses from {}",
+        poses.poses.len(),
+        a.poses.display()
+    );
+    let env = RecoveryEnv::new(
+        cfg.task.clone(),
+        world,
+        Arc::new(poses),
+        cfg.num_envs,
+        a.threads,
+        cfg.ppo.seed,
+    )?;
+    run_training(
+        env,
+        cfg.ppo.clone(),
+        &toml::to_string(&cfg)?,
+        &a,
+        until,
+        "recovery",
+    )
 }
 
 /// The shared training driver: resume or start, progress bar, log lines, curves, checkpoint pruning.
-pub fn run_training<E: quadwheel_rl::VecEnv + Send>(env: E, ppo: quadwheel_rl::PpoConfig, config_toml: &str, a: &TrainArgs, until: usize, name: &str) -> Result<()> {
-    std::fs::create_dir_all(a.out_dir()).with_context(|| format!("creating {}", a.out_dir().display()))?;
+pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
+    env: E,
+    ppo: quadwheel_rl::PpoConfig,
+    config_toml: &str,
+    a: &TrainArgs,
+    until: usize,
+    name: &str,
+) -> Result<()> {
+    std::fs::create_dir_all(a.out_dir())
+        .with_context(|| format!("creating {}", a.out_dir().display()))?;
     quadwheel_tasks::write_atomic(&a.out_dir().join("config.toml"), config_toml.as_bytes())?;
-    let opts = TrainerOptions { out_dir: Some(a.out_dir().to_path_buf()) };
+    let opts = TrainerOptions {
+        out_dir: Some(a.out_dir().to_path_buf()),
+    };
     let mut trainer = match &a.resume {
-        Some(ckpt) => Trainer::resume(env, ckpt, Some(ppo), opts).with_context(|| format!("resuming from {}", ckpt.display()))?,
+        Some(ckpt) => Trainer::resume(env, ckpt, Some(ppo), opts)
+            .with_context(|| format!("resuming from {}", ckpt.display()))?,
         None => Trainer::new(env, ppo, opts)?,
     };
     let pool = quadwheel_sim::vec::thread_pool(a.threads);
@@ -97,7 +134,12 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(env: E, ppo: quadwheel_rl::P
     pool.install(|| {
         trainer.run(until, |s| {
             pb.set_position(s.iteration as u64);
-            let extra = s.extras.iter().find(|(n, _)| n == "terrain_level").map(|(_, v)| format!("  level {v:.2}")).unwrap_or_default();
+            let extra = s
+                .extras
+                .iter()
+                .find(|(n, _)| n == "terrain_level")
+                .map(|(_, v)| format!("  level {v:.2}"))
+                .unwrap_or_default();
             let msg = format!(
                 "{:.0} steps/s  reward {:.3}  len {:.0}  success {:.1}%  std {:.2}{extra}",
                 s.steps_per_s,
@@ -108,25 +150,48 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(env: E, ppo: quadwheel_rl::P
             );
             pb.set_message(msg.clone());
             if s.iteration % 10 == 0 {
-                tracing::info!("iter {} ({:.0} s): {msg}", s.iteration, t0.elapsed().as_secs_f64());
-                let _ = crate::plot::learning_curves(&out.join("train_log.csv"), &out.join("learning_curve.png"), name);
+                tracing::info!(
+                    "iter {} ({:.0} s): {msg}",
+                    s.iteration,
+                    t0.elapsed().as_secs_f64()
+                );
+                let _ = crate::plot::learning_curves(
+                    &out.join("train_log.csv"),
+                    &out.join("learning_curve.png"),
+                    name,
+                );
             }
             prune_checkpoints(&out, keep);
         })
     })?;
     pb.finish();
-    crate::plot::learning_curves(&a.out_dir().join("train_log.csv"), &a.out_dir().join("learning_curve.png"), name)?;
-    println!("trained to iteration {} in {:.0} s; policy: {}", trainer.iteration(), t0.elapsed().as_secs_f64(), a.out_dir().join("policy.safetensors").display());
+    crate::plot::learning_curves(
+        &a.out_dir().join("train_log.csv"),
+        &a.out_dir().join("learning_curve.png"),
+        name,
+    )?;
+    println!(
+        "trained to iteration {} in {:.0} s; policy: {}",
+        trainer.iteration(),
+        t0.elapsed().as_secs_f64(),
+        a.out_dir().join("policy.safetensors").display()
+    );
     Ok(())
 }
 
 fn prune_checkpoints(dir: &std::path::Path, keep: usize) {
-    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
     let mut ckpts: Vec<(usize, PathBuf)> = rd
         .filter_map(|e| e.ok())
         .filter_map(|e| {
             let name = e.file_name().into_string().ok()?;
-            let it = name.strip_prefix("model_")?.strip_suffix(".safetensors")?.parse().ok()?;
+            let it = name
+                .strip_prefix("model_")?
+                .strip_suffix(".safetensors")?
+                .parse()
+                .ok()?;
             Some((it, e.path()))
         })
         .collect();
@@ -140,7 +205,10 @@ fn prune_checkpoints(dir: &std::path::Path, keep: usize) {
 
 pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>> {
     let all = [
-        ("stairs", vec![TerrainKind::StairsUp, TerrainKind::StairsDown]),
+        (
+            "stairs",
+            vec![TerrainKind::StairsUp, TerrainKind::StairsDown],
+        ),
         ("slopes", vec![TerrainKind::Slope]),
         ("discrete", vec![TerrainKind::Discrete]),
         ("flat", vec![TerrainKind::Flat]),
@@ -151,7 +219,9 @@ pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>
     all.iter()
         .find(|(n, _)| *n == name)
         .map(|x| vec![x.clone()])
-        .ok_or_else(|| anyhow::anyhow!("--terrain `{name}` is not one of flat, slopes, stairs, discrete, all"))
+        .ok_or_else(|| {
+            anyhow::anyhow!("--terrain `{name}` is not one of flat, slopes, stairs, discrete, all")
+        })
 }
 
 pub fn eval(a: EvalArgs) -> Result<()> {
@@ -163,16 +233,39 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     let mut rows = Vec::new();
     for (name, ks) in kinds {
         let pb = crate::progress_bar(a.trials as u64, &format!("eval {name}"));
-        let row = evaluate_recovery(&world, &cfg.task, &cfg.drop, &policy, name, &ks, a.trials, a.seed, a.threads, &|n| pb.set_position(n as u64))?;
+        let row = evaluate_recovery(
+            &world,
+            &cfg.task,
+            &cfg.drop,
+            &policy,
+            name,
+            &ks,
+            a.trials,
+            a.seed,
+            a.threads,
+            &|n| pb.set_position(n as u64),
+        )?;
         pb.finish_and_clear();
         rows.push(row);
     }
     if a.json {
-        println!("{}", serde_json::json!({ "terrains": rows, "policy": a.policy.display().to_string(), "seed": a.seed }));
+        println!(
+            "{}",
+            serde_json::json!({ "terrains": rows, "policy": a.policy.display().to_string(), "seed": a.seed })
+        );
     } else {
-        println!("{:<10} {:>7} {:>14} {:>14}", "terrain", "trials", "success (%)", "avg time (s)");
+        println!(
+            "{:<10} {:>7} {:>14} {:>14}",
+            "terrain", "trials", "success (%)", "avg time (s)"
+        );
         for r in &rows {
-            println!("{:<10} {:>7} {:>14.1} {:>14.2}", r.terrain, r.trials, 100.0 * r.success_rate, r.mean_time_s);
+            println!(
+                "{:<10} {:>7} {:>14.1} {:>14.2}",
+                r.terrain,
+                r.trials,
+                100.0 * r.success_rate,
+                r.mean_time_s
+            );
         }
     }
     Ok(())
