@@ -148,8 +148,19 @@ pub struct Trainer<E: VecEnv> {
 }
 
 impl<E: VecEnv> Trainer<E> {
-    /// Fresh training run (networks from `cfg.seed`).
+    /// Fresh training run (networks from `cfg.seed`); an existing `train_log.csv` in `out_dir` is replaced.
     pub fn new(env: E, cfg: PpoConfig, opts: TrainerOptions) -> Result<Self, RlError> {
+        if let Some(dir) = &opts.out_dir {
+            let csv = dir.join("train_log.csv");
+            if csv.exists() {
+                std::fs::remove_file(&csv)
+                    .map_err(|e| RlError::Io(csv.display().to_string(), e))?;
+            }
+        }
+        Self::new_inner(env, cfg, opts)
+    }
+
+    fn new_inner(env: E, cfg: PpoConfig, opts: TrainerOptions) -> Result<Self, RlError> {
         let layout = env.layout();
         let n = env.num_envs();
         let ppo = Ppo::new(
@@ -388,7 +399,8 @@ impl<E: VecEnv> Trainer<E> {
         write_safetensors(path, &tensors, meta)
     }
 
-    /// Resume from a checkpoint written by [`save_checkpoint`](Trainer::save_checkpoint). The config is the
+    /// Resume from a checkpoint written by [`save_checkpoint`](Trainer::save_checkpoint) (rows of later
+    /// iterations in `out_dir/train_log.csv` are dropped, then new rows are appended). The config is the
     /// checkpoint's unless `cfg` is given, in which case its network shape must equal the checkpoint's (other
     /// fields, e.g. `max_iterations`, may differ). The env must have the checkpoint's layout and env count;
     /// its state is restored when the checkpoint has one (bit-identical continuation).
@@ -457,7 +469,10 @@ impl<E: VecEnv> Trainer<E> {
         } else {
             tracing::warn!("checkpoint has no env state: resume will not be bit-identical");
         }
-        let mut t = Self::new(env, cfg, opts)?;
+        if let Some(dir) = &opts.out_dir {
+            truncate_csv(&dir.join("train_log.csv"), state.iteration)?;
+        }
+        let mut t = Self::new_inner(env, cfg, opts)?;
         {
             let p = &mut t.ppo;
             let na = p.actor.params().len();
@@ -543,6 +558,22 @@ impl<E: VecEnv> Trainer<E> {
         meta.insert("iteration".to_string(), self.iteration.to_string());
         write_safetensors(path, &tensors, meta)
     }
+}
+
+/// Keep the header and the rows of iterations `<= iteration` (a resumed run re-logs the later ones).
+fn truncate_csv(path: &Path, iteration: usize) -> Result<(), RlError> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let it: Option<usize> = line.split(',').next().and_then(|v| v.parse().ok());
+        if i == 0 || it.is_some_and(|v| v <= iteration) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    crate::files::write_atomic(path, out.as_bytes())
 }
 
 mod erased {

@@ -38,7 +38,7 @@ fn run_resume(empirical_normalization: bool, name: &str) {
         out_dir: Some(dir.clone()),
     };
     let mut a = Trainer::new(PointMass::new(16, 5), cfg.clone(), opts.clone()).unwrap();
-    a.run(10, |_| {}).unwrap();
+    a.run(13, |_| {}).unwrap(); // "killed" after iteration 13, last checkpoint at 10
     drop(a);
     let ckpt = dir.join("model_10.safetensors");
     assert!(ckpt.exists());
