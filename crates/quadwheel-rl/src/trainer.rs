@@ -396,7 +396,9 @@ impl<E: VecEnv> Trainer<E> {
         meta.insert("config".to_string(), json(&p.cfg));
         meta.insert("state".to_string(), json(&state));
         meta.insert("iteration".to_string(), self.iteration.to_string());
-        write_safetensors(path, &tensors, meta)
+        write_safetensors(path, &tensors, meta)?;
+        tracing::info!(path = %path.display(), iteration = self.iteration, "checkpoint written");
+        Ok(())
     }
 
     /// Resume from a checkpoint written by [`save_checkpoint`](Trainer::save_checkpoint) (rows of later
@@ -512,6 +514,7 @@ impl<E: VecEnv> Trainer<E> {
         }
         t.iteration = state.iteration;
         t.total_steps = state.total_steps;
+        tracing::info!(path = %checkpoint.display(), iteration = t.iteration, "resumed");
         t.recent = state.recent_episodes.into_iter().collect();
         Ok(t)
     }
@@ -556,7 +559,9 @@ impl<E: VecEnv> Trainer<E> {
         );
         meta.insert("config".to_string(), erased::Json::to_json(&p.cfg));
         meta.insert("iteration".to_string(), self.iteration.to_string());
-        write_safetensors(path, &tensors, meta)
+        write_safetensors(path, &tensors, meta)?;
+        tracing::info!(path = %path.display(), iteration = self.iteration, "policy written");
+        Ok(())
     }
 }
 
