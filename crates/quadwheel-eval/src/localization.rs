@@ -44,6 +44,26 @@ impl Default for ShakeConfig {
     }
 }
 
+/// The localizer settings of both evaluations: the crate defaults, except that registrations are
+/// trusted up to a Hessian condition number of 1e6 (default 2e3: only singular geometry is
+/// refused) and an RMS residual of 6 cm (default 3 cm: the simulated camera's noise is
+/// `0.002 z^2`, 3-5 cm at 4-5 m, and where the nearest structure is that far, e.g. facing the end
+/// wall from x ~ 10.5 m, correctly aligned frames measured 3.3-4.3 cm and were all refused), and a
+/// loss is declared after 10 s of untrusted frames (default 4.5 s). Measured on
+/// the default world: along the planner's route beside the long wall (y ~ 1.5-1.7 m, x 6-10 m)
+/// the frames see one wall and the floor and register with condition numbers 2e3-5e4; with the
+/// defaults the localizer coasted on the IMU, declared a loss and relocalised into the hall's
+/// mirror-symmetric pose, or drifted 17 cm and then refused every frame as misaligned. The
+/// registration's covariance is the inverse Hessian, so the filter weighs the weak direction
+/// of such frames accordingly.
+pub fn eval_localizer_config() -> LocalizerConfig {
+    let mut c = LocalizerConfig::default();
+    c.registration.max_condition = 1e6;
+    c.registration.max_rms = 0.06;
+    c.lost_after_untrusted = 100;
+    c
+}
+
 /// Settings of the localization evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -1,1 +1,646 @@
-//! nav (in progress)
+//! `quadwheel eval nav` (issue 8, part 5): the paper's A-to-B experiment on the simulated robot
+//! with the whole stack in the loop.
+//!
+//! Per trial: the robot starts at A with a small random offset; the [`Localizer`] (fused,
+//! depth + IMU) is started at the NOMINAL A pose (the offset is for it to find) and localizes
+//! against the prior map; the global path is planned on the prior map's inflated 2D costmap from
+//! the ESTIMATED pose (replanned at 1 Hz by the supervisor); MPPI runs every 50 ms on a local ESDF
+//! slice that is the cell-wise minimum of the prior map's slice and a LIVE map's slice (live
+//! depth integrated at the estimated camera pose into a second [`VoxelMap`], so obstacles absent
+//! from the prior map are seen); its (vx, vy, wz) reach the robot through the
+//! [`VelocityTracker`] at 50 Hz. The sim runs at decimation 1 with the targets held over
+//! `imu_substeps` physics steps, so the IMU feeds the localizer at 200 Hz; depth at `camera_hz`.
+//! The [`Supervisor`] watches for falls (projected gravity, trunk contact); with `push`, one
+//! lateral velocity kick mid-route knocks the robot over; RECOVER runs the recovery policy (if
+//! given) until the paper's clearance test passes, then RELOCALIZE and NAVIGATE resume. Without a
+//! recovery policy a fall ends the trial as `fall_unrecovered`.
+//!
+//! Success: the supervisor reached SUCCEEDED (estimated distance within its tolerance) AND the
+//! TRUE distance to B is within `goal_tolerance`, before `time_limit_s`, without a collision
+//! (the trunk's footprint at the true pose overlapping a box). Failures: `collision`, `timeout`
+//! (also: the supervisor aborted as stuck), `fall_unrecovered`, `localization_lost` (the
+//! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not).
+
+use std::path::Path;
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use quadwheel_loc::{gravity_aligned_rotation, LocalizationEvent, LocalizationStatus as LocStatus, Localizer, LocalizerConfig};
+use quadwheel_map::costmap::slice_2d;
+use quadwheel_map::{DepthImage, DistanceMap2D, MapConfig, TsdfConfig, VoxelMap};
+use quadwheel_nav::kinematic::crop_into;
+use quadwheel_nav::supervisor::Transition;
+use quadwheel_nav::{
+    path_length, plan, AbortCause, LocalizationStatus, Mode, Mppi, MppiConfig, PlannerConfig, PolicyCommand, Pose2D,
+    Supervisor, SupervisorConfig, SupervisorInput, Twist,
+};
+use quadwheel_rl::policy::Policy;
+use quadwheel_robot::{World, NUM_JOINTS};
+use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
+use quadwheel_tasks::recovery::{action_to_targets, clearance, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::localization::{eval_localizer_config, localizer_config_for, make_substep_sim, yaw_quat, ImuNoise, ShakeConfig};
+use crate::mapbuild::{camera_intrinsics, footprint_distance, EvalError};
+use crate::nav_tracker::{ShakeTracker, VelocityTracker};
+
+/// A trained recovery policy with the task settings it was trained with.
+#[derive(Debug, Clone)]
+pub struct RecoveryController {
+    /// The actor.
+    pub policy: Policy,
+    /// Observation / action settings (scales, clip, epsilon of the success test).
+    pub config: RecoveryConfig,
+}
+
+impl RecoveryController {
+    /// Loads a recovery policy file, refusing one whose layout does not match `config`'s.
+    pub fn load(path: &Path, config: RecoveryConfig) -> Result<Self, EvalError> {
+        let policy = Policy::load(path, &recovery_layout(&config))?;
+        Ok(Self { policy, config })
+    }
+}
+
+/// Settings of the navigation evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavEvalConfig {
+    /// Localizer (run fused; the camera extrinsic is set from `camera`).
+    pub localizer: LocalizerConfig,
+    /// Depth camera.
+    pub camera: DepthCameraConfig,
+    /// IMU noise.
+    pub imu_noise: ImuNoiseConfig,
+    /// Depth frame rate (Hz), rounded to whole control ticks.
+    pub camera_hz: f64,
+    /// Physics steps per 50 Hz control tick (IMU at the physics rate).
+    pub imu_substeps: usize,
+    /// Global planner.
+    pub planner: PlannerConfig,
+    /// MPPI (its `vy` limits are cut to ~0 for a tracker that is not omnidirectional).
+    pub mppi: MppiConfig,
+    /// Supervisor (its `goal_tolerance` is set to `goal_tolerance - goal_margin`).
+    pub supervisor: SupervisorConfig,
+    /// Success radius around B, true position (m).
+    pub goal_tolerance: f64,
+    /// The supervisor stops this much inside `goal_tolerance` (estimate error margin, m).
+    pub goal_margin: f64,
+    /// Trial time limit (s).
+    pub time_limit_s: f64,
+    /// Settling time at the start before the clock runs (s).
+    pub settle_s: f64,
+    /// Start offset: uniform up to this per axis (m).
+    pub start_jitter: f64,
+    /// Start yaw offset: uniform up to this (rad).
+    pub start_yaw_jitter: f64,
+    /// Side of the square local ESDF slice given to MPPI (m).
+    pub local_map_size: f64,
+    /// Integrate live depth into a live map and merge its slice (else the prior slice only).
+    pub live_map: bool,
+    /// Lateral push speed (m/s) with `push`.
+    pub push_speed: f64,
+    /// The push comes when the true distance driven reaches a fraction, uniform in this range,
+    /// of the first plan's length.
+    pub push_window: [f64; 2],
+    /// Body shake superimposed on the tracker (0 amplitude = none; a learned gait shakes itself).
+    pub shake: ShakeConfig,
+    /// Trajectories are recorded every this many control ticks.
+    pub record_every: usize,
+}
+
+impl Default for NavEvalConfig {
+    fn default() -> Self {
+        Self {
+            localizer: eval_localizer_config(),
+            camera: DepthCameraConfig { width: 160, height: 120, ..DepthCameraConfig::default() },
+            imu_noise: ImuNoiseConfig::default(),
+            camera_hz: 10.0,
+            imu_substeps: 4,
+            planner: PlannerConfig::default(),
+            mppi: MppiConfig::default(),
+            supervisor: SupervisorConfig::default(),
+            goal_tolerance: 0.3,
+            goal_margin: 0.05,
+            time_limit_s: 60.0,
+            settle_s: 0.5,
+            start_jitter: 0.1,
+            start_yaw_jitter: 0.1,
+            local_map_size: 5.0,
+            live_map: true,
+            push_speed: 3.0,
+            push_window: [0.25, 0.6],
+            shake: ShakeConfig { amplitude: 0.0, frequency: 2.5 },
+            record_every: 5,
+        }
+    }
+}
+
+/// Why a trial failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureCause {
+    /// The trunk touched an obstacle.
+    Collision,
+    /// Not at B in time (or the supervisor gave up as stuck).
+    Timeout,
+    /// Fell and was not recovered.
+    FallUnrecovered,
+    /// Localization was lost for good (or wrong at the goal).
+    LocalizationLost,
+}
+
+/// Failure counts by cause (the CLI's JSON keys).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct NavFailures {
+    /// Trunk contact with an obstacle.
+    pub collision: usize,
+    /// Out of time.
+    pub timeout: usize,
+    /// Fell, not recovered.
+    pub fall_unrecovered: usize,
+    /// Localization lost.
+    pub localization_lost: usize,
+}
+
+/// One trial, with what a report plots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NavTrial {
+    /// Trial index.
+    pub trial: usize,
+    /// Reached B.
+    pub success: bool,
+    /// Why not.
+    pub failure: Option<FailureCause>,
+    /// Time from the start to the end of the trial (s).
+    pub time_s: f64,
+    /// True distance to B at the end (m).
+    pub final_distance_m: f64,
+    /// True start pose (x, y, yaw).
+    pub start: [f64; 3],
+    /// Time of the push (s), if one came.
+    pub pushed_at_s: Option<f64>,
+    /// The robot fell (pushed or not) and the clearance test later passed.
+    pub recovered: bool,
+    /// Localization translation error: RMSE over depth frames and maximum (m).
+    pub loc_rmse_m: f64,
+    /// Largest localization translation error after the first second (m).
+    pub loc_max_error_m: f64,
+    /// Losses declared by the localizer.
+    pub loc_losses: usize,
+    /// Relocalisations.
+    pub loc_relocalizations: usize,
+    /// Global plans made.
+    pub replans: usize,
+    /// Mean MPPI compute time (ms).
+    pub mppi_ms: f64,
+    /// True base pose (x, y, yaw) every `record_every` ticks.
+    pub driven: Vec<[f64; 3]>,
+    /// Estimated pose (x, y, yaw) at the same instants.
+    pub estimated: Vec<[f64; 3]>,
+    /// First global plan.
+    pub first_plan: Vec<(f64, f64)>,
+    /// Last global plan.
+    pub last_plan: Vec<(f64, f64)>,
+    /// Supervisor mode switches (the mode timeline; the trial starts in NAVIGATE).
+    pub modes: Vec<Transition>,
+}
+
+/// What `eval nav --json` prints; `per_trial` holds the trajectories (not serialised: write it
+/// to its own file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NavEval {
+    /// Trials run.
+    pub trials: usize,
+    /// Fraction that reached B.
+    pub success_rate: f64,
+    /// Mean time of the successful trials (s).
+    pub mean_time_s: f64,
+    /// Failures by cause.
+    pub failures: NavFailures,
+    /// Whether each trial was pushed over once.
+    pub push: bool,
+    /// Trials in which the robot fell.
+    pub falls: usize,
+    /// Falls followed by a passed clearance test.
+    pub recoveries: usize,
+    /// Pose source of the loop: "localizer_fused" (never ground truth).
+    pub localization: String,
+    /// Localization RMSE over all trials' frames (m).
+    pub loc_rmse_m: f64,
+    /// Mean MPPI compute time (ms).
+    pub mppi_ms: f64,
+    /// Per-trial detail.
+    #[serde(skip)]
+    pub per_trial: Vec<NavTrial>,
+}
+
+/// Trunk footprint (at the true pose) overlapping a box: "trunk contact with an obstacle".
+fn trunk_hits_box(world: &World, trunk: [f64; 2], pos: [f64; 3], yaw: f64) -> bool {
+    let (s, c) = yaw.sin_cos();
+    let (hx, hy) = (trunk[0] / 2.0, trunk[1] / 2.0);
+    let pts = [
+        (hx, hy),
+        (hx, -hy),
+        (-hx, hy),
+        (-hx, -hy),
+        (hx, 0.0),
+        (-hx, 0.0),
+        (0.0, hy),
+        (0.0, -hy),
+        (0.0, 0.0),
+    ];
+    world.boxes.iter().any(|b| {
+        // Boxes entirely below the trunk's bottom cannot touch it.
+        b.center[2] + b.size[2] / 2.0 > pos[2] - 0.1
+            && pts.iter().any(|&(lx, ly)| footprint_distance(b, pos[0] + c * lx - s * ly, pos[1] + s * lx + c * ly) <= 0.0)
+    })
+}
+
+fn pose2(iso: &Isometry3<f64>) -> Pose2D {
+    let (_, _, yaw) = iso.rotation.euler_angles();
+    Pose2D::new(iso.translation.x, iso.translation.y, yaw)
+}
+
+/// Minimum of `local` (a crop of the prior slice) and a live slice, cell by cell.
+fn merge_live(local: &mut DistanceMap2D, live: &DistanceMap2D) {
+    for j in 0..local.height {
+        for i in 0..local.width {
+            let (x, y) = local.cell_center(i, j);
+            if live.world_to_cell(x, y).is_some() {
+                let d = live.at_world(x, y);
+                let c = &mut local.data[j * local.width + i];
+                *c = c.min(d);
+            }
+        }
+    }
+}
+
+/// Runs one trial.
+#[allow(clippy::too_many_arguments)]
+fn run_trial(
+    world: &World,
+    prior_map: &VoxelMap,
+    prior_slice: &DistanceMap2D,
+    global_costmap: &quadwheel_map::Costmap2D,
+    tracker: &mut dyn VelocityTracker,
+    mut recovery: Option<&mut RecoveryController>,
+    cfg: &NavEvalConfig,
+    trial: usize,
+    push: bool,
+    seed: u64,
+) -> Result<NavTrial, EvalError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(trial as u64 + 1);
+    let (sw, sim) = make_substep_sim(world)?;
+    let robot = sw.robot.clone();
+    let default_q = robot.default_joint_pos();
+    let limits = robot.joint_limits();
+    let h_star = robot.nominal_base_height();
+    let trunk = [robot.trunk.size[0], robot.trunk.size[1]];
+    let substeps = cfg.imu_substeps.max(1);
+    let dt_sub = sw.physics.dt;
+    let dt = dt_sub * substeps as f64;
+    let mut st = RecoveryEnvState {
+        sim,
+        rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7ec0_7e11),
+        last_action: [0.0; NUM_JOINTS],
+        step: 0,
+        ret: 0.0,
+        term_sums: [0.0; 7],
+        pose_index: 0,
+    };
+    // Start pose.
+    let j = cfg.start_jitter;
+    let sx = world.start.x + rng.gen_range(-j..=j);
+    let sy = world.start.y + rng.gen_range(-j..=j);
+    let syaw = world.start.yaw + rng.gen_range(-cfg.start_yaw_jitter..=cfg.start_yaw_jitter);
+    st.sim.set_pose([sx, sy, h_star + 0.02], yaw_quat(syaw), &default_q);
+    tracker.reset();
+    let mut shake = ShakeTracker::new(tracker, cfg.shake.amplitude, cfg.shake.frequency, dt);
+    let hold = shake.inner.targets(&st.sim, [0.0; 3]);
+    for _ in 0..(cfg.settle_s / dt).round() as usize {
+        for _ in 0..substeps {
+            st.sim.control_step(&hold);
+        }
+    }
+    // Localizer at the nominal A pose (roll and pitch from the resting accelerometer).
+    let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
+    let (_, accel) = st.sim.imu();
+    let rot = gravity_aligned_rotation(&Vector3::from(accel), world.start.yaw)
+        .unwrap_or_else(|| UnitQuaternion::from_euler_angles(0.0, 0.0, world.start.yaw));
+    let init = Isometry3::from_parts(
+        nalgebra::Translation3::new(world.start.x, world.start.y, st.sim.base_pos()[2]),
+        rot,
+    );
+    let mut loc = Localizer::new(LocalizerConfig { seed: seed ^ trial as u64, ..loc_cfg }, init)?;
+    let body_cam = loc_cfg.camera.body_cam();
+    let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
+    let mut cam = DepthCamera::new(cfg.camera.clone());
+    let intr = camera_intrinsics(&cfg.camera);
+    let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
+    let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / dt).round().max(1.0) as usize;
+    let mut live = VoxelMap::new(MapConfig {
+        tsdf: TsdfConfig { free_space_carving: 2.0, ..prior_map.config().tsdf },
+        ..*prior_map.config()
+    });
+    let mut live_slice: Option<DistanceMap2D> = None;
+    // Controllers.
+    let mut mcfg = cfg.mppi.clone();
+    if !shake.omnidirectional() {
+        mcfg.vy_max = 1e-3;
+        mcfg.vy_std = 1e-3;
+    }
+    let mut mppi = Mppi::try_new(mcfg, seed.wrapping_add(trial as u64)).map_err(EvalError::Config)?;
+    let mut sup_cfg = cfg.supervisor.clone();
+    sup_cfg.goal_tolerance = (cfg.goal_tolerance - cfg.goal_margin).max(0.05);
+    let mut sup = Supervisor::new(sup_cfg);
+    let goal = Pose2D::new(world.goal.x, world.goal.y, world.goal.yaw);
+    let est0 = pose2(&loc.pose());
+    let mut path = plan(global_costmap, (est0.x, est0.y), (goal.x, goal.y), &cfg.planner)?;
+    let first_plan = path.clone();
+    let mut replans = 1usize;
+    let push_at = push.then(|| {
+        let f = rng.gen_range(cfg.push_window[0]..=cfg.push_window[1].max(cfg.push_window[0]));
+        f * path_length(&path)
+    });
+    let push_sign = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+    let mut pushed_at_s = None;
+    let mut local = DistanceMap2D::new([0.0, 0.0], prior_slice.resolution, 0, 0, 0.0);
+    let mut nav_cmd = Twist::ZERO;
+    let mut next_mppi = 0.0;
+    let (mut mppi_s, mut mppi_n) = (0.0, 0usize);
+    let (mut err2, mut nerr, mut max_err) = (0.0, 0usize, 0.0f64);
+    let mut driven_dist = 0.0;
+    let mut prev = st.sim.base_pos();
+    let (mut driven, mut estimated) = (Vec::new(), Vec::new());
+    let mut recovered = false;
+    let mut loc_event: Option<LocalizationEvent> = None;
+    let mut gyro_z = 0.0;
+    let ticks = (cfg.time_limit_s / dt).ceil() as usize;
+    let mut failure: Option<FailureCause> = Some(FailureCause::Timeout);
+    let mut t = 0.0;
+    let mut tick = 0usize;
+    while tick < ticks {
+        let truth_pos = st.sim.base_pos();
+        let truth_yaw = st.sim.yaw();
+        // The push.
+        if let Some(at) = push_at {
+            if pushed_at_s.is_none() && driven_dist >= at {
+                let perp = truth_yaw + push_sign * std::f64::consts::FRAC_PI_2;
+                st.sim.push([cfg.push_speed * perp.cos(), cfg.push_speed * perp.sin(), 0.5]);
+                pushed_at_s = Some(t);
+                tracing::info!(trial, t, "push");
+            }
+        }
+        // Depth frame: localization, live map.
+        if tick % frame_every == 0 {
+            cam.capture(&mut st.sim, &mut st.rng, &mut depth);
+            let img = DepthImage { intrinsics: intr, depth: depth.clone(), stamp: t };
+            let u = loc.on_depth(&img, prior_map);
+            if u.event.is_some() {
+                loc_event = u.event;
+            }
+            if std::env::var_os("QW_NAV_DEBUG").is_some() && !u.fitness.trusted {
+                let f = &u.fitness;
+                eprintln!(
+                    "  frame t {t:.2}: {:?} pts {} valid {} inl {:.2} struct {} {:.2} rms {:.3} cond {:.0} m2 {:?}",
+                    f.verdict, f.points, f.valid_points, f.inlier_ratio, f.structure_points, f.structure_inlier_ratio,
+                    f.rms_residual, f.condition_number, u.mahalanobis2
+                );
+            }
+            let e = (u.pose.translation.vector - Vector3::from(st.sim.base_pos())).norm();
+            err2 += e * e;
+            nerr += 1;
+            if t >= 1.0 {
+                // After the first second: the start offset is the localizer's to find.
+                max_err = max_err.max(e);
+            }
+            let upright = st.sim.projected_gravity()[2] < -0.9;
+            if cfg.live_map && upright && u.status == LocStatus::Tracking && sup.mode() != Mode::Recover {
+                live.integrate(&img, &(u.pose * body_cam));
+                let p = u.pose.translation.vector;
+                let half = cfg.local_map_size / 2.0 + prior_map.config().inflation.inflation_radius;
+                live_slice = Some(
+                    slice_2d(&live.tsdf, &live.config().slice, Some([p.x - half, p.y - half, p.x + half, p.y + half]))
+                        .distance,
+                );
+            }
+        }
+        let est_iso = loc.pose();
+        let est = pose2(&est_iso);
+        let vw = loc.velocity();
+        let (s, c) = est.yaw.sin_cos();
+        let vel = Twist::new(c * vw.x + s * vw.y, -s * vw.x + c * vw.y, gyro_z);
+        let loc_status = match (loc.status(), loc_event.take()) {
+            (LocStatus::Lost, _) => LocalizationStatus::Lost,
+            (_, Some(LocalizationEvent::Relocalized)) => LocalizationStatus::Relocalized,
+            _ => LocalizationStatus::Ok,
+        };
+        // MPPI every model_dt while navigating.
+        if sup.mode() == Mode::Navigate && t + 1e-9 >= next_mppi {
+            crop_into(prior_slice, est.x, est.y, cfg.local_map_size, &mut local);
+            if let Some(ls) = &live_slice {
+                merge_live(&mut local, ls);
+            }
+            let t0 = std::time::Instant::now();
+            nav_cmd = mppi.compute(&est, &vel, &path, &goal, &local);
+            mppi_s += t0.elapsed().as_secs_f64();
+            mppi_n += 1;
+            next_mppi += f64::from(mppi.config().model_dt);
+        } else if sup.mode() != Mode::Navigate {
+            next_mppi = t;
+        }
+        let in_recover = sup.mode() == Mode::Recover;
+        let recovery_success = in_recover && clearance(&st.sim, h_star, recovery.as_ref().map_or(0.1, |r| r.config.epsilon)).1;
+        let out = sup.tick(&SupervisorInput {
+            time_s: t,
+            gravity_b: st.sim.projected_gravity(),
+            trunk_contact: st.sim.contacts.trunk_contact,
+            recovery_success,
+            localization: loc_status,
+            distance_to_goal: est.distance(&goal),
+            velocity: vel,
+            nav_command: nav_cmd,
+        });
+        if in_recover && out.mode != Mode::Recover && recovery_success {
+            recovered = true;
+            shake.reset();
+        }
+        if out.reset_controller {
+            mppi.reset();
+        }
+        if out.clear_costmaps {
+            live = VoxelMap::new(*live.config());
+            live_slice = None;
+        }
+        if out.replan {
+            match plan(global_costmap, (est.x, est.y), (goal.x, goal.y), &cfg.planner) {
+                Ok(p) => {
+                    path = p;
+                    replans += 1;
+                }
+                Err(e) => tracing::warn!(trial, "replan failed: {e}; keeping the previous path"),
+            }
+        }
+        match out.mode {
+            Mode::Succeeded => {
+                let d = (truth_pos[0] - goal.x).hypot(truth_pos[1] - goal.y);
+                failure = (d > cfg.goal_tolerance).then_some(FailureCause::LocalizationLost);
+                break;
+            }
+            Mode::Aborted => {
+                failure = Some(match out.abort_cause {
+                    Some(AbortCause::FallUnrecovered) => FailureCause::FallUnrecovered,
+                    Some(AbortCause::LocalizationLost) => FailureCause::LocalizationLost,
+                    _ => FailureCause::Timeout,
+                });
+                break;
+            }
+            _ => {}
+        }
+        if std::env::var_os("QW_NAV_DEBUG").is_some() && tick % 25 == 0 {
+            eprintln!(
+                "t {t:5.2} true ({:.2},{:.2},{:.2}) est ({:.2},{:.2},{:.2}) vel ({:.2},{:.2},{:.2}) cmd ({:.2},{:.2},{:.2}) loc {:?} mode {:?} st {:?}",
+                truth_pos[0], truth_pos[1], truth_yaw, est.x, est.y, est.yaw, vel.vx, vel.vy, vel.wz,
+                nav_cmd.vx, nav_cmd.vy, nav_cmd.wz, loc.status(), out.mode, mppi.status()
+            );
+        }
+        // Joint targets for this tick.
+        let targets = match out.policy {
+            PolicyCommand::Locomotion(tw) => shake.targets(&st.sim, [tw.vx, tw.vy, tw.wz]),
+            PolicyCommand::Recovery => match recovery.as_deref_mut() {
+                Some(rc) => {
+                    let layout = recovery_layout(&rc.config);
+                    let mut obs = vec![0.0f32; layout.obs_dim()];
+                    let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+                    let mut action = vec![0.0f32; layout.action_dim()];
+                    write_obs(&mut st, &rc.config, &sw, &default_q, &mut obs, &mut critic);
+                    rc.policy.act(&obs, &mut action);
+                    st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
+                    let c = &rc.config;
+                    action_to_targets(&action, c.action_clip, c.leg_action_scale, c.wheel_action_scale, &default_q, &limits)
+                }
+                None => {
+                    failure = Some(FailureCause::FallUnrecovered);
+                    break;
+                }
+            },
+        };
+        if !matches!(out.policy, PolicyCommand::Recovery) {
+            st.last_action = [0.0; NUM_JOINTS];
+        }
+        for _ in 0..substeps {
+            if !st.sim.control_step(&targets) {
+                return Err(EvalError::Config(format!("nav trial {trial}: the simulation went unstable")));
+            }
+            t += dt_sub;
+            let s = noise.sample(&st.sim, t, &mut st.rng);
+            gyro_z = s.gyro[2];
+            loc.on_imu(&s);
+        }
+        tick += 1;
+        let p = st.sim.base_pos();
+        driven_dist += (p[0] - prev[0]).hypot(p[1] - prev[1]);
+        prev = p;
+        if tick % cfg.record_every.max(1) == 0 {
+            driven.push([p[0], p[1], st.sim.yaw()]);
+            let e = pose2(&loc.pose());
+            estimated.push([e.x, e.y, e.yaw]);
+        }
+        if trunk_hits_box(world, trunk, p, st.sim.yaw()) {
+            failure = Some(FailureCause::Collision);
+            break;
+        }
+    }
+    let p = st.sim.base_pos();
+    let final_distance_m = (p[0] - goal.x).hypot(p[1] - goal.y);
+    let stats = loc.stats();
+    Ok(NavTrial {
+        trial,
+        success: failure.is_none(),
+        failure,
+        time_s: t,
+        final_distance_m,
+        start: [sx, sy, syaw],
+        pushed_at_s,
+        recovered,
+        loc_rmse_m: (err2 / nerr.max(1) as f64).sqrt(),
+        loc_max_error_m: max_err,
+        loc_losses: stats.losses,
+        loc_relocalizations: stats.relocalizations,
+        replans,
+        mppi_ms: mppi_s * 1e3 / mppi_n.max(1) as f64,
+        driven,
+        estimated,
+        first_plan,
+        last_plan: path,
+        modes: sup.events().to_vec(),
+    })
+}
+
+/// Runs `trials` A-to-B trials on `world` (sequentially; each seeded from `seed` and its index).
+#[allow(clippy::too_many_arguments)]
+pub fn eval_nav(
+    world: &World,
+    prior_map: &VoxelMap,
+    tracker: &mut dyn VelocityTracker,
+    mut recovery: Option<&mut RecoveryController>,
+    cfg: &NavEvalConfig,
+    trials: usize,
+    push: bool,
+    seed: u64,
+) -> Result<NavEval, EvalError> {
+    let slice = prior_map.slice();
+    let costmap = slice.costmap(prior_map.inflation());
+    let mut per_trial = Vec::with_capacity(trials);
+    for trial in 0..trials {
+        let r = run_trial(
+            world,
+            prior_map,
+            &slice.distance,
+            &costmap,
+            tracker,
+            recovery.as_deref_mut(),
+            cfg,
+            trial,
+            push,
+            seed,
+        )?;
+        tracing::info!(
+            trial,
+            success = r.success,
+            failure = ?r.failure,
+            time_s = r.time_s,
+            loc_rmse_m = r.loc_rmse_m,
+            "nav trial"
+        );
+        per_trial.push(r);
+    }
+    let ok: Vec<f64> = per_trial.iter().filter(|r| r.success).map(|r| r.time_s).collect();
+    let mut failures = NavFailures::default();
+    for r in &per_trial {
+        match r.failure {
+            Some(FailureCause::Collision) => failures.collision += 1,
+            Some(FailureCause::Timeout) => failures.timeout += 1,
+            Some(FailureCause::FallUnrecovered) => failures.fall_unrecovered += 1,
+            Some(FailureCause::LocalizationLost) => failures.localization_lost += 1,
+            None => {}
+        }
+    }
+    let falls = per_trial.iter().filter(|r| r.modes.iter().any(|m| m.to == Mode::Recover)).count();
+    let n = per_trial.len().max(1) as f64;
+    Ok(NavEval {
+        trials,
+        success_rate: ok.len() as f64 / n,
+        mean_time_s: if ok.is_empty() { f64::NAN } else { ok.iter().sum::<f64>() / ok.len() as f64 },
+        failures,
+        push,
+        falls,
+        recoveries: per_trial.iter().filter(|r| r.recovered).count(),
+        localization: "localizer_fused".into(),
+        loc_rmse_m: (per_trial.iter().map(|r| r.loc_rmse_m.powi(2)).sum::<f64>() / n).sqrt(),
+        mppi_ms: per_trial.iter().map(|r| r.mppi_ms).sum::<f64>() / n,
+        per_trial,
+    })
+}

@@ -21,7 +21,10 @@ pub trait VelocityTracker {
 }
 
 /// Legs held at the default pose, wheels as a skid-steer base: wheel speed
-/// `(vx -/+ wz * track / 2) / wheel_radius` (left / right), `vy` ignored.
+/// `(vx -/+ w * track / 2) / wheel_radius` (left / right), `vy` ignored, where `w` is the
+/// commanded yaw rate plus a PI correction on the measured yaw rate (the base gyro): a four-wheel
+/// skid-steer must overcome the wheels' lateral friction before it turns at all (measured: a
+/// commanded 0.13 rad/s turned the robot at ~0.02 rad/s open loop), so the yaw rate is closed.
 #[derive(Debug, Clone)]
 pub struct WheelTracker {
     default_leg: [f64; NUM_LEG_JOINTS],
@@ -29,8 +32,17 @@ pub struct WheelTracker {
     pub track: f64,
     /// Wheel radius (m).
     pub wheel_radius: f64,
-    /// Multiplies `wz * track / 2`: > 1 makes up for the lateral slip of a four-wheel skid-steer.
-    pub turn_gain: f64,
+    /// Proportional gain on the yaw-rate error (1).
+    pub yaw_kp: f64,
+    /// Integral gain on the yaw-rate error (1/s).
+    pub yaw_ki: f64,
+    /// Proportional gain on the forward-speed error (1).
+    pub speed_kp: f64,
+    /// Bound of the integral term (rad/s of extra commanded yaw rate).
+    pub yaw_i_max: f64,
+    /// Period between `targets` calls (s): the 50 Hz control tick.
+    pub dt: f64,
+    yaw_i: f64,
 }
 
 impl WheelTracker {
@@ -45,16 +57,27 @@ impl WheelTracker {
             default_leg: std::array::from_fn(|i| q[i]),
             track: 2.0 * wheel_y,
             wheel_radius: robot.wheel.radius,
-            turn_gain: 1.5,
+            yaw_kp: 3.0,
+            yaw_ki: 10.0,
+            speed_kp: 1.0,
+            yaw_i_max: 6.0,
+            dt: quadwheel_sim::PhysicsConfig::default().control_dt(),
+            yaw_i: 0.0,
         }
     }
 }
 
 impl VelocityTracker for WheelTracker {
-    fn targets(&mut self, _sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
-        let half = self.turn_gain * cmd[2] * self.track / 2.0;
-        let left = (cmd[0] - half) / self.wheel_radius;
-        let right = (cmd[0] + half) / self.wheel_radius;
+    fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
+        let wz = sim.base_ang_vel()[2];
+        let vx = sim.base_lin_vel()[0];
+        let err = cmd[2] - wz;
+        self.yaw_i = (self.yaw_i + self.yaw_ki * err * self.dt).clamp(-self.yaw_i_max, self.yaw_i_max);
+        let w = cmd[2] + self.yaw_kp * err + self.yaw_i;
+        let v = cmd[0] + self.speed_kp * (cmd[0] - vx);
+        let half = w * self.track / 2.0;
+        let left = (v - half) / self.wheel_radius;
+        let right = (v + half) / self.wheel_radius;
         // Project order FL, FR, RL, RR: left wheels are 0 and 2.
         JointTargets {
             leg_pos: self.default_leg,

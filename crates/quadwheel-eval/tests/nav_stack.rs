@@ -8,6 +8,7 @@ use quadwheel_eval::localization::{eval_localization, LocalizationEvalConfig};
 use quadwheel_eval::mapbuild::{
     build_prior_map, footprint_distance, MapBuildConfig, MapBuildReport,
 };
+use quadwheel_eval::nav::{eval_nav, NavEvalConfig};
 use quadwheel_eval::nav_tracker::WheelTracker;
 use quadwheel_map::costmap::LETHAL;
 use quadwheel_map::VoxelMap;
@@ -104,4 +105,65 @@ fn localization_eval_fused_beats_vision() {
     assert!(r.distance_m > 2.5, "{r:?}");
     assert!(r.rmse_fused_m < 0.05, "{r:?}");
     assert!(r.rmse_fused_m <= r.rmse_vision_m, "{r:?}");
+}
+
+#[test]
+fn nav_eval_reaches_the_goal_with_the_wheel_tracker() {
+    let world = World::default_world();
+    let (map, _) = prior();
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let cfg = NavEvalConfig::default();
+    let t0 = std::time::Instant::now();
+    let r = eval_nav(&world, map, &mut tracker, None, &cfg, 1, false, 3).expect("eval runs");
+    eprintln!("{} in {:.1}s", serde_json::to_string(&r).unwrap_or_default(), t0.elapsed().as_secs_f64());
+    for t in &r.per_trial {
+        eprintln!(
+            "trial {}: success {} {:?} t {:.1}s final {:.2} m loc rmse {:.3} max {:.3} replans {} modes {:?}",
+            t.trial, t.success, t.failure, t.time_s, t.final_distance_m, t.loc_rmse_m, t.loc_max_error_m, t.replans, t.modes
+        );
+    }
+    assert_eq!(r.success_rate, 1.0, "{}", serde_json::to_string(&r).unwrap_or_default());
+    assert!(r.mean_time_s < 50.0, "{}", r.mean_time_s);
+    assert!(r.per_trial[0].loc_max_error_m < 0.15, "{:?}", r.per_trial[0].loc_max_error_m);
+}
+
+#[test]
+fn push_topples_the_robot_and_without_a_recovery_policy_the_trial_fails() {
+    let world = World::default_world();
+    let (map, _) = prior();
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let r = eval_nav(&world, map, &mut tracker, None, &NavEvalConfig::default(), 1, true, 5).expect("eval runs");
+    let t = &r.per_trial[0];
+    eprintln!(
+        "push: {:?} failure {:?} t {:.1}s modes {:?}",
+        t.pushed_at_s, t.failure, t.time_s, t.modes
+    );
+    assert!(t.pushed_at_s.is_some());
+    assert_eq!(r.falls, 1, "the push must knock the robot over");
+    assert_eq!(r.failures.fall_unrecovered, 1);
+}
+
+/// With a trained recovery policy (`QW_RECOVERY_POLICY` = safetensors file, `QW_RECOVERY_CONFIG` =
+/// its training config TOML): a pushed trial recovers and still reaches B.
+#[test]
+#[ignore = "needs a trained recovery policy (QW_RECOVERY_POLICY, QW_RECOVERY_CONFIG)"]
+fn pushed_trial_recovers_with_the_recovery_policy() {
+    use quadwheel_eval::nav::RecoveryController;
+    use quadwheel_tasks::recovery::RecoveryTrainConfig;
+    let policy = std::env::var("QW_RECOVERY_POLICY").expect("QW_RECOVERY_POLICY");
+    let config = std::env::var("QW_RECOVERY_CONFIG").expect("QW_RECOVERY_CONFIG");
+    let task = RecoveryTrainConfig::from_file(std::path::Path::new(&config)).expect("config").task;
+    let mut rc = RecoveryController::load(std::path::Path::new(&policy), task).expect("policy");
+    let world = World::default_world();
+    let (map, _) = prior();
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let trials: usize = std::env::var("QW_TRIALS").ok().and_then(|s| s.parse().ok()).unwrap_or(2);
+    let r = eval_nav(&world, map, &mut tracker, Some(&mut rc), &NavEvalConfig::default(), trials, true, 11)
+        .expect("eval runs");
+    eprintln!("{}", serde_json::to_string(&r).unwrap_or_default());
+    for t in &r.per_trial {
+        eprintln!("trial {}: {:?} t {:.1} recovered {} modes {:?}", t.trial, t.failure, t.time_s, t.recovered, t.modes);
+    }
+    assert_eq!(r.falls, trials);
+    assert!(r.recoveries >= 1, "{}", r.recoveries);
 }
