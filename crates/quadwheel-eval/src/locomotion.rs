@@ -509,7 +509,7 @@ pub fn eval_tracking_with(
     }
     let task = &cfg.task;
     for (name, r) in [("vx", task.vx), ("vy", task.vy), ("wz", task.wz)] {
-        if !(r[0] <= r[1]) {
+        if r[0].is_nan() || r[1].is_nan() || r[0] > r[1] {
             return Err(LocoEvalError::Config(format!(
                 "task.{name} range {r:?} is empty"
             )));
@@ -969,6 +969,9 @@ pub fn eval_terrain_with(
 // Plots
 // ---------------------------------------------------------------------------------------------
 
+/// Ascent curves (the paper draws them orange).
+const ASCENT_ORANGE: RGBColor = RGBColor(230, 120, 20);
+
 const FONT_PATHS: [&str; 2] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
     "/usr/share/fonts/dejavu/DejaVuSans.ttf",
@@ -1053,20 +1056,20 @@ pub fn write_tracking_plots(
             lo = lo.min(p.0).min(p.1);
             hi = hi.max(p.0).max(p.1);
         }
-        if !(hi - lo > 1e-9) {
+        if (hi - lo).is_nan() || hi - lo <= 1e-9 {
             (lo, hi) = (lo - 1.0, hi + 1.0);
         }
         let pad = 0.05 * (hi - lo);
         let (lo, hi) = (lo - pad, hi + pad);
         let caption = format!(
-            "{}: R\u{b2} = {:.3}, slope {:.3}, intercept {:.3}, n = {}",
-            names[k], fit.r2, fit.slope, fit.intercept, fit.n
+            "{}: R\u{b2} = {:.3} (to y = x: {:.3}), slope {:.3}, intercept {:.3}, n = {}",
+            names[k], fit.r2, fit.r2_ideal, fit.slope, fit.intercept, fit.n
         );
         let (name, unit) = (names[k], units[k]);
         draw_png(&path, (640, 640), |root| {
             let s = |e: &dyn std::fmt::Display| e.to_string();
             let mut chart = ChartBuilder::on(root)
-                .caption(caption, ("sans-serif", 18))
+                .caption(caption, ("sans-serif", 15))
                 .margin(12)
                 .x_label_area_size(40)
                 .y_label_area_size(55)
@@ -1162,7 +1165,12 @@ pub fn write_terrain_plot(eval: &TerrainEval, path: &Path) -> Result<(), LocoEva
                 .draw()
                 .map_err(|e| s(&e))?;
             for c in curves {
-                let color = if c.direction == "ascent" { RED } else { BLUE };
+                // The paper's colours: ascents orange, descents blue.
+                let color = if c.direction == "ascent" {
+                    ASCENT_ORANGE
+                } else {
+                    BLUE
+                };
                 let pts: Vec<(f64, f64, f64)> = c
                     .levels
                     .iter()
