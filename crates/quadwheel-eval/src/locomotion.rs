@@ -18,6 +18,8 @@
 //! Every episode / trial has its own random stream derived from the seed and its index, so results
 //! are identical for a seed whatever the thread count.
 
+#![warn(missing_docs)]
+
 use plotters::prelude::*;
 use quadwheel_rl::policy::Policy;
 use quadwheel_robot::{RobotConfig, NUM_JOINTS};
@@ -218,7 +220,9 @@ pub struct LinearFit {
     /// Coefficient of determination of the fitted line, 1 - SS_res / SS_tot (NaN if undefined:
     /// fewer than two points or no spread in y).
     pub r2: f64,
+    /// Fitted slope (1 for perfect gain).
     pub slope: f64,
+    /// Fitted intercept (0 for no bias).
     pub intercept: f64,
     /// R^2 of the ideal line y = x instead of the fitted one (can be negative).
     pub r2_ideal: f64,
@@ -280,8 +284,11 @@ pub fn fit_line(x: &[f64], y: &[f64]) -> LinearFit {
 /// One value per velocity axis (JSON `{"vx":..,"vy":..,"wz":..}`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Axes<T> {
+    /// Forward velocity axis.
     pub vx: T,
+    /// Lateral velocity axis.
     pub vy: T,
+    /// Yaw-rate axis.
     pub wz: T,
 }
 
@@ -323,6 +330,7 @@ impl Default for TrackingOptions {
 /// One held command and the measured response.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TrackingSample {
+    /// Index of the episode the hold belongs to.
     pub episode: usize,
     /// Commanded (vx, vy, wz): m/s, m/s, rad/s.
     pub commanded: [f64; 3],
@@ -335,15 +343,20 @@ pub struct TrackingSample {
 /// How tracking episodes ended.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct TrackingEnds {
+    /// Episodes that ended by leaving the arena (the protocol's normal end).
     pub left_arena: usize,
+    /// Episodes that ended in a fall (trunk contact or tilt).
     pub fell: usize,
+    /// Episodes that reached the time limit.
     pub timed_out: usize,
+    /// Episodes whose physics went unstable.
     pub unstable: usize,
 }
 
 /// Result of [`eval_tracking`]. JSON: `{"episodes":N,"r2":{"vx":x,"vy":x,"wz":x},"fits":{..},..}`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrackingEval {
+    /// Episodes run.
     pub episodes: usize,
     /// R^2 of the least-squares fit of measured against commanded, per axis.
     pub r2: Axes<f64>,
@@ -351,10 +364,13 @@ pub struct TrackingEval {
     pub fits: Axes<LinearFit>,
     /// Number of (commanded, measured) pairs (each hold gives one per axis).
     pub holds: usize,
+    /// How the episodes ended.
     pub ends: TrackingEnds,
     /// Commanded ranges (min, max) per axis.
     pub ranges: Axes<[f64; 2]>,
+    /// The protocol settings used.
     pub options: TrackingOptions,
+    /// The seed used.
     pub seed: u64,
     /// Every hold's pair.
     pub samples: Vec<TrackingSample>,
@@ -616,10 +632,13 @@ impl Default for TerrainOptions {
 /// Failure causes of the trials of one level.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct TerrainFailures {
+    /// Trials ended by a trunk contact.
     pub trunk_contact: usize,
     /// Tilted past the task's fall threshold without trunk contact.
     pub fell: usize,
+    /// Trials that did not leave the tile in time.
     pub timeout: usize,
+    /// Trials whose physics went unstable.
     pub unstable: usize,
 }
 
@@ -630,13 +649,17 @@ pub struct TerrainLevel {
     pub difficulty: f64,
     /// The physical value: slope in degrees or step height in m (see the curve's `unit`).
     pub value: f64,
+    /// Fraction of trials that left the tile without trunk contact in time.
     pub success_rate: f64,
+    /// Trials run.
     pub trials: usize,
+    /// Successful trials.
     pub successes: usize,
     /// Standard error of the success rate, sqrt(p (1 - p) / n).
     pub std_err: f64,
     /// Mean time to leave the tile over successful trials, s (NaN / null if none).
     pub mean_time_s: f64,
+    /// Why the other trials failed.
     pub failures: TerrainFailures,
 }
 
@@ -649,16 +672,22 @@ pub struct TerrainCurve {
     pub direction: String,
     /// Unit of the levels' `value`: "deg" or "m".
     pub unit: String,
+    /// The levels, in the order of the options' level list.
     pub levels: Vec<TerrainLevel>,
 }
 
 /// Result of [`eval_terrain`]. JSON: `{"curves":[{"terrain":..,"direction":..,"levels":[..]}],..}`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TerrainEval {
+    /// Slope ascent, slope descent, step ascent, step descent.
     pub curves: Vec<TerrainCurve>,
+    /// Trials per level.
     pub trials_per_level: usize,
+    /// Edge of the test tile, m.
     pub tile_size_m: f64,
+    /// The protocol settings used.
     pub options: TerrainOptions,
+    /// The seed used.
     pub seed: u64,
 }
 
