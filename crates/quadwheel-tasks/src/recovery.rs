@@ -152,14 +152,12 @@ pub fn reward_terms(
         .map(|i| (q[i] - default_q[i]).abs())
         .sum();
     let joint_track = if gz < -0.75 { (-l1).exp() } else { 0.0 };
-    // r_standing: |z + g_bz h* - z_feet| < eps, 4 contacts, g_bz < -1 + eps.
-    let standing = match sim.contacts.mean_contact_foot_z() {
-        Some(zf) => {
-            let c = sim.base_pos()[2] + gz * h_star - zf;
-            (c.abs() < eps && sim.contacts.feet_in_contact() == 4 && gz < -1.0 + eps) as u8 as f64
-        }
-        None => 0.0,
-    };
+    // r_standing: the paper's clearance + contacts condition. Its table gates g_bz at -1 + eps, its
+    // success test at -1 + eps/2; we grant the bonus on the success test itself, so the sparse bonus
+    // is paid once, at the success that ends the episode. With the looser gate a policy can hover
+    // tilted between the two thresholds and collect +50 every step without ever succeeding (seen
+    // here after ~300 iterations).
+    let standing = clearance(sim, h_star, eps).1 as u8 as f64;
     [tau2, acc2, rate, wheel, orientation, joint_track, standing]
 }
 
