@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Running mean / variance over batches (Chan's parallel update, f64 accumulators).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EmpiricalNormalizer {
     /// Running mean per feature.
     pub mean: Vec<f64>,
@@ -14,9 +14,22 @@ pub struct EmpiricalNormalizer {
     pub count: u64,
     /// Added to the std.
     pub eps: f64,
+    #[serde(skip)]
+    scratch: (Vec<f64>, Vec<f64>),
 }
 
 impl EmpiricalNormalizer {
+    /// Normaliser with the given statistics.
+    pub fn from_stats(mean: Vec<f64>, var: Vec<f64>, count: u64, eps: f64) -> Self {
+        Self {
+            mean,
+            var,
+            count,
+            eps,
+            scratch: (Vec::new(), Vec::new()),
+        }
+    }
+
     /// Identity-initialised normaliser for `dim` features.
     pub fn new(dim: usize) -> Self {
         Self {
@@ -24,6 +37,7 @@ impl EmpiricalNormalizer {
             var: vec![1.0; dim],
             count: 0,
             eps: 1e-2,
+            scratch: (Vec::new(), Vec::new()),
         }
     }
 
@@ -37,14 +51,17 @@ impl EmpiricalNormalizer {
         if rows == 0 {
             return;
         }
-        let mut bm = vec![0.0f64; d];
+        let (mut bm, mut bv) = std::mem::take(&mut self.scratch);
+        bm.clear();
+        bm.resize(d, 0.0);
+        bv.clear();
+        bv.resize(d, 0.0);
         for r in x.chunks_exact(d) {
             for (m, &v) in bm.iter_mut().zip(r) {
                 *m += v as f64;
             }
         }
         bm.iter_mut().for_each(|m| *m /= rows as f64);
-        let mut bv = vec![0.0f64; d];
         for r in x.chunks_exact(d) {
             for ((s, &v), &m) in bv.iter_mut().zip(r).zip(&bm) {
                 let dv = v as f64 - m;
@@ -65,6 +82,7 @@ impl EmpiricalNormalizer {
             self.var[i] = m2 / n;
         }
         self.count += rows as u64;
+        self.scratch = (bm, bv);
     }
 
     /// `(mean, 1 / (std + eps))` as f32 for fast application.

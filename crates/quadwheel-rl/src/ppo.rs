@@ -229,9 +229,22 @@ pub fn actor_loss(
     let a_dim = inp.log_std.len();
     let n = inp.adv.len();
     let inv_n = 1.0 / n as f32;
-    let sigma: Vec<f32> = inp.log_std.iter().map(|s| s.exp()).collect();
-    let inv_var: Vec<f32> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
-    let old_sigma: Vec<f32> = inp.old_log_std.iter().map(|s| s.exp()).collect();
+    // per-action constants on the stack for the usual sizes (no allocation per minibatch)
+    let mut small = [0.0f32; 3 * 64];
+    let mut heap = Vec::new();
+    let scratch: &mut [f32] = if a_dim <= 64 {
+        &mut small[..3 * a_dim]
+    } else {
+        heap.resize(3 * a_dim, 0.0);
+        &mut heap
+    };
+    let (sigma, rest) = scratch.split_at_mut(a_dim);
+    let (inv_var, old_sigma) = rest.split_at_mut(a_dim);
+    for j in 0..a_dim {
+        sigma[j] = inp.log_std[j].exp();
+        inv_var[j] = 1.0 / (sigma[j] * sigma[j]);
+        old_sigma[j] = inp.old_log_std[j].exp();
+    }
     let log_std_sum: f32 = inp.log_std.iter().sum();
     let kl_const: f32 = (0..a_dim)
         .map(|j| (sigma[j] / old_sigma[j] + 1e-5).ln() - 0.5)

@@ -503,12 +503,12 @@ impl<E: VecEnv> Trainer<E> {
             ] {
                 if let Some(nm) = norm {
                     let d = nm.mean.len();
-                    *nm = EmpiricalNormalizer {
-                        mean: r.f64(&format!("{name}.mean"), d)?,
-                        var: r.f64(&format!("{name}.var"), d)?,
+                    *nm = EmpiricalNormalizer::from_stats(
+                        r.f64(&format!("{name}.mean"), d)?,
+                        r.f64(&format!("{name}.var"), d)?,
                         count,
-                        eps: nm.eps,
-                    };
+                        nm.eps,
+                    );
                 }
             }
         }
