@@ -45,8 +45,7 @@ impl Default for ShakeConfig {
 }
 
 /// The localizer settings of both evaluations: the crate defaults, except that registrations are
-/// trusted up to a Hessian condition number of 1e6 (default 2e3: only singular geometry is
-/// refused) and an RMS residual of 6 cm (default 3 cm: the simulated camera's noise is
+/// trusted up to a Hessian condition number of 1e4 (default 2e3) and an RMS residual of 6 cm (default 3 cm: the simulated camera's noise is
 /// `0.002 z^2`, 3-5 cm at 4-5 m, and where the nearest structure is that far, e.g. facing the end
 /// wall from x ~ 10.5 m, correctly aligned frames measured 3.3-4.3 cm and were all refused), and a
 /// loss is declared after 10 s of untrusted frames (default 4.5 s). Measured on
@@ -54,11 +53,14 @@ impl Default for ShakeConfig {
 /// the frames see one wall and the floor and register with condition numbers 2e3-5e4; with the
 /// defaults the localizer coasted on the IMU, declared a loss and relocalised into the hall's
 /// mirror-symmetric pose, or drifted 17 cm and then refused every frame as misaligned. The
-/// registration's covariance is the inverse Hessian, so the filter weighs the weak direction
-/// of such frames accordingly.
+/// registration's covariance is the inverse Hessian, so the filter weighs the weak direction of
+/// the frames it accepts accordingly. Frames above 1e4 (x ~ 9.4-10.3 m, y ~ 1.7 m: only the
+/// side wall in view) are still refused, and the IMU coast there drifts up to ~25 cm in 3 s
+/// (an accelerometer bias along x not yet observable) before a well-constrained frame snaps the
+/// estimate back (accepting up to 1e6 measured the same drift).
 pub fn eval_localizer_config() -> LocalizerConfig {
     let mut c = LocalizerConfig::default();
-    c.registration.max_condition = 1e6;
+    c.registration.max_condition = 1e4;
     c.registration.max_rms = 0.06;
     c.lost_after_untrusted = 100;
     c
@@ -280,7 +282,7 @@ fn record_trial(
     let dt_sub = sw.physics.dt;
     let dt = dt_sub * substeps as f64;
     // Alternate directions: A -> B on even trials, B -> A on odd ones.
-    let (a, b) = if trial % 2 == 0 {
+    let (a, b) = if trial.is_multiple_of(2) {
         (
             (world.start.x, world.start.y, world.start.yaw),
             (world.goal.x, world.goal.y),
@@ -327,7 +329,7 @@ fn record_trial(
     let mut max_tilt_rate: f64 = 0.0;
     let mut t = 0.0;
     for tick in 0..ticks {
-        if tick % frame_every == 0 {
+        if tick.is_multiple_of(frame_every) {
             cam.capture(&mut sim, &mut rng, &mut depth);
             log.frames.push(DepthImage {
                 intrinsics: intr,

@@ -24,24 +24,31 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-use quadwheel_loc::{gravity_aligned_rotation, LocalizationEvent, LocalizationStatus as LocStatus, Localizer, LocalizerConfig};
+use quadwheel_loc::{
+    gravity_aligned_rotation, LocalizationEvent, LocalizationStatus as LocStatus, Localizer,
+    LocalizerConfig,
+};
 use quadwheel_map::costmap::slice_2d;
 use quadwheel_map::{DepthImage, DistanceMap2D, MapConfig, TsdfConfig, VoxelMap};
 use quadwheel_nav::kinematic::crop_into;
 use quadwheel_nav::supervisor::Transition;
 use quadwheel_nav::{
-    path_length, plan, AbortCause, LocalizationStatus, Mode, Mppi, MppiConfig, PlannerConfig, PolicyCommand, Pose2D,
-    Supervisor, SupervisorConfig, SupervisorInput, Twist,
+    path_length, plan, AbortCause, LocalizationStatus, Mode, Mppi, MppiConfig, PlannerConfig,
+    PolicyCommand, Pose2D, Supervisor, SupervisorConfig, SupervisorInput, Twist,
 };
 use quadwheel_rl::policy::Policy;
 use quadwheel_robot::{World, NUM_JOINTS};
 use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
-use quadwheel_tasks::recovery::{action_to_targets, clearance, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState};
+use quadwheel_tasks::recovery::{
+    action_to_targets, clearance, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::localization::{eval_localizer_config, localizer_config_for, make_substep_sim, yaw_quat, ImuNoise, ShakeConfig};
+use crate::localization::{
+    eval_localizer_config, localizer_config_for, make_substep_sim, yaw_quat, ImuNoise, ShakeConfig,
+};
 use crate::mapbuild::{camera_intrinsics, footprint_distance, EvalError};
 use crate::nav_tracker::{ShakeTracker, VelocityTracker};
 
@@ -113,7 +120,11 @@ impl Default for NavEvalConfig {
     fn default() -> Self {
         Self {
             localizer: eval_localizer_config(),
-            camera: DepthCameraConfig { width: 160, height: 120, ..DepthCameraConfig::default() },
+            camera: DepthCameraConfig {
+                width: 160,
+                height: 120,
+                ..DepthCameraConfig::default()
+            },
             imu_noise: ImuNoiseConfig::default(),
             camera_hz: 10.0,
             imu_substeps: 4,
@@ -130,7 +141,10 @@ impl Default for NavEvalConfig {
             live_map: true,
             push_speed: 3.0,
             push_window: [0.25, 0.6],
-            shake: ShakeConfig { amplitude: 0.0, frequency: 2.5 },
+            shake: ShakeConfig {
+                amplitude: 0.0,
+                frequency: 2.5,
+            },
             record_every: 5,
         }
     }
@@ -190,6 +204,8 @@ pub struct NavTrial {
     pub loc_losses: usize,
     /// Relocalisations.
     pub loc_relocalizations: usize,
+    /// Localization translation error per depth frame: (time s, error m).
+    pub loc_error: Vec<[f64; 2]>,
     /// Global plans made.
     pub replans: usize,
     /// Mean MPPI compute time (ms).
@@ -253,7 +269,9 @@ fn trunk_hits_box(world: &World, trunk: [f64; 2], pos: [f64; 3], yaw: f64) -> bo
     world.boxes.iter().any(|b| {
         // Boxes entirely below the trunk's bottom cannot touch it.
         b.center[2] + b.size[2] / 2.0 > pos[2] - 0.1
-            && pts.iter().any(|&(lx, ly)| footprint_distance(b, pos[0] + c * lx - s * ly, pos[1] + s * lx + c * ly) <= 0.0)
+            && pts.iter().any(|&(lx, ly)| {
+                footprint_distance(b, pos[0] + c * lx - s * ly, pos[1] + s * lx + c * ly) <= 0.0
+            })
     })
 }
 
@@ -315,7 +333,8 @@ fn run_trial(
     let sx = world.start.x + rng.gen_range(-j..=j);
     let sy = world.start.y + rng.gen_range(-j..=j);
     let syaw = world.start.yaw + rng.gen_range(-cfg.start_yaw_jitter..=cfg.start_yaw_jitter);
-    st.sim.set_pose([sx, sy, h_star + 0.02], yaw_quat(syaw), &default_q);
+    st.sim
+        .set_pose([sx, sy, h_star + 0.02], yaw_quat(syaw), &default_q);
     tracker.reset();
     let mut shake = ShakeTracker::new(tracker, cfg.shake.amplitude, cfg.shake.frequency, dt);
     let hold = shake.inner.targets(&st.sim, [0.0; 3]);
@@ -333,7 +352,13 @@ fn run_trial(
         nalgebra::Translation3::new(world.start.x, world.start.y, st.sim.base_pos()[2]),
         rot,
     );
-    let mut loc = Localizer::new(LocalizerConfig { seed: seed ^ trial as u64, ..loc_cfg }, init)?;
+    let mut loc = Localizer::new(
+        LocalizerConfig {
+            seed: seed ^ trial as u64,
+            ..loc_cfg
+        },
+        init,
+    )?;
     let body_cam = loc_cfg.camera.body_cam();
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
     let mut cam = DepthCamera::new(cfg.camera.clone());
@@ -341,7 +366,10 @@ fn run_trial(
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
     let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / dt).round().max(1.0) as usize;
     let mut live = VoxelMap::new(MapConfig {
-        tsdf: TsdfConfig { free_space_carving: 2.0, ..prior_map.config().tsdf },
+        tsdf: TsdfConfig {
+            free_space_carving: 2.0,
+            ..prior_map.config().tsdf
+        },
         ..*prior_map.config()
     });
     let mut live_slice: Option<DistanceMap2D> = None;
@@ -351,13 +379,19 @@ fn run_trial(
         mcfg.vy_max = 1e-3;
         mcfg.vy_std = 1e-3;
     }
-    let mut mppi = Mppi::try_new(mcfg, seed.wrapping_add(trial as u64)).map_err(EvalError::Config)?;
+    let mut mppi =
+        Mppi::try_new(mcfg, seed.wrapping_add(trial as u64)).map_err(EvalError::Config)?;
     let mut sup_cfg = cfg.supervisor.clone();
     sup_cfg.goal_tolerance = (cfg.goal_tolerance - cfg.goal_margin).max(0.05);
     let mut sup = Supervisor::new(sup_cfg);
     let goal = Pose2D::new(world.goal.x, world.goal.y, world.goal.yaw);
     let est0 = pose2(&loc.pose());
-    let mut path = plan(global_costmap, (est0.x, est0.y), (goal.x, goal.y), &cfg.planner)?;
+    let mut path = plan(
+        global_costmap,
+        (est0.x, est0.y),
+        (goal.x, goal.y),
+        &cfg.planner,
+    )?;
     let first_plan = path.clone();
     let mut replans = 1usize;
     let push_at = push.then(|| {
@@ -372,6 +406,7 @@ fn run_trial(
     let (mut mppi_s, mut mppi_n) = (0.0, 0usize);
     let (mut err2, mut nerr, mut max_err) = (0.0, 0usize, 0.0f64);
     let mut driven_dist = 0.0;
+    let mut loc_error = Vec::new();
     let mut prev = st.sim.base_pos();
     let (mut driven, mut estimated) = (Vec::new(), Vec::new());
     let mut recovered = false;
@@ -388,42 +423,64 @@ fn run_trial(
         if let Some(at) = push_at {
             if pushed_at_s.is_none() && driven_dist >= at {
                 let perp = truth_yaw + push_sign * std::f64::consts::FRAC_PI_2;
-                st.sim.push([cfg.push_speed * perp.cos(), cfg.push_speed * perp.sin(), 0.5]);
+                st.sim.push([
+                    cfg.push_speed * perp.cos(),
+                    cfg.push_speed * perp.sin(),
+                    0.5,
+                ]);
                 pushed_at_s = Some(t);
                 tracing::info!(trial, t, "push");
             }
         }
         // Depth frame: localization, live map.
-        if tick % frame_every == 0 {
+        if tick.is_multiple_of(frame_every) {
             cam.capture(&mut st.sim, &mut st.rng, &mut depth);
-            let img = DepthImage { intrinsics: intr, depth: depth.clone(), stamp: t };
+            let img = DepthImage {
+                intrinsics: intr,
+                depth: depth.clone(),
+                stamp: t,
+            };
             let u = loc.on_depth(&img, prior_map);
             if u.event.is_some() {
                 loc_event = u.event;
             }
-            if std::env::var_os("QW_NAV_DEBUG").is_some() && !u.fitness.trusted {
+            if !u.fitness.trusted {
                 let f = &u.fitness;
-                eprintln!(
-                    "  frame t {t:.2}: {:?} pts {} valid {} inl {:.2} struct {} {:.2} rms {:.3} cond {:.0} m2 {:?}",
-                    f.verdict, f.points, f.valid_points, f.inlier_ratio, f.structure_points, f.structure_inlier_ratio,
-                    f.rms_residual, f.condition_number, u.mahalanobis2
+                tracing::debug!(
+                    trial,
+                    t,
+                    verdict = ?f.verdict,
+                    valid = f.valid_points,
+                    inliers = f.inlier_ratio,
+                    rms = f.rms_residual,
+                    condition = f.condition_number,
+                    "untrusted frame"
                 );
             }
             let e = (u.pose.translation.vector - Vector3::from(st.sim.base_pos())).norm();
             err2 += e * e;
             nerr += 1;
+            loc_error.push([t, e]);
             if t >= 1.0 {
                 // After the first second: the start offset is the localizer's to find.
                 max_err = max_err.max(e);
             }
             let upright = st.sim.projected_gravity()[2] < -0.9;
-            if cfg.live_map && upright && u.status == LocStatus::Tracking && sup.mode() != Mode::Recover {
+            if cfg.live_map
+                && upright
+                && u.status == LocStatus::Tracking
+                && sup.mode() != Mode::Recover
+            {
                 live.integrate(&img, &(u.pose * body_cam));
                 let p = u.pose.translation.vector;
                 let half = cfg.local_map_size / 2.0 + prior_map.config().inflation.inflation_radius;
                 live_slice = Some(
-                    slice_2d(&live.tsdf, &live.config().slice, Some([p.x - half, p.y - half, p.x + half, p.y + half]))
-                        .distance,
+                    slice_2d(
+                        &live.tsdf,
+                        &live.config().slice,
+                        Some([p.x - half, p.y - half, p.x + half, p.y + half]),
+                    )
+                    .distance,
                 );
             }
         }
@@ -452,7 +509,13 @@ fn run_trial(
             next_mppi = t;
         }
         let in_recover = sup.mode() == Mode::Recover;
-        let recovery_success = in_recover && clearance(&st.sim, h_star, recovery.as_ref().map_or(0.1, |r| r.config.epsilon)).1;
+        let recovery_success = in_recover
+            && clearance(
+                &st.sim,
+                h_star,
+                recovery.as_ref().map_or(0.1, |r| r.config.epsilon),
+            )
+            .1;
         let out = sup.tick(&SupervisorInput {
             time_s: t,
             gravity_b: st.sim.projected_gravity(),
@@ -475,7 +538,12 @@ fn run_trial(
             live_slice = None;
         }
         if out.replan {
-            match plan(global_costmap, (est.x, est.y), (goal.x, goal.y), &cfg.planner) {
+            match plan(
+                global_costmap,
+                (est.x, est.y),
+                (goal.x, goal.y),
+                &cfg.planner,
+            ) {
                 Ok(p) => {
                     path = p;
                     replans += 1;
@@ -499,11 +567,16 @@ fn run_trial(
             }
             _ => {}
         }
-        if std::env::var_os("QW_NAV_DEBUG").is_some() && tick % 25 == 0 {
-            eprintln!(
-                "t {t:5.2} true ({:.2},{:.2},{:.2}) est ({:.2},{:.2},{:.2}) vel ({:.2},{:.2},{:.2}) cmd ({:.2},{:.2},{:.2}) loc {:?} mode {:?} st {:?}",
-                truth_pos[0], truth_pos[1], truth_yaw, est.x, est.y, est.yaw, vel.vx, vel.vy, vel.wz,
-                nav_cmd.vx, nav_cmd.vy, nav_cmd.wz, loc.status(), out.mode, mppi.status()
+        if tick.is_multiple_of(25) {
+            tracing::trace!(
+                trial,
+                t,
+                truth = ?[truth_pos[0], truth_pos[1], truth_yaw],
+                estimate = ?[est.x, est.y, est.yaw],
+                cmd = ?[nav_cmd.vx, nav_cmd.vy, nav_cmd.wz],
+                loc = ?loc.status(),
+                mode = ?out.mode,
+                "nav tick"
             );
         }
         // Joint targets for this tick.
@@ -519,7 +592,14 @@ fn run_trial(
                     rc.policy.act(&obs, &mut action);
                     st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
                     let c = &rc.config;
-                    action_to_targets(&action, c.action_clip, c.leg_action_scale, c.wheel_action_scale, &default_q, &limits)
+                    action_to_targets(
+                        &action,
+                        c.action_clip,
+                        c.leg_action_scale,
+                        c.wheel_action_scale,
+                        &default_q,
+                        &limits,
+                    )
                 }
                 None => {
                     failure = Some(FailureCause::FallUnrecovered);
@@ -532,7 +612,9 @@ fn run_trial(
         }
         for _ in 0..substeps {
             if !st.sim.control_step(&targets) {
-                return Err(EvalError::Config(format!("nav trial {trial}: the simulation went unstable")));
+                return Err(EvalError::Config(format!(
+                    "nav trial {trial}: the simulation went unstable"
+                )));
             }
             t += dt_sub;
             let s = noise.sample(&st.sim, t, &mut st.rng);
@@ -543,7 +625,7 @@ fn run_trial(
         let p = st.sim.base_pos();
         driven_dist += (p[0] - prev[0]).hypot(p[1] - prev[1]);
         prev = p;
-        if tick % cfg.record_every.max(1) == 0 {
+        if tick.is_multiple_of(cfg.record_every.max(1)) {
             driven.push([p[0], p[1], st.sim.yaw()]);
             let e = pose2(&loc.pose());
             estimated.push([e.x, e.y, e.yaw]);
@@ -569,6 +651,7 @@ fn run_trial(
         loc_max_error_m: max_err,
         loc_losses: stats.losses,
         loc_relocalizations: stats.relocalizations,
+        loc_error,
         replans,
         mppi_ms: mppi_s * 1e3 / mppi_n.max(1) as f64,
         driven,
@@ -617,7 +700,11 @@ pub fn eval_nav(
         );
         per_trial.push(r);
     }
-    let ok: Vec<f64> = per_trial.iter().filter(|r| r.success).map(|r| r.time_s).collect();
+    let ok: Vec<f64> = per_trial
+        .iter()
+        .filter(|r| r.success)
+        .map(|r| r.time_s)
+        .collect();
     let mut failures = NavFailures::default();
     for r in &per_trial {
         match r.failure {
@@ -628,12 +715,19 @@ pub fn eval_nav(
             None => {}
         }
     }
-    let falls = per_trial.iter().filter(|r| r.modes.iter().any(|m| m.to == Mode::Recover)).count();
+    let falls = per_trial
+        .iter()
+        .filter(|r| r.modes.iter().any(|m| m.to == Mode::Recover))
+        .count();
     let n = per_trial.len().max(1) as f64;
     Ok(NavEval {
         trials,
         success_rate: ok.len() as f64 / n,
-        mean_time_s: if ok.is_empty() { f64::NAN } else { ok.iter().sum::<f64>() / ok.len() as f64 },
+        mean_time_s: if ok.is_empty() {
+            f64::NAN
+        } else {
+            ok.iter().sum::<f64>() / ok.len() as f64
+        },
         failures,
         push,
         falls,

@@ -72,7 +72,8 @@ impl VelocityTracker for WheelTracker {
         let wz = sim.base_ang_vel()[2];
         let vx = sim.base_lin_vel()[0];
         let err = cmd[2] - wz;
-        self.yaw_i = (self.yaw_i + self.yaw_ki * err * self.dt).clamp(-self.yaw_i_max, self.yaw_i_max);
+        self.yaw_i =
+            (self.yaw_i + self.yaw_ki * err * self.dt).clamp(-self.yaw_i_max, self.yaw_i_max);
         let w = cmd[2] + self.yaw_kp * err + self.yaw_i;
         let v = cmd[0] + self.speed_kp * (cmd[0] - vx);
         let half = w * self.track / 2.0;
