@@ -43,3 +43,88 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
         "locomotion",
     )
 }
+
+#[derive(clap::Args)]
+pub struct TrackingArgs {
+    #[arg(long, default_value = "policies/locomotion.safetensors")]
+    pub policy: PathBuf,
+    #[arg(long, default_value = "configs/locomotion.toml")]
+    pub config: PathBuf,
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Where the scatter plots go.
+    #[arg(long, default_value = "out/eval/tracking")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+}
+
+#[derive(clap::Args)]
+pub struct TerrainArgs {
+    #[arg(long, default_value = "policies/locomotion.safetensors")]
+    pub policy: PathBuf,
+    #[arg(long, default_value = "configs/locomotion.toml")]
+    pub config: PathBuf,
+    #[arg(long, default_value_t = 20)]
+    pub trials_per_level: usize,
+    #[arg(long, default_value = "out/eval/terrain.png")]
+    pub plot: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+}
+
+fn load_policy(path: &Path, cfg: &LocomotionTrainConfig) -> Result<quadwheel_rl::policy::Policy> {
+    quadwheel_rl::policy::Policy::load(path, &quadwheel_tasks::locomotion::locomotion_layout(&cfg.task))
+        .with_context(|| format!("loading locomotion policy {}", path.display()))
+}
+
+/// `eval tracking`: the paper's flat-arena velocity-tracking protocol, R^2 per axis.
+pub fn eval_tracking(a: TrackingArgs) -> Result<()> {
+    let cfg = load_config(&a.config)?;
+    let policy = load_policy(&a.policy, &cfg)?;
+    let e = quadwheel_eval::locomotion::eval_tracking(&policy, &cfg, a.episodes, a.seed, a.threads)?;
+    let plots = quadwheel_eval::locomotion::write_tracking_plots(&e, &a.out)?;
+    if a.json {
+        let mut v = serde_json::to_value(&e)?;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("samples");
+        }
+        println!("{v}");
+    } else {
+        println!("{:<4} {:>8} {:>8} {:>10} {:>6}", "axis", "R^2", "slope", "intercept", "n");
+        for (name, f) in ["vx", "vy", "wz"].iter().zip(e.fits.to_array()) {
+            println!("{:<4} {:>8.3} {:>8.3} {:>10.3} {:>6}", name, f.r2, f.slope, f.intercept, f.n);
+        }
+        println!("episodes {}; plots: {}", e.episodes, plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    }
+    Ok(())
+}
+
+/// `eval terrain`: success against difficulty for slopes and steps, ascent and descent.
+pub fn eval_terrain(a: TerrainArgs) -> Result<()> {
+    let cfg = load_config(&a.config)?;
+    let policy = load_policy(&a.policy, &cfg)?;
+    let e = quadwheel_eval::locomotion::eval_terrain(&policy, &cfg, a.trials_per_level, a.seed, a.threads)?;
+    if let Some(dir) = a.plot.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    quadwheel_eval::locomotion::write_terrain_plot(&e, &a.plot)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&e)?);
+    } else {
+        for c in &e.curves {
+            let cells: Vec<String> = c.levels.iter().map(|l| format!("{:.3}{}:{:.0}%", l.value, c.unit, 100.0 * l.success_rate)).collect();
+            println!("{:<5} {:<8} {}", c.terrain, c.direction, cells.join("  "));
+        }
+        println!("plot: {}", a.plot.display());
+    }
+    Ok(())
+}

@@ -75,6 +75,10 @@ pub enum TrainTask {
 pub enum EvalWhat {
     /// Recovery success rate and time per terrain (paper Table II).
     Recovery(recovery::EvalArgs),
+    /// Velocity tracking R^2 on a flat 8 x 8 m arena (paper Fig. 3a).
+    Tracking(locomotion::TrackingArgs),
+    /// Success against terrain difficulty, slopes and steps, ascent and descent (paper Fig. 3b).
+    Terrain(locomotion::TerrainArgs),
 }
 
 #[derive(Subcommand)]
@@ -106,27 +110,21 @@ fn main() -> Result<()> {
             seed,
             threads,
         } => poses::collect(count, &out, &config, seed, threads),
-        Command::Train {
-            task: TrainTask::Recovery(a),
-        } => recovery::train(a),
-        Command::Eval {
-            what: EvalWhat::Recovery(a),
-        } => recovery::eval(a),
-        Command::Train {
-            task: TrainTask::Locomotion(a),
-        } => locomotion::train(a),
-        Command::Bench {
-            what: BenchWhat::Sim(a),
-        } => bench::sim(a),
-        Command::Bench {
-            what: BenchWhat::Ppo(a),
-        } => bench::ppo(a),
-        Command::Bench {
-            what: BenchWhat::Mapping(a),
-        } => bench::mapping(a),
-        Command::Bench {
-            what: BenchWhat::Mppi(a),
-        } => bench::mppi(a),
+        Command::Train { task } => match task {
+            TrainTask::Recovery(a) => recovery::train(a),
+            TrainTask::Locomotion(a) => locomotion::train(a),
+        },
+        Command::Eval { what } => match what {
+            EvalWhat::Recovery(a) => recovery::eval(a),
+            EvalWhat::Tracking(a) => locomotion::eval_tracking(a),
+            EvalWhat::Terrain(a) => locomotion::eval_terrain(a),
+        },
+        Command::Bench { what } => match what {
+            BenchWhat::Sim(a) => bench::sim(a),
+            BenchWhat::Ppo(a) => bench::ppo(a),
+            BenchWhat::Mapping(a) => bench::mapping(a),
+            BenchWhat::Mppi(a) => bench::mppi(a),
+        },
     }
 }
 
