@@ -10,7 +10,7 @@
 //! truth for both, `improvement = 1 - fused / vision`, and loss / relocalisation counts.
 
 use nalgebra::Isometry3;
-use quadwheel_loc::eval::{compare, SensorLog};
+use quadwheel_loc::eval::{compare, Comparison, SensorLog};
 use quadwheel_loc::{CameraMount, LocalizerConfig};
 use quadwheel_map::{DepthImage, ImuSample, VoxelMap};
 use quadwheel_nav::{plan, PlannerConfig};
@@ -101,7 +101,7 @@ pub struct LocalizationEvalConfig {
 impl Default for LocalizationEvalConfig {
     fn default() -> Self {
         Self {
-            localizer: LocalizerConfig::default(),
+            localizer: eval_localizer_config(),
             camera: DepthCameraConfig {
                 width: 160,
                 height: 120,
@@ -159,6 +159,8 @@ pub struct LocalizationEval {
     pub max_tilt_rate: f64,
     /// Mean `on_depth` time, fused (ms).
     pub mean_frame_ms_fused: f64,
+    /// Each trial's comparison.
+    pub per_trial: Vec<Comparison>,
 }
 
 /// Pure pursuit on `path` from `pose` (x, y, yaw): (vx, 0, wz) at `speed`, slowing on sharp turns
@@ -265,8 +267,9 @@ pub(crate) fn yaw_quat(yaw: f64) -> [f64; 4] {
     [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
 }
 
-/// Records one trial's sensor stream: returns the log, the initial pose and the distance driven.
-fn record_trial(
+/// Records one trial's sensor stream: the log, the initial pose (truth at the first frame), the
+/// distance driven (m) and the largest roll/pitch rate (rad/s).
+pub fn record_trial(
     world: &World,
     prior_map: &VoxelMap,
     tracker: &mut dyn VelocityTracker,
@@ -393,7 +396,27 @@ pub fn eval_localization(
         );
         logs.push((log, init));
     }
-    let c = compare(&logs, &loc_cfg, prior_map, cfg.skip_frames)?;
+    // Per trial (for the report), then pooled over all frames as `compare` pools them.
+    let mut per_trial = Vec::with_capacity(trials);
+    let (mut se_f, mut se_v, mut n_all) = (0.0, 0.0, 0usize);
+    for (log, init) in &logs {
+        let c = compare(
+            std::slice::from_ref(&(log.clone(), *init)),
+            &loc_cfg,
+            prior_map,
+            cfg.skip_frames,
+        )?;
+        let n = log.frames.len().saturating_sub(cfg.skip_frames);
+        se_f += c.rmse_fused_m.powi(2) * n as f64;
+        se_v += c.rmse_vision_m.powi(2) * n as f64;
+        n_all += n;
+        per_trial.push(c);
+    }
+    let sum = |f: fn(&Comparison) -> usize| per_trial.iter().map(f).sum::<usize>();
+    let (rf, rv) = (
+        (se_f / n_all.max(1) as f64).sqrt(),
+        (se_v / n_all.max(1) as f64).sqrt(),
+    );
     let substeps = cfg.imu_substeps.max(1) as f64;
     let dt = PhysicsConfig::default().dt;
     let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / (dt * substeps))
@@ -401,21 +424,23 @@ pub fn eval_localization(
         .max(1.0);
     Ok(LocalizationEval {
         trials,
-        rmse_vision_m: c.rmse_vision_m,
-        rmse_fused_m: c.rmse_fused_m,
-        improvement: c.improvement,
-        losses_fused: c.losses_fused,
-        losses_vision: c.losses_vision,
-        relocalizations_fused: c.relocalizations_fused,
-        relocalizations_vision: c.relocalizations_vision,
-        unrecovered_fused: c.unrecovered_fused,
-        unrecovered_vision: c.unrecovered_vision,
+        rmse_vision_m: rv,
+        rmse_fused_m: rf,
+        improvement: if rv > 0.0 { 1.0 - rf / rv } else { 0.0 },
+        losses_fused: sum(|c| c.losses_fused),
+        losses_vision: sum(|c| c.losses_vision),
+        relocalizations_fused: sum(|c| c.relocalizations_fused),
+        relocalizations_vision: sum(|c| c.relocalizations_vision),
+        unrecovered_fused: sum(|c| c.unrecovered_fused),
+        unrecovered_vision: sum(|c| c.unrecovered_vision),
         frames: logs.iter().map(|l| l.0.frames.len()).sum(),
         imu_samples: logs.iter().map(|l| l.0.imu.len()).sum(),
         imu_hz: 1.0 / dt,
         camera_hz: 1.0 / (frame_every * dt * substeps),
         distance_m: distance,
         max_tilt_rate: tilt,
-        mean_frame_ms_fused: c.mean_frame_ms_fused,
+        mean_frame_ms_fused: per_trial.iter().map(|c| c.mean_frame_ms_fused).sum::<f64>()
+            / trials.max(1) as f64,
+        per_trial,
     })
 }

@@ -321,6 +321,8 @@ fn run_trial(
     let dt = dt_sub * substeps as f64;
     let mut st = RecoveryEnvState {
         sim,
+        noise_seed: seed ^ 0x0b5e_7a71_0000_0000 ^ trial as u64,
+        noise_step: 0,
         rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7ec0_7e11),
         last_action: [0.0; NUM_JOINTS],
         step: 0,
@@ -591,6 +593,7 @@ fn run_trial(
                     write_obs(&mut st, &rc.config, &sw, &default_q, &mut obs, &mut critic);
                     rc.policy.act(&obs, &mut action);
                     st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
+                    st.noise_step += 1;
                     let c = &rc.config;
                     action_to_targets(
                         &action,
