@@ -154,6 +154,7 @@ impl<'a> Driver<'a> {
         let ok = e.sim.control_step(&targets);
         e.last_action.copy_from_slice(&self.action[..NUM_JOINTS]);
         e.step += 1;
+        e.noise_step += 1;
         ok
     }
 
@@ -164,9 +165,13 @@ impl<'a> Driver<'a> {
 }
 
 /// A fresh per-robot state (nominal actuation, no added mass) with its noise stream.
-fn new_state(world: &SimWorld, rng: ChaCha8Rng) -> Result<LocoEnvState, SimError> {
+fn new_state(world: &SimWorld, mut rng: ChaCha8Rng) -> Result<LocoEnvState, SimError> {
+    use rand::Rng;
+    let noise_seed = rng.gen();
     Ok(LocoEnvState {
         sim: world.make_sim()?,
+        noise_seed,
+        noise_step: 0,
         world: 0,
         rng,
         last_action: [0.0; NUM_JOINTS],

@@ -129,6 +129,32 @@ impl Physics {
     view!(qvel, qvel_mut, qvel, nv);
     view!(ctrl, ctrl_mut, ctrl, nu);
 
+    view!(qacc_warmstart, qacc_warmstart_mut, qacc_warmstart, nv);
+
+    /// Sets the simulation time, s.
+    pub fn set_time(&mut self, t: f64) {
+        // SAFETY: module note; a plain scalar field of the live mjData.
+        unsafe { self.data.ffi_mut().time = t };
+    }
+
+    pub fn qacc_mut(&mut self) -> &mut [f64] {
+        let nv = self.nv;
+        // SAFETY: module note; qacc has nv entries and `&mut self` makes this the only view.
+        unsafe { std::slice::from_raw_parts_mut(self.data.ffi_mut().qacc, nv) }
+    }
+
+    /// External forces on all bodies (6 per body).
+    pub fn xfrc_applied(&self) -> &[f64] {
+        // SAFETY: module note; xfrc_applied has 6 * nbody entries.
+        unsafe { std::slice::from_raw_parts(self.data.ffi().xfrc_applied, 6 * self.nbody) }
+    }
+
+    pub fn xfrc_applied_mut(&mut self) -> &mut [f64] {
+        let n = 6 * self.nbody;
+        // SAFETY: module note; xfrc_applied has 6 * nbody entries, `&mut self` is the only view.
+        unsafe { std::slice::from_raw_parts_mut(self.data.ffi_mut().xfrc_applied, n) }
+    }
+
     pub fn qacc(&self) -> &[f64] {
         // SAFETY: module note; qacc has nv entries.
         unsafe { std::slice::from_raw_parts(self.data.ffi().qacc, self.nv) }

@@ -186,6 +186,78 @@ impl RobotSim {
         (self.physics.qpos().to_vec(), self.physics.qvel().to_vec())
     }
 
+    /// Everything a bit-identical continuation needs, as a flat f64 vector: time, qpos, qvel, qacc,
+    /// qacc_warmstart (the solver's initial guess), ctrl, xfrc_applied, applied torques, gain scales,
+    /// the contact summary and the unstable-reset count.
+    pub fn snapshot(&self) -> Vec<f64> {
+        let p = &self.physics;
+        let mut v = vec![p.time()];
+        for s in [
+            p.qpos(),
+            p.qvel(),
+            p.qacc(),
+            p.qacc_warmstart(),
+            p.ctrl(),
+            p.xfrc_applied(),
+        ] {
+            v.extend_from_slice(s);
+        }
+        v.extend_from_slice(&self.torques);
+        v.extend_from_slice(&[self.scale.kp, self.scale.kd, self.unstable_resets as f64]);
+        let c = &self.contacts;
+        v.extend(c.foot_contact.iter().map(|&b| b as u8 as f64));
+        v.extend_from_slice(&c.foot_z);
+        v.extend_from_slice(&[c.trunk_contact as u8 as f64, c.leg_link_contacts as f64]);
+        v
+    }
+
+    /// Restores a [`snapshot`](RobotSim::snapshot) without recomputing anything (the next step does).
+    pub fn restore(&mut self, v: &[f64]) -> Result<(), SimError> {
+        let (nq, nv, nu) = (
+            self.physics.qpos().len(),
+            self.physics.qvel().len(),
+            self.physics.ctrl().len(),
+        );
+        let nx = self.physics.xfrc_applied().len();
+        let want = 1 + nq + 3 * nv + nu + nx + NUM_JOINTS + 3 + 4 + 4 + 2;
+        if v.len() != want {
+            return Err(SimError::StateSize {
+                nq,
+                nv,
+                got_q: v.len(),
+                got_v: want,
+            });
+        }
+        let mut k = 1;
+        let mut take = |n: usize| {
+            let s = &v[k..k + n];
+            k += n;
+            s
+        };
+        let (q, qd, qa, qw, u, x) = (take(nq), take(nv), take(nv), take(nv), take(nu), take(nx));
+        let (tq, sc, fc, fz, rest) = (take(NUM_JOINTS), take(3), take(4), take(4), take(2));
+        self.physics.set_time(v[0]);
+        self.physics.qpos_mut().copy_from_slice(q);
+        self.physics.qvel_mut().copy_from_slice(qd);
+        self.physics.qacc_mut().copy_from_slice(qa);
+        self.physics.qacc_warmstart_mut().copy_from_slice(qw);
+        self.physics.ctrl_mut().copy_from_slice(u);
+        self.physics.xfrc_applied_mut().copy_from_slice(x);
+        self.torques.copy_from_slice(tq);
+        self.scale = ActuationScale {
+            kp: sc[0],
+            kd: sc[1],
+        };
+        self.unstable_resets = sc[2] as u64;
+        self.contacts = ContactState {
+            foot_contact: std::array::from_fn(|i| fc[i] != 0.0),
+            foot_z: std::array::from_fn(|i| fz[i]),
+            trunk_contact: rest[0] != 0.0,
+            leg_link_contacts: rest[1] as usize,
+        };
+        Ok(())
+    }
+
     /// Restores a full state; refuses a state of the wrong size.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), SimError> {
         if qpos.len() != self.index.nq || qvel.len() != self.index.nv {

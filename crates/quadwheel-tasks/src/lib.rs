@@ -44,3 +44,86 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), TaskErro
     std::fs::write(&tmp, bytes).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(io)
 }
+
+/// A little-endian byte writer/reader for env snapshots (bit-exact: floats are stored as bits).
+#[derive(Default)]
+pub struct StateBytes {
+    pub bytes: Vec<u8>,
+    pos: usize,
+}
+
+impl StateBytes {
+    pub fn from_bytes(bytes: &[u8]) -> Self {
+        StateBytes {
+            bytes: bytes.to_vec(),
+            pos: 0,
+        }
+    }
+    pub fn put_u64(&mut self, v: u64) {
+        self.bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    pub fn put_f64s(&mut self, v: &[f64]) {
+        self.put_u64(v.len() as u64);
+        for x in v {
+            self.put_u64(x.to_bits());
+        }
+    }
+    pub fn put_f32s(&mut self, v: &[f32]) {
+        self.put_f64s(&v.iter().map(|&x| x as f64).collect::<Vec<_>>());
+    }
+    pub fn put_rng(&mut self, r: &rand_chacha::ChaCha8Rng) {
+        for c in r.get_seed().chunks(8) {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(c);
+            self.put_u64(u64::from_le_bytes(b));
+        }
+        self.put_u64(r.get_stream());
+        let wp = r.get_word_pos();
+        self.put_u64(wp as u64);
+        self.put_u64((wp >> 64) as u64);
+    }
+    pub fn u64(&mut self) -> Result<u64, String> {
+        let b = self
+            .bytes
+            .get(self.pos..self.pos + 8)
+            .ok_or("env state truncated")?;
+        self.pos += 8;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(u64::from_le_bytes(a))
+    }
+    pub fn f64s(&mut self) -> Result<Vec<f64>, String> {
+        let n = self.u64()? as usize;
+        if n > self.bytes.len() {
+            return Err("env state corrupt".into());
+        }
+        (0..n).map(|_| self.u64().map(f64::from_bits)).collect()
+    }
+    pub fn f32s_into(&mut self, out: &mut [f32]) -> Result<(), String> {
+        let v = self.f64s()?;
+        if v.len() != out.len() {
+            return Err(format!(
+                "env state: expected {} values, found {}",
+                out.len(),
+                v.len()
+            ));
+        }
+        for (o, x) in out.iter_mut().zip(v) {
+            *o = x as f32;
+        }
+        Ok(())
+    }
+    pub fn rng(&mut self) -> Result<rand_chacha::ChaCha8Rng, String> {
+        use rand::SeedableRng;
+        let mut seed = [0u8; 32];
+        for k in 0..4 {
+            seed[8 * k..8 * k + 8].copy_from_slice(&self.u64()?.to_le_bytes());
+        }
+        let mut r = rand_chacha::ChaCha8Rng::from_seed(seed);
+        r.set_stream(self.u64()?);
+        let lo = self.u64()? as u128;
+        let hi = self.u64()? as u128;
+        r.set_word_pos(lo | (hi << 64));
+        Ok(r)
+    }
+}

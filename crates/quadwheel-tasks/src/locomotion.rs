@@ -180,6 +180,10 @@ pub fn locomotion_layout(cfg: &LocomotionConfig) -> PolicyLayout {
 /// Per-env state.
 pub struct LocoEnvState {
     pub sim: RobotSim,
+    /// Observation noise is drawn from (noise_seed, control step count): observing is a pure
+    /// function of the state, so the trainer may observe again after a resume.
+    pub noise_seed: u64,
+    pub noise_step: u64,
     pub world: usize,
     pub rng: ChaCha8Rng,
     pub last_action: [f32; NUM_JOINTS],
@@ -207,8 +211,10 @@ pub fn write_loco_obs(
     let p = Proprio::read(&e.sim, default_q);
     let (n, s) = (&cfg.noise, &cfg.scales);
     let mut k = 0;
+    let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
+    noise.set_stream(e.noise_step);
     {
-        let mut rng = if n.enabled { Some(&mut e.rng) } else { None };
+        let mut rng = if n.enabled { Some(&mut noise) } else { None };
         put(
             obs,
             &mut k,
@@ -413,6 +419,8 @@ impl LocomotionEnv {
                 rng.gen_range(0..=cfg.max_init_level.min(terrain_cfg.rows.saturating_sub(1)));
             let mut e = LocoEnvState {
                 sim: worlds[w].make_sim()?,
+                noise_seed: seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(i as u64 + 1)),
+                noise_step: 0,
                 world: w,
                 rng,
                 last_action: [0.0; NUM_JOINTS],
@@ -461,6 +469,56 @@ impl VecEnv for LocomotionEnv {
         let mut v: Vec<String> = LOCO_TERMS.iter().map(|s| s.to_string()).collect();
         v.extend(["terrain_level", "err_vx", "err_vy", "err_wz"].map(String::from));
         v
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        let mut w = crate::StateBytes::default();
+        w.put_u64(self.envs.len() as u64);
+        for e in &self.envs {
+            w.put_f64s(&e.sim.snapshot());
+            w.put_rng(&e.rng);
+            w.put_f32s(&e.last_action);
+            w.put_f32s(&e.term_sums);
+            let mut v = vec![
+                e.world as f64,
+                e.step as f64,
+                e.level as f64,
+                e.commanded_distance,
+                e.ret as f64,
+                e.noise_step as f64,
+            ];
+            v.extend_from_slice(&e.command);
+            v.extend_from_slice(&e.start_xy);
+            v.extend_from_slice(&e.tracking_err);
+            w.put_f64s(&v);
+        }
+        Some(w.bytes)
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), String> {
+        let mut r = crate::StateBytes::from_bytes(state);
+        if r.u64()? as usize != self.envs.len() {
+            return Err("env state holds another number of envs".into());
+        }
+        for e in self.envs.iter_mut() {
+            e.sim.restore(&r.f64s()?).map_err(|x| x.to_string())?;
+            e.rng = r.rng()?;
+            r.f32s_into(&mut e.last_action)?;
+            r.f32s_into(&mut e.term_sums)?;
+            let v = r.f64s()?;
+            if v.len() != 14 || v[0] as usize >= self.worlds.len() {
+                return Err("env state corrupt".into());
+            }
+            if v[0] as usize != e.world {
+                return Err("env state assigns envs to other friction variants".into());
+            }
+            (e.step, e.level, e.commanded_distance, e.ret, e.noise_step) =
+                (v[1] as u32, v[2] as usize, v[3], v[4] as f32, v[5] as u64);
+            e.command.copy_from_slice(&v[6..9]);
+            e.start_xy.copy_from_slice(&v[9..11]);
+            e.tracking_err.copy_from_slice(&v[11..14]);
+        }
+        Ok(())
     }
 
     fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {

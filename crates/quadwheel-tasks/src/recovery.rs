@@ -119,6 +119,10 @@ pub fn clearance(sim: &RobotSim, h_star: f64, epsilon: f64) -> (Option<f64>, boo
 /// Per-env state.
 pub struct RecoveryEnvState {
     pub sim: RobotSim,
+    /// Observation noise is drawn from (noise_seed, control step count): observing is a pure
+    /// function of the state, so the trainer may observe again after a resume.
+    pub noise_seed: u64,
+    pub noise_step: u64,
     pub rng: ChaCha8Rng,
     pub last_action: [f32; NUM_JOINTS],
     pub step: u32,
@@ -229,6 +233,8 @@ impl RecoveryEnv {
             rng.set_stream(i as u64 + 1);
             envs.push(RecoveryEnvState {
                 sim: world.make_sim()?,
+                noise_seed: seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(i as u64 + 1)),
+                noise_step: 0,
                 rng,
                 last_action: [0.0; NUM_JOINTS],
                 step: 0,
@@ -286,8 +292,10 @@ pub fn write_obs(
     let n = &cfg.noise;
     let s = &cfg.scales;
     let mut k = 0;
+    let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
+    noise.set_stream(e.noise_step);
     {
-        let mut rng = if n.enabled { Some(&mut e.rng) } else { None };
+        let mut rng = if n.enabled { Some(&mut noise) } else { None };
         put(
             obs,
             &mut k,
@@ -342,7 +350,7 @@ pub fn write_obs(
     );
     if n.enabled && n.height_scan > 0.0 {
         for v in scan.iter_mut() {
-            *v += e.rng.gen_range(-n.height_scan..=n.height_scan);
+            *v += noise.gen_range(-n.height_scan..=n.height_scan);
         }
     }
 }
@@ -376,9 +384,45 @@ impl VecEnv for RecoveryEnv {
     }
 
     fn episode_extra_names(&self) -> Vec<String> {
-        let mut v: Vec<String> = REWARD_TERMS.iter().map(|s| s.to_string()).collect();
-        v.push("time_to_success_s".into());
-        v
+        REWARD_TERMS.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        let mut w = crate::StateBytes::default();
+        w.put_u64(self.envs.len() as u64);
+        for e in &self.envs {
+            w.put_f64s(&e.sim.snapshot());
+            w.put_rng(&e.rng);
+            w.put_f32s(&e.last_action);
+            w.put_f32s(&e.term_sums);
+            w.put_f64s(&[
+                e.step as f64,
+                e.ret as f64,
+                e.pose_index as f64,
+                e.noise_step as f64,
+            ]);
+        }
+        Some(w.bytes)
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<(), String> {
+        let mut r = crate::StateBytes::from_bytes(state);
+        if r.u64()? as usize != self.envs.len() {
+            return Err("env state holds another number of envs".into());
+        }
+        for e in self.envs.iter_mut() {
+            e.sim.restore(&r.f64s()?).map_err(|x| x.to_string())?;
+            e.rng = r.rng()?;
+            r.f32s_into(&mut e.last_action)?;
+            r.f32s_into(&mut e.term_sums)?;
+            let v = r.f64s()?;
+            if v.len() != 4 {
+                return Err("env state corrupt".into());
+            }
+            (e.step, e.ret, e.pose_index, e.noise_step) =
+                (v[0] as u32, v[1] as f32, v[2] as usize, v[3] as u64);
+        }
+        Ok(())
     }
 
     fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
@@ -429,6 +473,7 @@ impl VecEnv for RecoveryEnv {
                     );
                     let stable = e.sim.control_step(&targets);
                     e.step += 1;
+                    e.noise_step += 1;
                     if !stable {
                         // Unstable physics: end the episode (as a timeout, no blame), reset, count it.
                         e.sim.unstable_resets += 1;
@@ -591,6 +636,8 @@ pub fn evaluate_recovery(
                 let mut pol = policy.clone();
                 let mut state = RecoveryEnvState {
                     sim: world.make_sim()?,
+                    noise_seed: eval_seed ^ chunk[0] as u64,
+                    noise_step: 0,
                     rng: ChaCha8Rng::seed_from_u64(eval_seed),
                     last_action: [0.0; NUM_JOINTS],
                     step: 0,
@@ -618,6 +665,7 @@ pub fn evaluate_recovery(
                     state.last_action = [0.0; NUM_JOINTS];
                     let mut result = (false, f64::NAN);
                     for step in 1..=max_steps {
+                        state.noise_step += 1;
                         write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
                         pol.act(&obs, &mut action);
                         let targets = action_to_targets(

@@ -82,15 +82,19 @@ pub struct TerrainArgs {
 }
 
 fn load_policy(path: &Path, cfg: &LocomotionTrainConfig) -> Result<quadwheel_rl::policy::Policy> {
-    quadwheel_rl::policy::Policy::load(path, &quadwheel_tasks::locomotion::locomotion_layout(&cfg.task))
-        .with_context(|| format!("loading locomotion policy {}", path.display()))
+    quadwheel_rl::policy::Policy::load(
+        path,
+        &quadwheel_tasks::locomotion::locomotion_layout(&cfg.task),
+    )
+    .with_context(|| format!("loading locomotion policy {}", path.display()))
 }
 
 /// `eval tracking`: the paper's flat-arena velocity-tracking protocol, R^2 per axis.
 pub fn eval_tracking(a: TrackingArgs) -> Result<()> {
     let cfg = load_config(&a.config)?;
     let policy = load_policy(&a.policy, &cfg)?;
-    let e = quadwheel_eval::locomotion::eval_tracking(&policy, &cfg, a.episodes, a.seed, a.threads)?;
+    let e =
+        quadwheel_eval::locomotion::eval_tracking(&policy, &cfg, a.episodes, a.seed, a.threads)?;
     let plots = quadwheel_eval::locomotion::write_tracking_plots(&e, &a.out)?;
     if a.json {
         let mut v = serde_json::to_value(&e)?;
@@ -99,11 +103,25 @@ pub fn eval_tracking(a: TrackingArgs) -> Result<()> {
         }
         println!("{v}");
     } else {
-        println!("{:<4} {:>8} {:>8} {:>10} {:>6}", "axis", "R^2", "slope", "intercept", "n");
+        println!(
+            "{:<4} {:>8} {:>8} {:>10} {:>6}",
+            "axis", "R^2", "slope", "intercept", "n"
+        );
         for (name, f) in ["vx", "vy", "wz"].iter().zip(e.fits.to_array()) {
-            println!("{:<4} {:>8.3} {:>8.3} {:>10.3} {:>6}", name, f.r2, f.slope, f.intercept, f.n);
+            println!(
+                "{:<4} {:>8.3} {:>8.3} {:>10.3} {:>6}",
+                name, f.r2, f.slope, f.intercept, f.n
+            );
         }
-        println!("episodes {}; plots: {}", e.episodes, plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        println!(
+            "episodes {}; plots: {}",
+            e.episodes,
+            plots
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
     }
     Ok(())
 }
@@ -112,7 +130,13 @@ pub fn eval_tracking(a: TrackingArgs) -> Result<()> {
 pub fn eval_terrain(a: TerrainArgs) -> Result<()> {
     let cfg = load_config(&a.config)?;
     let policy = load_policy(&a.policy, &cfg)?;
-    let e = quadwheel_eval::locomotion::eval_terrain(&policy, &cfg, a.trials_per_level, a.seed, a.threads)?;
+    let e = quadwheel_eval::locomotion::eval_terrain(
+        &policy,
+        &cfg,
+        a.trials_per_level,
+        a.seed,
+        a.threads,
+    )?;
     if let Some(dir) = a.plot.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -121,7 +145,11 @@ pub fn eval_terrain(a: TerrainArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&e)?);
     } else {
         for c in &e.curves {
-            let cells: Vec<String> = c.levels.iter().map(|l| format!("{:.3}{}:{:.0}%", l.value, c.unit, 100.0 * l.success_rate)).collect();
+            let cells: Vec<String> = c
+                .levels
+                .iter()
+                .map(|l| format!("{:.3}{}:{:.0}%", l.value, c.unit, 100.0 * l.success_rate))
+                .collect();
             println!("{:<5} {:<8} {}", c.terrain, c.direction, cells.join("  "));
         }
         println!("plot: {}", a.plot.display());

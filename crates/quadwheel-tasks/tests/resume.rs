@@ -1,0 +1,138 @@
+//! A killed training run resumes bit-identically on the robot tasks (env state in the checkpoint).
+#![allow(clippy::field_reassign_with_default)]
+
+use quadwheel_rl::trainer::{Trainer, TrainerOptions};
+use quadwheel_rl::PpoConfig;
+use quadwheel_robot::RobotConfig;
+use quadwheel_tasks::locomotion::{LocomotionEnv, LocomotionTrainConfig};
+use quadwheel_tasks::poses::{DropConfig, PoseDataset};
+use quadwheel_tasks::recovery::{RecoveryEnv, RecoveryTrainConfig};
+use std::sync::Arc;
+
+fn small_ppo() -> PpoConfig {
+    let mut p = PpoConfig::default();
+    p.actor_hidden = vec![32, 32];
+    p.critic_hidden = vec![32, 32];
+    p.num_steps_per_env = 8;
+    p.save_interval = 2;
+    p
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("qw-resume-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn check<E: quadwheel_rl::VecEnv>(make: impl Fn() -> E, name: &str) {
+    let (a, b) = (tmp(&format!("{name}-a")), tmp(&format!("{name}-b")));
+    let mut t = Trainer::new(
+        make(),
+        small_ppo(),
+        TrainerOptions {
+            out_dir: Some(a.clone()),
+        },
+    )
+    .unwrap();
+    t.run(4, |_| {}).unwrap();
+    let mut r = Trainer::resume(
+        make(),
+        &a.join("model_2.safetensors"),
+        None,
+        TrainerOptions {
+            out_dir: Some(b.clone()),
+        },
+    )
+    .unwrap();
+    r.run(4, |_| {}).unwrap();
+    // Same training statistics row for row, and the same network (weights compared through the
+    // policy's outputs; the file bytes may differ in metadata order).
+    let log = |d: &std::path::Path| -> Vec<String> {
+        std::fs::read_to_string(d.join("train_log.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                // Drop timing columns (steps_per_s, collection_s, update_s).
+                [&f[..2], &f[5..]].concat().join(",")
+            })
+            .collect()
+    };
+    let (la, lb) = (log(&a), log(&b));
+    assert_eq!(
+        &la[2..],
+        &lb[..],
+        "{name}: iterations 3-4 differ after resume"
+    );
+    let layout = make().layout();
+    let mut pa =
+        quadwheel_rl::policy::Policy::load(&a.join("policy.safetensors"), &layout).unwrap();
+    let mut pb =
+        quadwheel_rl::policy::Policy::load(&b.join("policy.safetensors"), &layout).unwrap();
+    let obs: Vec<f32> = (0..layout.obs_dim() * 3)
+        .map(|i| ((i * 37 % 17) as f32 - 8.0) / 8.0)
+        .collect();
+    let (mut ua, mut ub) = (
+        vec![0.0; 3 * layout.action_dim()],
+        vec![0.0; 3 * layout.action_dim()],
+    );
+    pa.act(&obs, &mut ua);
+    pb.act(&obs, &mut ub);
+    assert_eq!(
+        ua, ub,
+        "{name}: resumed policy differs from the uninterrupted run"
+    );
+    let _ = (std::fs::remove_dir_all(&a), std::fs::remove_dir_all(&b));
+}
+
+#[test]
+fn recovery_resume_is_bit_identical() {
+    let mut cfg = RecoveryTrainConfig::default();
+    cfg.terrain.rows = 2;
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let dir = tmp("poses");
+    std::fs::create_dir_all(&dir).unwrap();
+    let empty = PoseDataset {
+        header: PoseDataset::new_header(&world, 1).unwrap(),
+        poses: vec![],
+    };
+    let poses = Arc::new(
+        PoseDataset::collect(
+            &world,
+            &DropConfig::default(),
+            empty,
+            16,
+            &dir.join("p.qwposes"),
+            2,
+            &|_| {},
+        )
+        .unwrap(),
+    );
+    check(
+        || RecoveryEnv::new(cfg.task.clone(), world.clone(), poses.clone(), 6, 2, 9).unwrap(),
+        "recovery",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn locomotion_resume_is_bit_identical() {
+    let mut cfg = LocomotionTrainConfig::default();
+    cfg.terrain.rows = 2;
+    check(
+        || {
+            LocomotionEnv::new(
+                cfg.task.clone(),
+                RobotConfig::default(),
+                &cfg.terrain,
+                cfg.physics.clone(),
+                6,
+                2,
+                9,
+            )
+            .unwrap()
+        },
+        "locomotion",
+    );
+}
