@@ -44,8 +44,9 @@ impl Default for ShakeConfig {
     }
 }
 
-/// The localizer settings of both evaluations: the crate defaults, except that registrations are
-/// trusted up to a Hessian condition number of 1e4 (default 2e3) and an RMS residual of 6 cm (default 3 cm: the simulated camera's noise is
+/// The localizer settings of both evaluations: the crate defaults, except that points up to 7.5 m
+/// are registered (default 5 m; the eval cameras reach 8 m, see [`eval_camera`]), registrations
+/// are trusted up to a Hessian condition number of 1e4 (default 2e3) and an RMS residual of 6 cm (default 3 cm: the simulated camera's noise is
 /// `0.002 z^2`, 3-5 cm at 4-5 m, and where the nearest structure is that far, e.g. facing the end
 /// wall from x ~ 10.5 m, correctly aligned frames measured 3.3-4.3 cm and were all refused), and a
 /// loss is declared after 10 s of untrusted frames (default 4.5 s). Measured on
@@ -62,8 +63,24 @@ pub fn eval_localizer_config() -> LocalizerConfig {
     let mut c = LocalizerConfig::default();
     c.registration.max_condition = 1e4;
     c.registration.max_rms = 0.06;
+    c.registration.max_range = 7.5;
     c.lost_after_untrusted = 100;
     c
+}
+
+/// The depth camera of both evaluations: the sim's defaults (RealSense-like noise `0.002 z^2`,
+/// 87 deg hfov, mount) at 160 x 120 with an 8 m range (default 6 m). Measured on the default
+/// world (4 localization trials, seed 1): with 6 m / 5 m registration range the frames along the
+/// 18 m hall see only a side wall and the floor, the pose slides along the hall and the fused RMSE
+/// was 0.91 m (3 losses, one trial 1.8 m); with 8 m / 7.5 m the end walls constrain it: fused
+/// RMSE 4.1 cm, no losses.
+pub fn eval_camera() -> DepthCameraConfig {
+    DepthCameraConfig {
+        width: 160,
+        height: 120,
+        max_range: 8.0,
+        ..DepthCameraConfig::default()
+    }
 }
 
 /// Settings of the localization evaluation.
@@ -102,11 +119,7 @@ impl Default for LocalizationEvalConfig {
     fn default() -> Self {
         Self {
             localizer: eval_localizer_config(),
-            camera: DepthCameraConfig {
-                width: 160,
-                height: 120,
-                ..DepthCameraConfig::default()
-            },
+            camera: eval_camera(),
             imu_noise: ImuNoiseConfig::default(),
             camera_hz: 10.0,
             imu_substeps: 4,

@@ -47,7 +47,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::localization::{
-    eval_localizer_config, localizer_config_for, make_substep_sim, yaw_quat, ImuNoise, ShakeConfig,
+    eval_camera, eval_localizer_config, localizer_config_for, make_substep_sim, yaw_quat, ImuNoise,
+    ShakeConfig,
 };
 use crate::mapbuild::{camera_intrinsics, footprint_distance, EvalError};
 use crate::nav_tracker::{ShakeTracker, VelocityTracker};
@@ -120,11 +121,7 @@ impl Default for NavEvalConfig {
     fn default() -> Self {
         Self {
             localizer: eval_localizer_config(),
-            camera: DepthCameraConfig {
-                width: 160,
-                height: 120,
-                ..DepthCameraConfig::default()
-            },
+            camera: eval_camera(),
             imu_noise: ImuNoiseConfig::default(),
             camera_hz: 10.0,
             imu_substeps: 4,

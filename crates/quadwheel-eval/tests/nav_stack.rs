@@ -260,6 +260,7 @@ fn measure_default_world() {
     let mut tracker = WheelTracker::new(&RobotConfig::default());
     let t0 = std::time::Instant::now();
     let mut lcfg = LocalizationEvalConfig::default();
+    let ncfg = NavEvalConfig::default();
     if let Some(a) = std::env::var("QW_SHAKE").ok().and_then(|s| s.parse().ok()) {
         lcfg.shake.amplitude = a;
     }
@@ -271,17 +272,7 @@ fn measure_default_world() {
         t0.elapsed().as_secs_f64()
     );
     let t0 = std::time::Instant::now();
-    let r = eval_nav(
-        &world,
-        map,
-        &mut tracker,
-        None,
-        &NavEvalConfig::default(),
-        trials,
-        false,
-        1,
-    )
-    .expect("nav eval");
+    let r = eval_nav(&world, map, &mut tracker, None, &ncfg, trials, false, 1).expect("nav eval");
     eprintln!(
         "nav {} in {:.1}s",
         serde_json::to_string(&r).unwrap_or_default(),
