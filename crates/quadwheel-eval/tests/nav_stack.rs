@@ -143,7 +143,7 @@ fn nav_eval_reaches_the_goal_with_the_wheel_tracker() {
     );
     assert!(r.mean_time_s < 50.0, "{}", r.mean_time_s);
     assert!(
-        r.per_trial[0].loc_max_error_m < 0.4 && r.loc_rmse_m < 0.06,
+        r.per_trial[0].loc_max_error_m < 0.25 && r.loc_rmse_m < 0.06,
         "{:?}",
         r.per_trial[0].loc_max_error_m
     );
