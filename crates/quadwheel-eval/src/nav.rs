@@ -39,6 +39,7 @@ use quadwheel_nav::{
 use quadwheel_rl::policy::Policy;
 use quadwheel_robot::{World, NUM_JOINTS};
 use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
+use quadwheel_sim::{JointTargets, SimWorld};
 use quadwheel_tasks::recovery::{
     action_to_targets, clearance, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState,
 };
@@ -60,6 +61,45 @@ pub struct RecoveryController {
     pub policy: Policy,
     /// Observation / action settings (scales, clip, epsilon of the success test).
     pub config: RecoveryConfig,
+}
+
+/// What RECOVER runs: joint targets each control tick until the paper's clearance test passes.
+pub trait RecoveryPolicy {
+    /// Joint targets for this tick. `st` holds the sim and the observation state (last action,
+    /// noise counters); `world` is the sim's world (for observation terms such as the height scan).
+    fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets;
+    /// Tolerance epsilon of the clearance success test.
+    fn epsilon(&self) -> f64 {
+        0.1
+    }
+}
+
+impl RecoveryPolicy for RecoveryController {
+    fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets {
+        let layout = recovery_layout(&self.config);
+        let (mut obs, mut critic) = (
+            vec![0.0f32; layout.obs_dim()],
+            vec![0.0f32; layout.critic_obs_dim()],
+        );
+        let mut action = vec![0.0f32; layout.action_dim()];
+        let default_q = world.robot.default_joint_pos();
+        write_obs(st, &self.config, world, &default_q, &mut obs, &mut critic);
+        self.policy.act(&obs, &mut action);
+        st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
+        st.noise_step += 1;
+        let c = &self.config;
+        action_to_targets(
+            &action,
+            c.action_clip,
+            c.leg_action_scale,
+            c.wheel_action_scale,
+            &default_q,
+            &world.robot.joint_limits(),
+        )
+    }
+    fn epsilon(&self) -> f64 {
+        self.config.epsilon
+    }
 }
 
 impl RecoveryController {
@@ -293,13 +333,13 @@ fn merge_live(local: &mut DistanceMap2D, live: &DistanceMap2D) {
 
 /// Runs one trial.
 #[allow(clippy::too_many_arguments)]
-fn run_trial(
+fn run_trial<'p>(
     world: &World,
     prior_map: &VoxelMap,
     prior_slice: &DistanceMap2D,
     global_costmap: &quadwheel_map::Costmap2D,
     tracker: &mut dyn VelocityTracker,
-    mut recovery: Option<&mut RecoveryController>,
+    mut recovery: Option<&mut (dyn RecoveryPolicy + 'p)>,
     cfg: &NavEvalConfig,
     trial: usize,
     push: bool,
@@ -310,7 +350,6 @@ fn run_trial(
     let (sw, sim) = make_substep_sim(world)?;
     let robot = sw.robot.clone();
     let default_q = robot.default_joint_pos();
-    let limits = robot.joint_limits();
     let h_star = robot.nominal_base_height();
     let trunk = [robot.trunk.size[0], robot.trunk.size[1]];
     let substeps = cfg.imu_substeps.max(1);
@@ -512,7 +551,7 @@ fn run_trial(
             && clearance(
                 &st.sim,
                 h_star,
-                recovery.as_ref().map_or(0.1, |r| r.config.epsilon),
+                recovery.as_ref().map_or(0.1, |r| r.epsilon()),
             )
             .1;
         let out = sup.tick(&SupervisorInput {
@@ -582,25 +621,7 @@ fn run_trial(
         let targets = match out.policy {
             PolicyCommand::Locomotion(tw) => shake.targets(&st.sim, [tw.vx, tw.vy, tw.wz]),
             PolicyCommand::Recovery => match recovery.as_deref_mut() {
-                Some(rc) => {
-                    let layout = recovery_layout(&rc.config);
-                    let mut obs = vec![0.0f32; layout.obs_dim()];
-                    let mut critic = vec![0.0f32; layout.critic_obs_dim()];
-                    let mut action = vec![0.0f32; layout.action_dim()];
-                    write_obs(&mut st, &rc.config, &sw, &default_q, &mut obs, &mut critic);
-                    rc.policy.act(&obs, &mut action);
-                    st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
-                    st.noise_step += 1;
-                    let c = &rc.config;
-                    action_to_targets(
-                        &action,
-                        c.action_clip,
-                        c.leg_action_scale,
-                        c.wheel_action_scale,
-                        &default_q,
-                        &limits,
-                    )
-                }
+                Some(rc) => rc.targets(&mut st, &sw),
                 None => {
                     failure = Some(FailureCause::FallUnrecovered);
                     break;
@@ -668,7 +689,7 @@ pub fn eval_nav(
     world: &World,
     prior_map: &VoxelMap,
     tracker: &mut dyn VelocityTracker,
-    mut recovery: Option<&mut RecoveryController>,
+    mut recovery: Option<&mut dyn RecoveryPolicy>,
     cfg: &NavEvalConfig,
     trials: usize,
     push: bool,

@@ -175,6 +175,69 @@ fn push_topples_the_robot_and_without_a_recovery_policy_the_trial_fails() {
     assert_eq!(r.failures.fall_unrecovered, 1);
 }
 
+/// A test double for the recovery policy: stands the robot up in place (a teleport to the
+/// default pose at its current x, y and heading), then holds the default pose. It exercises the
+/// loop around RECOVER (clearance test, RELOCALIZE, replan, NAVIGATE again), not a policy.
+struct TeleportRecovery {
+    done: bool,
+}
+
+impl quadwheel_eval::nav::RecoveryPolicy for TeleportRecovery {
+    fn targets(
+        &mut self,
+        st: &mut quadwheel_tasks::recovery::RecoveryEnvState,
+        world: &quadwheel_sim::SimWorld,
+    ) -> quadwheel_sim::JointTargets {
+        let q = world.robot.default_joint_pos();
+        if !self.done {
+            let p = st.sim.base_pos();
+            let yaw = st.sim.yaw();
+            let h = world.robot.nominal_base_height();
+            st.sim.set_pose(
+                [p[0], p[1], h],
+                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
+                &q,
+            );
+            self.done = true;
+        }
+        quadwheel_sim::JointTargets {
+            leg_pos: std::array::from_fn(|i| q[i]),
+            wheel_vel: [0.0; 4],
+            wheel_hold: None,
+        }
+    }
+}
+
+#[test]
+fn pushed_trial_resumes_navigation_after_recovery() {
+    let world = World::default_world();
+    let (map, _) = prior();
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let mut rec = TeleportRecovery { done: false };
+    let r = eval_nav(
+        &world,
+        map,
+        &mut tracker,
+        Some(&mut rec),
+        &NavEvalConfig::default(),
+        1,
+        true,
+        5,
+    )
+    .expect("eval runs");
+    let t = &r.per_trial[0];
+    eprintln!(
+        "{:?} t {:.1}s final {:.2} loc rmse {:.3} max {:.3} modes {:?}",
+        t.failure, t.time_s, t.final_distance_m, t.loc_rmse_m, t.loc_max_error_m, t.modes
+    );
+    assert_eq!(r.falls, 1);
+    assert_eq!(r.recoveries, 1);
+    assert!(t.modes.iter().any(
+        |m| m.from == quadwheel_nav::Mode::Relocalize && m.to == quadwheel_nav::Mode::Navigate
+    ));
+    assert_eq!(r.success_rate, 1.0, "{:?}", t.failure);
+}
+
 /// With a trained recovery policy (`QW_RECOVERY_POLICY` = policy file, `QW_RECOVERY_CONFIG` = its
 /// training config TOML; or `QW_RECOVERY_CHECKPOINT` = a training checkpoint plus `QW_POSES` = the
 /// pose dataset, exported to a policy first): pushed trials fall and are recovered.
@@ -229,7 +292,7 @@ fn pushed_trial_recovers_with_the_recovery_policy() {
         &world,
         map,
         &mut tracker,
-        Some(&mut rc),
+        Some(&mut rc as &mut dyn quadwheel_eval::nav::RecoveryPolicy),
         &NavEvalConfig::default(),
         trials,
         true,
