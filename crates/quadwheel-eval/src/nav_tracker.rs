@@ -25,7 +25,7 @@ pub trait VelocityTracker {
 /// commanded yaw rate plus a PI correction on the measured yaw rate (the base gyro): a four-wheel
 /// skid-steer must overcome the wheels' lateral friction before it turns at all (measured: a
 /// commanded 0.13 rad/s turned the robot at ~0.02 rad/s open loop), so the yaw rate is closed.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct WheelTracker {
     default_leg: [f64; NUM_LEG_JOINTS],
     /// Lateral distance between the left and right wheel centres (m).
@@ -86,7 +86,9 @@ impl VelocityTracker for WheelTracker {
             wheel_hold: None,
         }
     }
-    fn reset(&mut self) {}
+    fn reset(&mut self) {
+        self.yaw_i = 0.0;
+    }
     fn omnidirectional(&self) -> bool {
         false
     }
@@ -144,5 +146,22 @@ impl VelocityTracker for ShakeTracker<'_> {
     }
     fn omnidirectional(&self) -> bool {
         self.inner.omnidirectional()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wheel_tracker_geometry_and_reset() {
+        let robot = RobotConfig::default();
+        let mut w = WheelTracker::new(&robot);
+        // Wheel centres: hip 0.0465 + thigh 0.0955 + link 0.022 + half width 0.02 + 0.005 = 0.189 m.
+        assert!((w.track - 0.378).abs() < 1e-9, "{}", w.track);
+        w.yaw_i = 1.0;
+        w.reset();
+        assert_eq!(w.yaw_i, 0.0);
+        assert!(!w.omnidirectional());
     }
 }
