@@ -114,7 +114,15 @@ pub struct EpisodeStats {
     /// Task success, where the task defines one.
     pub success: Option<bool>,
     /// Named extra scalars (e.g. per-reward-term sums), aligned with [`VecEnv::episode_extra_names`].
+    #[serde(deserialize_with = "nan_tolerant")]
     pub extras: Vec<f32>,
+}
+
+/// JSON has no NaN: serde_json writes a NaN extra as `null`; read it back as NaN so a checkpoint
+/// that holds one still resumes.
+fn nan_tolerant<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
+    let v: Vec<Option<f32>> = Deserialize::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f32::NAN)).collect())
 }
 
 /// What one [`VecEnv::step`] reports. Buffers are sized by the trainer (`StepResult::new`) and reused.

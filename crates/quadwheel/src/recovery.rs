@@ -167,11 +167,10 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
     pb.finish();
     // Always leave a policy file, also when resuming a checkpoint to its own iteration (an export).
     trainer.save_policy(&a.out_dir().join("policy.safetensors"))?;
-    crate::plot::learning_curves(
-        &a.out_dir().join("train_log.csv"),
-        &a.out_dir().join("learning_curve.png"),
-        name,
-    )?;
+    let csv = a.out_dir().join("train_log.csv");
+    if csv.exists() {
+        crate::plot::learning_curves(&csv, &a.out_dir().join("learning_curve.png"), name)?;
+    }
     println!(
         "trained to iteration {} in {:.0} s; policy: {}",
         trainer.iteration(),
