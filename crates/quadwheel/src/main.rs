@@ -3,6 +3,7 @@
 
 mod bench;
 mod locomotion;
+mod nav;
 mod plot;
 mod poses;
 mod recovery;
@@ -56,6 +57,11 @@ enum Command {
         #[command(subcommand)]
         what: EvalWhat,
     },
+    /// Prior maps.
+    Map {
+        #[command(subcommand)]
+        what: MapWhat,
+    },
     /// Speed benchmarks (JSON with --json).
     Bench {
         #[command(subcommand)]
@@ -79,6 +85,16 @@ pub enum EvalWhat {
     Tracking(locomotion::TrackingArgs),
     /// Success against terrain difficulty, slopes and steps, ascent and descent (paper Fig. 3b).
     Terrain(locomotion::TerrainArgs),
+    /// Localization RMSE in the prior map, vision-only vs fused with the IMU.
+    Localization(nav::NavArgs),
+    /// A-to-B navigation trials (paper Sec. III-B).
+    Nav(nav::NavArgs),
+}
+
+#[derive(Subcommand)]
+pub enum MapWhat {
+    /// Survey a world with the simulated depth camera and save its TSDF map (nvblox's role).
+    Build(nav::MapBuildArgs),
 }
 
 #[derive(Subcommand)]
@@ -118,7 +134,12 @@ fn main() -> Result<()> {
             EvalWhat::Recovery(a) => recovery::eval(a),
             EvalWhat::Tracking(a) => locomotion::eval_tracking(a),
             EvalWhat::Terrain(a) => locomotion::eval_terrain(a),
+            EvalWhat::Localization(a) => nav::eval_localization(a),
+            EvalWhat::Nav(a) => nav::eval_nav(a),
         },
+        Command::Map {
+            what: MapWhat::Build(a),
+        } => nav::map_build(a),
         Command::Bench { what } => match what {
             BenchWhat::Sim(a) => bench::sim(a),
             BenchWhat::Ppo(a) => bench::ppo(a),

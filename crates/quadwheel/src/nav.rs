@@ -1,0 +1,190 @@
+//! `quadwheel map build`, `eval localization`, `eval nav`: the navigation side on the simulated robot.
+
+use anyhow::{Context, Result};
+use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
+use quadwheel_eval::nav_tracker::{VelocityTracker, WheelTracker};
+use quadwheel_map::VoxelMap;
+use quadwheel_robot::{RobotConfig, World};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct MapBuildArgs {
+    /// World file (default: the paper's scenario, worlds/indoor_ab.toml).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    #[arg(long, default_value = "out/maps/indoor_ab.qwmap")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(clap::Args)]
+pub struct NavArgs {
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Prior map (built from the world and saved here if absent).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    #[arg(long, default_value_t = 10)]
+    pub trials: usize,
+    /// Push the robot over once mid-route (eval nav).
+    #[arg(long)]
+    pub push: bool,
+    /// Recovery policy used after a fall (eval nav).
+    #[arg(long, default_value = "policies/recovery.safetensors")]
+    pub recovery_policy: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub fn load_world(path: Option<&Path>) -> Result<World> {
+    match path {
+        Some(p) => Ok(World::from_file(p)?),
+        None => Ok(World::default_world()),
+    }
+}
+
+/// Loads the prior map for `world` from `path`, or builds it (and saves it there) when absent.
+pub fn prior_map(world: &World, path: &Path) -> Result<VoxelMap> {
+    let cfg = MapBuildConfig::default();
+    if path.exists() {
+        let (map, name) = VoxelMap::load(path, cfg.map.clone())
+            .with_context(|| format!("loading prior map {}", path.display()))?;
+        if name != world.name {
+            anyhow::bail!("prior map {} was built for world `{name}`, not `{}`: rebuild it with `quadwheel map build`", path.display(), world.name);
+        }
+        let mut map = map;
+        map.update_esdf();
+        return Ok(map);
+    }
+    tracing::info!(
+        "no prior map at {}: surveying world `{}`",
+        path.display(),
+        world.name
+    );
+    let (map, report) = build_prior_map(world, &cfg)?;
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    map.save(path, &world.name)?;
+    tracing::info!(
+        "prior map: {} frames, {} blocks in {:.1} s -> {}",
+        report.frames,
+        report.blocks,
+        report.seconds,
+        path.display()
+    );
+    Ok(map)
+}
+
+fn default_map_path(world: &World) -> PathBuf {
+    PathBuf::from(format!("out/maps/{}.qwmap", world.name))
+}
+
+pub fn map_build(a: MapBuildArgs) -> Result<()> {
+    let world = load_world(a.world.as_deref())?;
+    let (map, report) = build_prior_map(&world, &MapBuildConfig::default())?;
+    if let Some(d) = a.out.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let outputs = map.write_outputs(&a.out, &world.name)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({ "report": report, "outputs": outputs, "map": a.out.display().to_string() })
+        );
+    } else {
+        println!(
+            "surveyed `{}`: {} frames, {} blocks, {:.1} s",
+            world.name, report.frames, report.blocks, report.seconds
+        );
+        println!(
+            "map: {} (+ slice/costmap PNGs and a PLY surface beside it)",
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
+pub fn eval_localization(a: NavArgs) -> Result<()> {
+    let world = load_world(a.world.as_deref())?;
+    let map = prior_map(
+        &world,
+        &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
+    )?;
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
+    let e = quadwheel_eval::localization::eval_localization(
+        &world,
+        &map,
+        &mut tracker as &mut dyn VelocityTracker,
+        &cfg,
+        a.trials,
+        a.seed,
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string(&e)?);
+    } else {
+        println!(
+            "trials {}: RMSE vision-only {:.3} m, fused (IMU) {:.3} m, improvement {:.0}%",
+            e.trials,
+            e.rmse_vision_m,
+            e.rmse_fused_m,
+            100.0 * e.improvement
+        );
+    }
+    Ok(())
+}
+
+pub fn eval_nav(a: NavArgs) -> Result<()> {
+    let world = load_world(a.world.as_deref())?;
+    let map = prior_map(
+        &world,
+        &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
+    )?;
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    let mut rc = if a.recovery_policy.exists() {
+        Some(quadwheel_eval::nav::RecoveryController::load(
+            &a.recovery_policy,
+            crate::poses::load_train_config(Path::new("configs/recovery.toml"))?.task,
+        )?)
+    } else {
+        if a.push {
+            tracing::warn!(
+                "no recovery policy at {}: a fall ends the trial",
+                a.recovery_policy.display()
+            );
+        }
+        None
+    };
+    let recovery = rc
+        .as_mut()
+        .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+    let e = quadwheel_eval::nav::eval_nav(
+        &world,
+        &map,
+        &mut tracker as &mut dyn VelocityTracker,
+        recovery,
+        &cfg,
+        a.trials,
+        a.push,
+        a.seed,
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string(&e)?);
+    } else {
+        println!(
+            "trials {}: success {:.0}%, mean time {:.1} s",
+            e.trials,
+            100.0 * e.success_rate,
+            e.mean_time_s
+        );
+        println!("failures: {}", serde_json::to_string(&e.failures)?);
+    }
+    Ok(())
+}
