@@ -6,4 +6,6 @@ pub mod localization;
 pub mod locomotion;
 pub mod mapbuild;
 pub mod nav;
+pub mod nav_policy;
 pub mod nav_tracker;
+pub mod report;

@@ -198,6 +198,30 @@ pub struct LocoEnvState {
     pub tracking_err: [f64; 3],
 }
 
+/// The actor's observation (57) from the robot's state, the command and the last action, with the
+/// task's noise drawn from `noise` (none when `None` or when noise is disabled). Shared by
+/// training, evaluation and the navigation stack, so the policy sees the same thing everywhere.
+pub fn loco_actor_obs(
+    sim: &RobotSim,
+    command: &[f64; 3],
+    last_action: &[f32],
+    cfg: &LocomotionConfig,
+    default_q: &[f64; NUM_JOINTS],
+    noise: Option<&mut ChaCha8Rng>,
+    obs: &mut [f32],
+) {
+    let p = Proprio::read(sim, default_q);
+    let (n, s) = (&cfg.noise, &cfg.scales);
+    let mut k = 0;
+    let mut rng = if n.enabled { noise } else { None };
+    put(obs, &mut k, &p.base_ang_vel, n.base_ang_vel, s.base_ang_vel, rng.as_deref_mut());
+    put(obs, &mut k, &p.projected_gravity, n.projected_gravity, 1.0, rng.as_deref_mut());
+    put::<ChaCha8Rng>(obs, &mut k, command, 0.0, 1.0, None);
+    put(obs, &mut k, &p.joint_pos_rel, n.joint_pos, 1.0, rng.as_deref_mut());
+    put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
+    obs[k..k + NUM_JOINTS].copy_from_slice(&last_action[..NUM_JOINTS]);
+}
+
 /// Writes the actor and critic observations of one env.
 pub fn write_loco_obs(
     e: &mut LocoEnvState,
@@ -208,41 +232,11 @@ pub fn write_loco_obs(
     obs: &mut [f32],
     critic: &mut [f32],
 ) {
-    let p = Proprio::read(&e.sim, default_q);
-    let (n, s) = (&cfg.noise, &cfg.scales);
-    let mut k = 0;
     let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
     noise.set_stream(e.noise_step);
-    {
-        let mut rng = if n.enabled { Some(&mut noise) } else { None };
-        put(
-            obs,
-            &mut k,
-            &p.base_ang_vel,
-            n.base_ang_vel,
-            s.base_ang_vel,
-            rng.as_deref_mut(),
-        );
-        put(
-            obs,
-            &mut k,
-            &p.projected_gravity,
-            n.projected_gravity,
-            1.0,
-            rng.as_deref_mut(),
-        );
-        put::<ChaCha8Rng>(obs, &mut k, &e.command, 0.0, 1.0, None);
-        put(
-            obs,
-            &mut k,
-            &p.joint_pos_rel,
-            n.joint_pos,
-            1.0,
-            rng.as_deref_mut(),
-        );
-        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
-    }
-    obs[k..k + NUM_JOINTS].copy_from_slice(&e.last_action);
+    loco_actor_obs(&e.sim, &e.command, &e.last_action, cfg, default_q, Some(&mut noise), obs);
+    let p = Proprio::read(&e.sim, default_q);
+    let s = &cfg.scales;
     let mut c = 0;
     put::<ChaCha8Rng>(critic, &mut c, &p.base_ang_vel, 0.0, s.base_ang_vel, None);
     put::<ChaCha8Rng>(critic, &mut c, &p.projected_gravity, 0.0, 1.0, None);

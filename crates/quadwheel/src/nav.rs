@@ -32,6 +32,12 @@ pub struct NavArgs {
     /// Push the robot over once mid-route (eval nav).
     #[arg(long)]
     pub push: bool,
+    /// What tracks the velocity commands: `policy` (the learned locomotion policy) or `wheels`
+    /// (legs locked, skid-steer wheels: a baseline that needs no trained policy).
+    #[arg(long, default_value = "policy")]
+    pub tracker: String,
+    #[arg(long, default_value = "policies/locomotion.safetensors")]
+    pub locomotion_policy: PathBuf,
     /// Recovery policy used after a fall (eval nav).
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub recovery_policy: PathBuf,
@@ -110,18 +116,42 @@ pub fn map_build(a: MapBuildArgs) -> Result<()> {
     Ok(())
 }
 
+/// The velocity tracker the arguments ask for.
+pub fn make_tracker(a: &NavArgs) -> Result<Box<dyn VelocityTracker>> {
+    match a.tracker.as_str() {
+        "wheels" => Ok(Box::new(WheelTracker::new(&RobotConfig::default()))),
+        "policy" => {
+            let cfg = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
+            let t = quadwheel_eval::nav_policy::PolicyTracker::load(
+                &a.locomotion_policy,
+                cfg.task,
+                &RobotConfig::default(),
+                a.seed,
+            )
+            .with_context(|| {
+                format!(
+                    "loading locomotion policy {} (or pass --tracker wheels)",
+                    a.locomotion_policy.display()
+                )
+            })?;
+            Ok(Box::new(t))
+        }
+        other => anyhow::bail!("--tracker `{other}` is not one of policy, wheels"),
+    }
+}
+
 pub fn eval_localization(a: NavArgs) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
     let map = prior_map(
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let mut tracker = make_tracker(&a)?;
     let cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
     let e = quadwheel_eval::localization::eval_localization(
         &world,
         &map,
-        &mut tracker as &mut dyn VelocityTracker,
+        tracker.as_mut(),
         &cfg,
         a.trials,
         a.seed,
@@ -146,7 +176,7 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let mut tracker = make_tracker(&a)?;
     let cfg = quadwheel_eval::nav::NavEvalConfig::default();
     let mut rc = if a.recovery_policy.exists() {
         Some(quadwheel_eval::nav::RecoveryController::load(
@@ -168,7 +198,7 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
     let e = quadwheel_eval::nav::eval_nav(
         &world,
         &map,
-        &mut tracker as &mut dyn VelocityTracker,
+        tracker.as_mut(),
         recovery,
         &cfg,
         a.trials,
