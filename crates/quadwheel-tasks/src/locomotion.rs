@@ -214,10 +214,31 @@ pub fn loco_actor_obs(
     let (n, s) = (&cfg.noise, &cfg.scales);
     let mut k = 0;
     let mut rng = if n.enabled { noise } else { None };
-    put(obs, &mut k, &p.base_ang_vel, n.base_ang_vel, s.base_ang_vel, rng.as_deref_mut());
-    put(obs, &mut k, &p.projected_gravity, n.projected_gravity, 1.0, rng.as_deref_mut());
+    put(
+        obs,
+        &mut k,
+        &p.base_ang_vel,
+        n.base_ang_vel,
+        s.base_ang_vel,
+        rng.as_deref_mut(),
+    );
+    put(
+        obs,
+        &mut k,
+        &p.projected_gravity,
+        n.projected_gravity,
+        1.0,
+        rng.as_deref_mut(),
+    );
     put::<ChaCha8Rng>(obs, &mut k, command, 0.0, 1.0, None);
-    put(obs, &mut k, &p.joint_pos_rel, n.joint_pos, 1.0, rng.as_deref_mut());
+    put(
+        obs,
+        &mut k,
+        &p.joint_pos_rel,
+        n.joint_pos,
+        1.0,
+        rng.as_deref_mut(),
+    );
     put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
     obs[k..k + NUM_JOINTS].copy_from_slice(&last_action[..NUM_JOINTS]);
 }
@@ -234,7 +255,15 @@ pub fn write_loco_obs(
 ) {
     let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
     noise.set_stream(e.noise_step);
-    loco_actor_obs(&e.sim, &e.command, &e.last_action, cfg, default_q, Some(&mut noise), obs);
+    loco_actor_obs(
+        &e.sim,
+        &e.command,
+        &e.last_action,
+        cfg,
+        default_q,
+        Some(&mut noise),
+        obs,
+    );
     let p = Proprio::read(&e.sim, default_q);
     let s = &cfg.scales;
     let mut c = 0;
