@@ -257,6 +257,11 @@ pub struct NavTrial {
     pub last_plan: Vec<(f64, f64)>,
     /// Supervisor mode switches (the mode timeline; the trial starts in NAVIGATE).
     pub modes: Vec<Transition>,
+    /// Commanded against measured base velocity at the `driven` instants: (time s, commanded
+    /// (vx, vy, wz) sent to the tracker (zero while the recovery policy acts), true body-frame
+    /// (vx, vy, wz) from the sim).
+    #[serde(default)]
+    pub velocity: Vec<(f64, [f64; 3], [f64; 3])>,
 }
 
 /// What `eval nav --json` prints; `per_trial` holds the trajectories (not serialised: write it
@@ -447,6 +452,7 @@ fn run_trial<'p>(
     let mut loc_error = Vec::new();
     let mut prev = st.sim.base_pos();
     let (mut driven, mut estimated) = (Vec::new(), Vec::new());
+    let mut velocity = Vec::new();
     let mut recovered = false;
     let mut loc_event: Option<LocalizationEvent> = None;
     let mut gyro_z = 0.0;
@@ -617,6 +623,10 @@ fn run_trial<'p>(
                 "nav tick"
             );
         }
+        let cmd = match out.policy {
+            PolicyCommand::Locomotion(tw) => [tw.vx, tw.vy, tw.wz],
+            PolicyCommand::Recovery => [0.0; 3],
+        };
         // Joint targets for this tick.
         let targets = match out.policy {
             PolicyCommand::Locomotion(tw) => shake.targets(&st.sim, [tw.vx, tw.vy, tw.wz]),
@@ -650,6 +660,8 @@ fn run_trial<'p>(
             driven.push([p[0], p[1], st.sim.yaw()]);
             let e = pose2(&loc.pose());
             estimated.push([e.x, e.y, e.yaw]);
+            let (v, w) = (st.sim.base_lin_vel(), st.sim.base_ang_vel());
+            velocity.push((t, cmd, [v[0], v[1], w[2]]));
         }
         if trunk_hits_box(world, trunk, p, st.sim.yaw()) {
             failure = Some(FailureCause::Collision);
@@ -680,6 +692,7 @@ fn run_trial<'p>(
         first_plan,
         last_plan: path,
         modes: sup.events().to_vec(),
+        velocity,
     })
 }
 
