@@ -1,5 +1,5 @@
-//! The demo report (issue 9, part 2): a hand-built trial on the default world (fast), and, with
-//! `--ignored`, a real pushed trial of the whole stack written to `QW_REPORT_DIR`.
+//! The demo report (issue 9, part 2): a hand-built trial on the default world, and a real pushed
+//! trial of the whole stack (kept in `QW_REPORT_DIR` when set).
 
 use std::path::{Path, PathBuf};
 
@@ -234,10 +234,10 @@ impl quadwheel_eval::nav::RecoveryPolicy for TeleportRecovery {
     }
 }
 
-/// A real pushed trial (wheel tracker, teleport recovery) on the default world; the report goes
-/// to `QW_REPORT_DIR` (default: a temp dir) to be looked at.
+/// A real pushed trial (wheel tracker, teleport recovery) on the default world (~10 s: the prior
+/// map survey and one 45 s trial); the report goes to `QW_REPORT_DIR` (default: a temp dir,
+/// removed afterwards) to be looked at.
 #[test]
-#[ignore = "builds the prior map and runs a full trial (~1 min): run with --ignored to look at it"]
 fn real_pushed_trial_report() {
     use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
     use quadwheel_eval::nav::{eval_nav, NavEvalConfig};
@@ -257,7 +257,8 @@ fn real_pushed_trial_report() {
         5,
     )
     .expect("eval runs");
-    let dir = std::env::var("QW_REPORT_DIR").map_or_else(|_| temp_dir("real"), PathBuf::from);
+    let keep = std::env::var("QW_REPORT_DIR").ok().map(PathBuf::from);
+    let dir = keep.clone().unwrap_or_else(|| temp_dir("real"));
     let summary = serde_json::to_value(&r).expect("summary");
     let trial = &r.per_trial[0];
     assert!(!trial.velocity.is_empty() && trial.velocity.len() == trial.driven.len());
@@ -266,4 +267,8 @@ fn real_pushed_trial_report() {
     check_report(&rep, &dir);
     eprintln!("report in {}", dir.display());
     assert_eq!(r.success_rate, 1.0, "{:?}", trial.failure);
+    assert_eq!(r.falls, 1);
+    if keep.is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
