@@ -212,3 +212,44 @@ pub fn validate_user_mjcf(text: &str, path: &str) -> Result<(), RobotError> {
     }
     Ok(())
 }
+
+/// Checks a user's robot body fragment (the `<body name="base">` element) for everything the sim
+/// needs; sensors and motors are generated, so only bodies, joints, geoms and the IMU site count.
+pub fn validate_user_body(text: &str, path: &str) -> Result<(), RobotError> {
+    let has = |attr: &str| {
+        text.contains(&format!("name=\"{attr}\"")) || text.contains(&format!("name='{attr}'"))
+    };
+    let mut missing: Vec<String> = Vec::new();
+    if !has("base") {
+        missing.push("body `base`".into());
+    }
+    if !text.contains("freejoint") && !text.contains("type=\"free\"") {
+        missing.push("a free joint on `base`".into());
+    }
+    missing.extend(
+        JOINT_NAMES
+            .iter()
+            .filter(|j| !has(j))
+            .map(|j| format!("joint `{j}`")),
+    );
+    missing.extend(
+        LEG_NAMES
+            .iter()
+            .map(|l| format!("{l}_wheel"))
+            .filter(|g| !has(g))
+            .map(|g| format!("wheel geom `{g}`")),
+    );
+    for what in ["trunk", "imu"] {
+        if !has(what) {
+            missing.push(format!("`{what}`"));
+        }
+    }
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(RobotError::MjcfMissing {
+            path: path.into(),
+            what: missing.join(", "),
+        })
+    }
+}

@@ -24,6 +24,8 @@ pub enum SimError {
     Compile(String),
     #[error("the model has no object named `{0}` (a user MJCF must name it)")]
     MissingName(String),
+    #[error("user robot MJCF: {0}")]
+    UserMjcf(String),
     #[error("state size mismatch: model has nq={nq} nv={nv}, got {got_q} and {got_v}")]
     StateSize {
         nq: usize,
@@ -51,6 +53,34 @@ impl SimWorld {
         physics: PhysicsConfig,
     ) -> Result<Self, SimError> {
         let xml = model::build_mjcf(&robot, &ground, &physics);
+        let model = model::compile(&xml)?;
+        let index = Arc::new(RobotIndex::of(&model)?);
+        Ok(SimWorld {
+            model,
+            index,
+            robot: Arc::new(robot),
+            ground: Arc::new(ground),
+            physics,
+            xml: Arc::new(xml),
+        })
+    }
+
+    /// A world around a user's own robot: `mjcf_body` is a file holding the robot's
+    /// `<body name="base">` element (free joint, the 16 joints of the project's order, wheel
+    /// collision geoms `<LEG>_wheel`, a `trunk` geom and an `imu` site). It is refused, naming what
+    /// is missing, before MuJoCo sees it. `robot` gives the actuation and the default pose.
+    pub fn with_user_mjcf(
+        robot: RobotConfig,
+        mjcf_body: &std::path::Path,
+        ground: Ground,
+        physics: PhysicsConfig,
+    ) -> Result<Self, SimError> {
+        let p = mjcf_body.display().to_string();
+        let body = std::fs::read_to_string(mjcf_body)
+            .map_err(|e| SimError::UserMjcf(format!("cannot read {p}: {e}")))?;
+        quadwheel_robot::mjcf::validate_user_body(&body, &p)
+            .map_err(|e| SimError::UserMjcf(e.to_string()))?;
+        let xml = model::build_mjcf_with(&robot, Some(&body), &ground, &physics);
         let model = model::compile(&xml)?;
         let index = Arc::new(RobotIndex::of(&model)?);
         Ok(SimWorld {

@@ -59,6 +59,18 @@ impl Ground {
 
 /// Full MJCF text of robot + ground.
 pub fn build_mjcf(robot: &RobotConfig, ground: &Ground, physics: &PhysicsConfig) -> String {
+    build_mjcf_with(robot, None, ground, physics)
+}
+
+/// As [`build_mjcf`], with the robot's `<body name="base">` element taken from a user's MJCF
+/// fragment instead of generated from the parameters (which still give the actuation: gains, torque
+/// caps, default pose). The motors and IMU sensors are generated for the named joints and site.
+pub fn build_mjcf_with(
+    robot: &RobotConfig,
+    user_body: Option<&str>,
+    ground: &Ground,
+    physics: &PhysicsConfig,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, r#"<mujoco model="quadwheel">"#);
     let _ = writeln!(s, r#"<compiler angle="radian" autolimits="true"/>"#);
@@ -101,10 +113,13 @@ pub fn build_mjcf(robot: &RobotConfig, ground: &Ground, physics: &PhysicsConfig)
             }
         }
     }
-    s.push_str(&mjcf::robot_body_xml(
-        robot,
-        robot.nominal_base_height() + 0.05,
-    ));
+    match user_body {
+        Some(body) => s.push_str(body),
+        None => s.push_str(&mjcf::robot_body_xml(
+            robot,
+            robot.nominal_base_height() + 0.05,
+        )),
+    }
     let _ = writeln!(s, "</worldbody>");
     s.push_str(&mjcf::robot_actuators_sensors_xml(robot));
     let _ = writeln!(s, "</mujoco>");

@@ -309,3 +309,51 @@ fn same_seed_same_trajectory_with_one_and_two_threads() {
     assert_eq!(a, b, "trajectories differ between 1 and 2 threads");
     assert!(a.iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn a_users_own_robot_mjcf_is_loaded_and_a_wrong_one_refused_by_name() {
+    let robot = RobotConfig::default();
+    let dir = std::env::temp_dir().join(format!("qw-user-mjcf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A user's file: here the generated body, with its trunk made heavier (a different robot).
+    let body = quadwheel_robot::mjcf::robot_body_xml(&robot, 0.45)
+        .replace(r#"mass="6.500000""#, r#"mass="8.000000""#);
+    let good = dir.join("robot_body.xml");
+    std::fs::write(&good, &body).unwrap();
+    let ground = Ground::Terrain(Terrain::single(
+        &TerrainConfig::default(),
+        TerrainKind::Flat,
+        0.0,
+    ));
+    let world = SimWorld::with_user_mjcf(
+        robot.clone(),
+        &good,
+        ground.clone(),
+        PhysicsConfig::default(),
+    )
+    .unwrap();
+    let mut sim = world.make_sim().unwrap();
+    sim.set_pose(
+        [0.0, 0.0, 0.42],
+        [1.0, 0.0, 0.0, 0.0],
+        &robot.default_joint_pos(),
+    );
+    let t = default_targets(&robot);
+    for _ in 0..100 {
+        assert!(sim.control_step(&t));
+    }
+    assert_eq!(sim.contacts.feet_in_contact(), 4);
+    let bad = dir.join("bad.xml");
+    std::fs::write(
+        &bad,
+        body.replace(r#"name="RR_knee""#, r#"name="rr_knee""#)
+            .replace(r#"name="imu""#, r#"name="imu0""#),
+    )
+    .unwrap();
+    let e = SimWorld::with_user_mjcf(robot, &bad, ground, PhysicsConfig::default())
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("RR_knee") && e.contains("`imu`"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

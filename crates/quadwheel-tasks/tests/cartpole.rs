@@ -1,5 +1,6 @@
 //! PPO learns a standard control task simulated in MuJoCo: cart-pole balancing from an MJCF in the
 //! repo (`configs/cartpole.xml`), on a fixed seed, in well under two minutes.
+#![allow(clippy::field_reassign_with_default, clippy::needless_range_loop)]
 
 use mujoco_rs::prelude::MjModel;
 use quadwheel_rl::trainer::{Trainer, TrainerOptions};

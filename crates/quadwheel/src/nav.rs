@@ -58,7 +58,7 @@ pub fn load_world(path: Option<&Path>) -> Result<World> {
 pub fn prior_map(world: &World, path: &Path) -> Result<VoxelMap> {
     let cfg = MapBuildConfig::default();
     if path.exists() {
-        let (map, name) = VoxelMap::load(path, cfg.map.clone())
+        let (map, name) = VoxelMap::load(path, cfg.map)
             .with_context(|| format!("loading prior map {}", path.display()))?;
         if name != world.name {
             anyhow::bail!("prior map {} was built for world `{name}`, not `{}`: rebuild it with `quadwheel map build`", path.display(), world.name);
