@@ -2,6 +2,7 @@
 //! crates and prints a human table (or, with `--json`, one JSON object on stdout; logs go to stderr).
 
 mod bench;
+mod demo;
 mod locomotion;
 mod nav;
 mod plot;
@@ -25,9 +26,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The main job: for now, drop the robot on each terrain and report what happened.
-    Demo {
-        #[arg(long, default_value = "out/demo")]
+    /// The main job: localize, plan A to B, walk there with MPPI's commands, write a report.
+    Demo(demo::DemoArgs),
+    /// Drop the robot from 2 m onto every terrain kind and report how it settled.
+    DropTest {
+        #[arg(long, default_value = "out/drops")]
         out: PathBuf,
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -118,7 +121,8 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Demo { out, seed } => poses::demo_drop(&out, seed),
+        Command::Demo(a) => demo::run(a),
+        Command::DropTest { out, seed } => poses::demo_drop(&out, seed),
         Command::CollectPoses {
             count,
             out,

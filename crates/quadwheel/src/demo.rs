@@ -1,0 +1,114 @@
+//! `quadwheel demo`: the full stack on the default world, with a report.
+
+use crate::nav::{load_world, make_tracker, prior_map, NavArgs};
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Knock the robot over once mid-route (it must recover with the recovery policy).
+    #[arg(long, default_value_t = false)]
+    pub push: bool,
+    /// What tracks MPPI's velocity commands: `policy` (learned locomotion) or `wheels`.
+    #[arg(long, default_value = "wheels")]
+    pub tracker: String,
+    #[arg(long, default_value = "policies/locomotion.safetensors")]
+    pub locomotion_policy: PathBuf,
+    #[arg(long, default_value = "policies/recovery.safetensors")]
+    pub recovery_policy: PathBuf,
+}
+
+pub fn run(a: DemoArgs) -> Result<()> {
+    let world = load_world(a.world.as_deref())?;
+    let nav = NavArgs {
+        world: a.world.clone(),
+        map: None,
+        trials: 1,
+        push: a.push,
+        tracker: a.tracker.clone(),
+        locomotion_policy: a.locomotion_policy.clone(),
+        recovery_policy: a.recovery_policy.clone(),
+        json: false,
+        seed: a.seed,
+    };
+    let t0 = std::time::Instant::now();
+    let map = prior_map(
+        &world,
+        &PathBuf::from(format!("out/maps/{}.qwmap", world.name)),
+    )?;
+    let mut tracker = make_tracker(&nav)?;
+    let mut rc = if a.recovery_policy.exists() {
+        Some(quadwheel_eval::nav::RecoveryController::load(
+            &a.recovery_policy,
+            crate::poses::load_train_config(Path::new("configs/recovery.toml"))?.task,
+        )?)
+    } else {
+        None
+    };
+    let recovery = rc
+        .as_mut()
+        .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+    let cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    eprintln!(
+        "demo: world `{}`, A ({:.1}, {:.1}) -> B ({:.1}, {:.1}), tracker {}, push {}",
+        world.name, world.start.x, world.start.y, world.goal.x, world.goal.y, a.tracker, a.push
+    );
+    let e = quadwheel_eval::nav::eval_nav(
+        &world,
+        &map,
+        tracker.as_mut(),
+        recovery,
+        &cfg,
+        1,
+        a.push,
+        a.seed,
+    )?;
+    let trial = e
+        .per_trial
+        .first()
+        .context("the navigation run returned no trial")?;
+    let summary = serde_json::to_value(&e)?;
+    let report = quadwheel_eval::report::write_demo_report(
+        &a.out,
+        &world,
+        &map.global_costmap(),
+        trial,
+        &summary,
+    )?;
+    quadwheel_tasks::write_atomic(
+        &a.out.join("trial.json"),
+        serde_json::to_string(trial)?.as_bytes(),
+    )?;
+    let ok = e.success_rate >= 1.0;
+    println!(
+        "demo: {} in {:.1} s of sim ({:.1} s wall); falls {}, failures {}",
+        if ok {
+            "goal reached"
+        } else {
+            "goal NOT reached"
+        },
+        e.mean_time_s,
+        t0.elapsed().as_secs_f64(),
+        e.falls,
+        serde_json::to_string(&e.failures)?
+    );
+    println!(
+        "report: {}",
+        report
+            .files
+            .iter()
+            .find(|p| p.extension().is_some_and(|x| x == "html"))
+            .map(|p| p.display().to_string())
+            .unwrap_or_default()
+    );
+    if !ok {
+        anyhow::bail!("the robot did not reach the goal");
+    }
+    Ok(())
+}
