@@ -8,4 +8,5 @@ pub mod mapbuild;
 pub mod nav;
 pub mod nav_policy;
 pub mod nav_tracker;
+pub mod recording;
 pub mod report;

@@ -262,6 +262,43 @@ pub struct NavTrial {
     /// (vx, vy, wz) from the sim).
     #[serde(default)]
     pub velocity: Vec<(f64, [f64; 3], [f64; 3])>,
+    /// Every global plan with the time it was made (s): the first at 0, then each replan.
+    #[serde(default)]
+    pub plans: Vec<(f64, Vec<(f64, f64)>)>,
+    /// Depth points per depth frame (time s, world-frame points at the ESTIMATED camera pose,
+    /// at most [`DEPTH_POINTS_PER_FRAME`] on a regular pixel grid): what the recording shows.
+    #[serde(default)]
+    pub depth_points: Vec<(f64, Vec<[f32; 3]>)>,
+}
+
+/// Most depth points kept per depth frame in [`NavTrial::depth_points`].
+pub const DEPTH_POINTS_PER_FRAME: usize = 300;
+
+/// At most [`DEPTH_POINTS_PER_FRAME`] points of `img` on a regular pixel grid, in the frame of
+/// `world_cam` (the camera optical frame's pose: z forward, x right, y down).
+fn sample_depth_points(img: &DepthImage, world_cam: &Isometry3<f64>) -> Vec<[f32; 3]> {
+    let k = &img.intrinsics;
+    let stride = ((k.width * k.height) as f64 / DEPTH_POINTS_PER_FRAME as f64)
+        .sqrt()
+        .ceil()
+        .max(1.0) as usize;
+    let mut out = Vec::with_capacity(DEPTH_POINTS_PER_FRAME);
+    for v in (stride / 2..k.height).step_by(stride) {
+        for u in (stride / 2..k.width).step_by(stride) {
+            let d = f64::from(img.depth[v * k.width + u]);
+            if !(d.is_finite() && d > 0.0) || out.len() >= DEPTH_POINTS_PER_FRAME {
+                continue;
+            }
+            let pc = nalgebra::Point3::new(
+                (u as f64 - k.cx) / k.fx * d,
+                (v as f64 - k.cy) / k.fy * d,
+                d,
+            );
+            let pw = world_cam * pc;
+            out.push([pw.x as f32, pw.y as f32, pw.z as f32]);
+        }
+    }
+    out
 }
 
 /// What `eval nav --json` prints; `per_trial` holds the trajectories (not serialised: write it
@@ -436,6 +473,8 @@ fn run_trial<'p>(
         &cfg.planner,
     )?;
     let first_plan = path.clone();
+    let mut plans = vec![(0.0, path.clone())];
+    let mut depth_points = Vec::new();
     let mut replans = 1usize;
     let push_at = push.then(|| {
         let f = rng.gen_range(cfg.push_window[0]..=cfg.push_window[1].max(cfg.push_window[0]));
@@ -485,6 +524,7 @@ fn run_trial<'p>(
                 stamp: t,
             };
             let u = loc.on_depth(&img, prior_map);
+            depth_points.push((t, sample_depth_points(&img, &(u.pose * body_cam))));
             if u.event.is_some() {
                 loc_event = u.event;
             }
@@ -589,6 +629,7 @@ fn run_trial<'p>(
                 &cfg.planner,
             ) {
                 Ok(p) => {
+                    plans.push((t, p.clone()));
                     path = p;
                     replans += 1;
                 }
@@ -693,6 +734,8 @@ fn run_trial<'p>(
         last_plan: path,
         modes: sup.events().to_vec(),
         velocity,
+        plans,
+        depth_points,
     })
 }
 

@@ -114,6 +114,8 @@ fn hand_trial(world: &World) -> NavTrial {
             tr(20.0, Mode::Navigate, Mode::Succeeded, "goal reached"),
         ],
         velocity,
+        plans: Vec::new(),
+        depth_points: Vec::new(),
     }
 }
 
