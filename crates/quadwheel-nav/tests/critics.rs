@@ -324,3 +324,34 @@ fn row_lookup_matches_point_lookup_inside_and_outside() {
     assert!(outside > 20 && outside < n - 20, "{outside} outside");
     assert_eq!(g.lookup(f32::NAN, 0.0, -7.0), -7.0);
 }
+
+#[test]
+fn commands_stay_within_limits_when_the_robot_overshoots() {
+    use quadwheel_nav::{Mppi, MppiConfig, Pose2D, Twist};
+    let cfg = MppiConfig::default();
+    let (vmax, wmax) = (cfg.vx_max as f64, cfg.wz_max as f64);
+    let mut mppi = Mppi::new(cfg, 1);
+    let dm = quadwheel_map::DistanceMap2D::new([-5.0, -5.0], 0.05, 200, 200, 10.0);
+    let path: Vec<(f64, f64)> = (0..100).map(|i| (i as f64 * 0.1, 0.0)).collect();
+    let goal = Pose2D {
+        x: 9.9,
+        y: 0.0,
+        yaw: 0.0,
+    };
+    // The measured velocity is far above the limits (a tracker overshooting by 3x).
+    let cmd = mppi.compute(
+        &Pose2D {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        },
+        &Twist::new(3.0 * vmax, 0.0, 3.0 * wmax),
+        &path,
+        &goal,
+        &dm,
+    );
+    assert!(
+        cmd.vx <= vmax + 1e-6 && cmd.wz.abs() <= wmax + 1e-6,
+        "command {cmd:?} beyond the limits"
+    );
+}

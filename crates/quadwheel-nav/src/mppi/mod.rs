@@ -538,6 +538,12 @@ impl Mppi {
                 .clamp(-cfg.wz_max, cfg.wz_max)
                 .max(pwz - cfg.az_max * dt)
                 .min(pwz + cfg.az_max * dt);
+            // The velocity limits win over the acceleration window: when the measured velocity
+            // is above a limit (a tracker overshooting the command), the window alone would keep
+            // the command above it and the overshoot would feed on itself.
+            let vx = vx.clamp(cfg.vx_min, cfg.vx_max);
+            let vy = vy.clamp(-cfg.vy_max, cfg.vy_max);
+            let wz = wz.clamp(-cfg.wz_max, cfg.wz_max);
             self.u_vx[t] = vx;
             self.u_vy[t] = vy;
             self.u_wz[t] = wz;
