@@ -85,6 +85,19 @@ pub fn run(a: DemoArgs) -> Result<()> {
         &a.out.join("trial.json"),
         serde_json::to_string(trial)?.as_bytes(),
     )?;
+    // A recording for Foxglove Studio: poses, plans, depth points, map grid, modes, velocities.
+    let rec = quadwheel_eval::recording::write_mcap(
+        &a.out.join("run.mcap"),
+        &world,
+        &map.global_costmap(),
+        trial,
+    )?;
+    eprintln!(
+        "recording: {} ({:.1} MB, {} messages; open it in Foxglove Studio)",
+        rec.path.display(),
+        rec.bytes as f64 / 1e6,
+        rec.messages
+    );
     let ok = e.success_rate >= 1.0;
     println!(
         "demo: {} in {:.1} s of sim ({:.1} s wall); falls {}, failures {}",
