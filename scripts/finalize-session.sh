@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Stops the background training runs, exports their newest checkpoints as policies, and measures
+# the experiments and benchmarks into out/final/ (the figures quoted in the README and issue notes).
+set -uo pipefail
+cd "$(dirname "$0")/.."
+Q=${Q:-target/release/quadwheel}
+pkill -f "quadwheel train" && sleep 3
+mkdir -p out/final policies
+for task in recovery locomotion; do
+  ck=$(ls runs/$task/model_*.safetensors 2>/dev/null | sort -V | tail -1)
+  [ -n "$ck" ] || continue
+  it=$(basename "$ck" .safetensors | cut -d_ -f2)
+  extra=""; [ $task = recovery ] && extra="--poses out/poses-train.qwposes"
+  RUST_BACKTRACE=0 $Q train $task $extra --resume "$ck" --iterations "$it" --out runs/$task-export >/dev/null 2>&1
+  cp runs/$task-export/policy.safetensors policies/$task.safetensors
+  cp "$ck" policies/$task-checkpoint.safetensors
+  cp runs/$task/learning_curve.png policies/$task-learning_curve.png 2>/dev/null
+  cp runs/$task/train_log.csv policies/$task-train_log.csv 2>/dev/null
+  echo "$task: iteration $it from $ck"
+done
+for b in sim ppo mapping mppi; do $Q bench $b --json > out/final/bench_$b.json 2>/dev/null; done
+$Q eval recovery --terrain all --trials 200 --json > out/final/eval_recovery.json 2>/dev/null
+$Q eval tracking --episodes 100 --out out/final/tracking --json > out/final/eval_tracking.json 2>/dev/null
+$Q eval terrain --trials-per-level 10 --plot out/final/terrain.png --json > out/final/eval_terrain.json 2>/dev/null
+$Q eval nav --trials 20 --tracker policy --json > out/final/eval_nav_policy.json 2>/dev/null
+$Q eval nav --trials 20 --tracker wheels --json > out/final/eval_nav_wheels.json 2>/dev/null
+$Q eval localization --trials 4 --tracker wheels --json > out/final/eval_localization.json 2>/dev/null
+ls -la out/final
