@@ -110,10 +110,42 @@ impl RecoveryController {
     }
 }
 
+/// A live view of a running trial, for a progress line.
+#[derive(Debug, Clone, Copy)]
+pub struct NavProgress {
+    pub trial: usize,
+    pub time_s: f64,
+    pub mode: Mode,
+    pub distance_to_goal_m: f64,
+}
+
+/// An optional callback the loop calls about twice per simulated second.
+#[derive(Clone, Default)]
+pub struct ProgressHook(pub Option<std::sync::Arc<dyn Fn(&NavProgress) + Send + Sync>>);
+
+impl std::fmt::Debug for ProgressHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() {
+            "ProgressHook(set)"
+        } else {
+            "ProgressHook(none)"
+        })
+    }
+}
+
+impl PartialEq for ProgressHook {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
 /// Settings of the navigation evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NavEvalConfig {
+    /// Live progress callback (not part of the settings file).
+    #[serde(skip)]
+    pub progress: ProgressHook,
     /// Localizer (run fused; the camera extrinsic is set from `camera`).
     pub localizer: LocalizerConfig,
     /// Depth camera.
@@ -160,6 +192,7 @@ pub struct NavEvalConfig {
 impl Default for NavEvalConfig {
     fn default() -> Self {
         Self {
+            progress: ProgressHook::default(),
             localizer: eval_localizer_config(),
             camera: eval_camera(),
             imu_noise: ImuNoiseConfig::default(),
@@ -610,6 +643,16 @@ fn run_trial<'p>(
             velocity: vel,
             nav_command: nav_cmd,
         });
+        if let Some(hook) = &cfg.progress.0 {
+            if (t / 0.5).floor() != ((t - dt_sub) / 0.5).floor() {
+                hook(&NavProgress {
+                    trial,
+                    time_s: t,
+                    mode: out.mode,
+                    distance_to_goal_m: est.distance(&goal),
+                });
+            }
+        }
         if in_recover && out.mode != Mode::Recover && recovery_success {
             recovered = true;
             shake.reset();

@@ -54,7 +54,24 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let recovery = rc
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
-    let cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    // Live progress line: mode, distance to goal, sim time, real-time factor.
+    let pb = indicatif::ProgressBar::new_spinner();
+    let started = std::time::Instant::now();
+    let line = pb.clone();
+    cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
+        move |p: &quadwheel_eval::nav::NavProgress| {
+            let wall = started.elapsed().as_secs_f64().max(1e-9);
+            line.set_message(format!(
+                "{:?}  {:.1} m to goal  sim {:.1} s  {:.1}x real time",
+                p.mode,
+                p.distance_to_goal_m,
+                p.time_s,
+                p.time_s / wall
+            ));
+            line.tick();
+        },
+    )));
     eprintln!(
         "demo: world `{}`, A ({:.1}, {:.1}) -> B ({:.1}, {:.1}), tracker {}, push {}",
         world.name, world.start.x, world.start.y, world.goal.x, world.goal.y, a.tracker, a.push
