@@ -227,6 +227,50 @@ impl Default for ImuNoiseConfig {
     }
 }
 
+/// An IMU with white noise and a constant per-episode bias on gyro and accelerometer (base frame).
+pub struct ImuSensor {
+    pub config: ImuNoiseConfig,
+    gyro_bias: [f64; 3],
+    accel_bias: [f64; 3],
+}
+
+impl ImuSensor {
+    /// A sensor whose biases are drawn from `rng` (call again per episode for new biases).
+    pub fn new<R: Rng>(config: ImuNoiseConfig, rng: &mut R) -> Self {
+        let draw = |rng: &mut R, sd: f64| -> [f64; 3] {
+            match Normal::new(0.0, sd.max(0.0)) {
+                Ok(n) if sd > 0.0 => std::array::from_fn(|_| n.sample(rng)),
+                _ => [0.0; 3],
+            }
+        };
+        let gyro_bias = draw(rng, config.gyro_bias_std);
+        let accel_bias = draw(rng, config.accel_bias_std);
+        ImuSensor {
+            config,
+            gyro_bias,
+            accel_bias,
+        }
+    }
+
+    /// The true biases (for tests and for judging an estimator).
+    pub fn biases(&self) -> ([f64; 3], [f64; 3]) {
+        (self.gyro_bias, self.accel_bias)
+    }
+
+    /// (gyro rad/s, specific force m/s^2) with bias and white noise, from MuJoCo's IMU sensors.
+    pub fn read<R: Rng>(&self, sim: &RobotSim, rng: &mut R) -> ([f64; 3], [f64; 3]) {
+        let (g, a) = sim.imu();
+        let noisy = |v: [f64; 3], b: [f64; 3], sd: f64, rng: &mut R| -> [f64; 3] {
+            let n = Normal::new(0.0, sd.max(0.0)).ok().filter(|_| sd > 0.0);
+            std::array::from_fn(|k| v[k] + b[k] + n.map_or(0.0, |n| n.sample(rng)))
+        };
+        (
+            noisy(g, self.gyro_bias, self.config.gyro_std, rng),
+            noisy(a, self.accel_bias, self.config.accel_std, rng),
+        )
+    }
+}
+
 /// Uniform noise U[-n, n] added in place (the paper's observation noise model).
 pub fn add_uniform_noise<R: Rng>(rng: &mut R, values: &mut [f32], n: f32) {
     if n > 0.0 {

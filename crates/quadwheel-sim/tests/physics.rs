@@ -357,3 +357,45 @@ fn a_users_own_robot_mjcf_is_loaded_and_a_wrong_one_refused_by_name() {
     assert!(e.contains("RR_knee") && e.contains("`imu`"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn imu_reads_gravity_at_rest_with_its_noise_model() {
+    let world = flat_world();
+    let mut sim = world.make_sim().unwrap();
+    let h = world.robot.nominal_base_height();
+    sim.set_pose(
+        [2.0, 2.0, h + 0.01],
+        [1.0, 0.0, 0.0, 0.0],
+        &world.robot.default_joint_pos(),
+    );
+    let mut t = default_targets(&world.robot);
+    t.wheel_hold = Some([0.0; 4]);
+    for _ in 0..100 {
+        sim.control_step(&t);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let imu = quadwheel_sim::sensors::ImuSensor::new(
+        quadwheel_sim::sensors::ImuNoiseConfig::default(),
+        &mut rng,
+    );
+    let (gb, ab) = imu.biases();
+    let n = 2000;
+    let (mut gm, mut am) = ([0.0f64; 3], [0.0f64; 3]);
+    for _ in 0..n {
+        let (g, a) = imu.read(&sim, &mut rng);
+        for k in 0..3 {
+            gm[k] += g[k] / n as f64;
+            am[k] += a[k] / n as f64;
+        }
+    }
+    // At rest: the accelerometer reads +g on z (specific force), the gyro ~0, each plus its bias.
+    assert!((am[2] - (9.81 + ab[2])).abs() < 0.05, "accel z {}", am[2]);
+    for k in 0..3 {
+        assert!(
+            (gm[k] - gb[k]).abs() < 0.01,
+            "gyro {k}: {} vs bias {}",
+            gm[k],
+            gb[k]
+        );
+    }
+}
