@@ -12,11 +12,11 @@ pub struct DemoArgs {
     pub world: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Knock the robot over once mid-route (it must recover with the recovery policy).
-    #[arg(long, default_value_t = false)]
-    pub push: bool,
+    /// Knock the robot over once mid-route (it must recover with the recovery policy): 0 = no, 1 = yes.
+    #[arg(long, default_value_t = 1)]
+    pub push: u8,
     /// What tracks MPPI's velocity commands: `policy` (learned locomotion) or `wheels`.
-    #[arg(long, default_value = "wheels")]
+    #[arg(long, default_value = "policy")]
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
@@ -30,7 +30,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         world: a.world.clone(),
         map: None,
         trials: 1,
-        push: a.push,
+        push: a.push != 0,
         tracker: a.tracker.clone(),
         locomotion_policy: a.locomotion_policy.clone(),
         recovery_policy: a.recovery_policy.clone(),
@@ -83,7 +83,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         recovery,
         &cfg,
         1,
-        a.push,
+        a.push != 0,
         a.seed,
     )?;
     let trial = e
