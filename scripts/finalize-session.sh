@@ -25,4 +25,7 @@ $Q eval terrain --trials-per-level 10 --plot out/final/terrain.png --json > out/
 $Q eval nav --trials 20 --tracker policy --json > out/final/eval_nav_policy.json 2>/dev/null
 $Q eval nav --trials 20 --tracker wheels --json > out/final/eval_nav_wheels.json 2>/dev/null
 $Q eval localization --trials 4 --tracker wheels --json > out/final/eval_localization.json 2>/dev/null
+rm -f /tmp/rate.qwposes
+/usr/bin/time -f "%e s wall for 2000 poses" $Q collect-poses --count 2000 --out /tmp/rate.qwposes > out/final/collect_rate.txt 2>&1
+$Q demo --tracker policy --out out/final/demo-policy > out/final/demo_policy.txt 2>&1
 ls -la out/final
