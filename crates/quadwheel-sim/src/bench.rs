@@ -52,10 +52,14 @@ struct BenchEnv {
     obs: [f32; 57],
     /// Per control step: the state before it and the torques of each physics step, replayed by the bare loop.
     tape: Vec<f64>,
+    /// The actions of the run, drawn before timing (in training they come from the policy, not the wrapper).
+    targets: Vec<JointTargets>,
+    /// Resets draw from their own stream so the probe and the timed run see the same tiles.
+    reset_rng: ChaCha8Rng,
 }
 
 fn reset(e: &mut BenchEnv, terrain: &Terrain) {
-    let t = &terrain.tiles[e.rng.gen_range(0..terrain.tiles.len())];
+    let t = &terrain.tiles[e.reset_rng.gen_range(0..terrain.tiles.len())];
     let q = e.sim.robot.default_joint_pos();
     let z = terrain.height_at(t.center[0], t.center[1]) + e.sim.robot.nominal_base_height() + 0.02;
     e.sim
@@ -82,6 +86,8 @@ fn case(
                 scan: vec![0.0; scan_cfg.len()],
                 obs: [0.0; 57],
                 tape: Vec::new(),
+                targets: Vec::new(),
+                reset_rng: ChaCha8Rng::seed_from_u64(1000 + i as u64),
             };
             reset(&mut e, terrain);
             Ok(e)
@@ -101,6 +107,8 @@ fn case(
             scan: Vec::new(),
             obs: [0.0; 57],
             tape: Vec::with_capacity(steps * rec),
+            targets: Vec::with_capacity(steps),
+            reset_rng: e.reset_rng.clone(),
         };
         let (q, v) = e.sim.state();
         probe.sim.set_state(&q, &v)?;
@@ -110,6 +118,7 @@ fn case(
                 wheel_vel: std::array::from_fn(|_| probe.rng.gen_range(-3.0..3.0)),
                 wheel_hold: None,
             };
+            probe.targets.push(t);
             let (q, v) = probe.sim.state();
             probe.tape.extend_from_slice(&q);
             probe.tape.extend_from_slice(&v);
@@ -132,16 +141,13 @@ fn case(
             }
         }
         e.tape = std::mem::take(&mut probe.tape);
+        e.targets = std::mem::take(&mut probe.targets);
     }
     // Env: PD actuation, proprioception, contacts, height scan, episode resets every 250 steps.
     let t0 = Instant::now();
     for s in 0..steps {
         crate::vec::par_for_each(&pool, &mut bench, &mut sink, 1, |_, e, o| {
-            let t = JointTargets {
-                leg_pos: std::array::from_fn(|i| dq[i] + e.rng.gen_range(-0.3..0.3)),
-                wheel_vel: std::array::from_fn(|_| e.rng.gen_range(-3.0..3.0)),
-                wheel_hold: None,
-            };
+            let t = e.targets[s];
             if !e.sim.control_step(&t) || s % 250 == 249 {
                 reset(e, terrain);
             }
