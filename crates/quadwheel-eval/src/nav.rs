@@ -121,7 +121,10 @@ pub struct NavProgress {
 
 /// An optional callback the loop calls about twice per simulated second.
 #[derive(Clone, Default)]
-pub struct ProgressHook(pub Option<std::sync::Arc<dyn Fn(&NavProgress) + Send + Sync>>);
+pub struct ProgressHook(pub Option<ProgressFn>);
+
+/// The progress callback's type.
+pub type ProgressFn = std::sync::Arc<dyn Fn(&NavProgress) + Send + Sync>;
 
 impl std::fmt::Debug for ProgressHook {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
