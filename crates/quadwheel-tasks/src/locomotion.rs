@@ -211,6 +211,18 @@ pub fn loco_actor_obs(
     obs: &mut [f32],
 ) {
     let p = Proprio::read(sim, default_q);
+    actor_obs_from(&p, command, last_action, cfg, noise, obs);
+}
+
+/// [`loco_actor_obs`] from already-read proprioception; returns the number of values written.
+fn actor_obs_from(
+    p: &Proprio,
+    command: &[f64; 3],
+    last_action: &[f32],
+    cfg: &LocomotionConfig,
+    noise: Option<&mut ChaCha8Rng>,
+    obs: &mut [f32],
+) -> usize {
     let (n, s) = (&cfg.noise, &cfg.scales);
     let mut k = 0;
     let mut rng = if n.enabled { noise } else { None };
@@ -241,6 +253,7 @@ pub fn loco_actor_obs(
     );
     put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
     obs[k..k + NUM_JOINTS].copy_from_slice(&last_action[..NUM_JOINTS]);
+    k + NUM_JOINTS
 }
 
 /// Writes the actor and critic observations of one env.
@@ -255,25 +268,11 @@ pub fn write_loco_obs(
 ) {
     let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
     noise.set_stream(e.noise_step);
-    loco_actor_obs(
-        &e.sim,
-        &e.command,
-        &e.last_action,
-        cfg,
-        default_q,
-        Some(&mut noise),
-        obs,
-    );
+    // One read of the state serves both: the actor's terms with noise, the critic's without.
     let p = Proprio::read(&e.sim, default_q);
+    actor_obs_from(&p, &e.command, &e.last_action, cfg, Some(&mut noise), obs);
+    let mut c = actor_obs_from(&p, &e.command, &e.last_action, cfg, None, critic);
     let s = &cfg.scales;
-    let mut c = 0;
-    put::<ChaCha8Rng>(critic, &mut c, &p.base_ang_vel, 0.0, s.base_ang_vel, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.projected_gravity, 0.0, 1.0, None);
-    put::<ChaCha8Rng>(critic, &mut c, &e.command, 0.0, 1.0, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.joint_pos_rel, 0.0, 1.0, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.joint_vel, 0.0, s.joint_vel, None);
-    critic[c..c + NUM_JOINTS].copy_from_slice(&e.last_action);
-    c += NUM_JOINTS;
     put::<ChaCha8Rng>(critic, &mut c, &p.base_lin_vel, 0.0, s.base_lin_vel, None);
     let scan = &mut critic[c..c + cfg.height_scan.len()];
     height_scan(
