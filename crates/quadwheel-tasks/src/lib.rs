@@ -59,6 +59,10 @@ impl StateBytes {
             pos: 0,
         }
     }
+    /// True when everything written has been read back.
+    pub fn at_end(&self) -> bool {
+        self.pos >= self.bytes.len()
+    }
     pub fn put_u64(&mut self, v: u64) {
         self.bytes.extend_from_slice(&v.to_le_bytes());
     }

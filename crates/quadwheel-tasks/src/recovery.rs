@@ -82,6 +82,12 @@ pub struct RecoveryConfig {
     /// PPO bootstraps the value through a success end (a success is not the end of the robot's
     /// life: standing on would keep earning). Without it the agent is paid to avoid success.
     pub bootstrap_on_success: bool,
+    /// Share of resets drawn in proportion to each terrain tile's recent failure rate; the rest
+    /// are uniform over the dataset. 0 is the paper's uniform sampling. Our curriculum: the tiles the
+    /// policy fails on (high stairs) are seen more often, and none is forgotten.
+    pub reset_weighting: f64,
+    /// Per-episode smoothing of each tile's success rate for `reset_weighting` (EMA weight).
+    pub reset_ema: f64,
 }
 
 impl Default for RecoveryConfig {
@@ -97,7 +103,100 @@ impl Default for RecoveryConfig {
             scales: ObsScales::default(),
             height_scan: HeightScanConfig::default(),
             bootstrap_on_success: true,
+            reset_weighting: 0.0,
+            reset_ema: 0.05,
         }
+    }
+}
+
+/// Draws reset poses: uniformly over the dataset, or partly by tile failure rate
+/// ([`RecoveryConfig::reset_weighting`]).
+#[derive(Debug, Clone)]
+pub struct ResetSampler {
+    weighting: f64,
+    /// Pose indices of each terrain tile.
+    by_tile: Vec<Vec<usize>>,
+    /// Smoothed success rate per tile (starts at 0.5).
+    pub tile_success: Vec<f64>,
+    /// Cumulative tile weights (failure rate, tiles without poses weigh 0).
+    cdf: Vec<f64>,
+}
+
+impl ResetSampler {
+    pub fn new(poses: &PoseDataset, num_tiles: usize, weighting: f64) -> Self {
+        let mut by_tile = vec![Vec::new(); num_tiles];
+        for (i, p) in poses.poses.iter().enumerate() {
+            if let Some(t) = by_tile.get_mut(p.tile as usize) {
+                t.push(i);
+            }
+        }
+        let mut s = ResetSampler {
+            weighting: weighting.clamp(0.0, 1.0),
+            by_tile,
+            tile_success: vec![0.5; num_tiles],
+            cdf: Vec::new(),
+        };
+        s.update_cdf();
+        s
+    }
+
+    /// A sampler with the given per-tile success rates (as restored from a checkpoint).
+    pub fn with_success(
+        poses: &PoseDataset,
+        num_tiles: usize,
+        weighting: f64,
+        tile_success: Vec<f64>,
+    ) -> Self {
+        let mut s = Self::new(poses, num_tiles, weighting);
+        if tile_success.len() == num_tiles {
+            s.tile_success = tile_success;
+            s.update_cdf();
+        }
+        s
+    }
+
+    /// Recomputes the tile weights from the success rates (after [`record`](Self::record)).
+    pub fn update_cdf(&mut self) {
+        let mut acc = 0.0;
+        self.cdf = self
+            .by_tile
+            .iter()
+            .zip(&self.tile_success)
+            .map(|(t, s)| {
+                if !t.is_empty() {
+                    acc += (1.0 - s).max(0.0) + 1e-3;
+                }
+                acc
+            })
+            .collect();
+    }
+
+    /// Records an episode's end on `tile`.
+    pub fn record(&mut self, tile: usize, success: bool, ema: f64) {
+        if let Some(s) = self.tile_success.get_mut(tile) {
+            *s += ema * (success as u8 as f64 - *s);
+        }
+    }
+
+    /// Index of the next reset pose.
+    pub fn sample(&self, rng: &mut ChaCha8Rng, n_poses: usize) -> usize {
+        if self.weighting <= 0.0 {
+            return rng.gen_range(0..n_poses);
+        }
+        let total = self.cdf.last().copied().unwrap_or(0.0);
+        if rng.gen::<f64>() >= self.weighting || total <= 0.0 {
+            return rng.gen_range(0..n_poses);
+        }
+        let u = rng.gen::<f64>() * total;
+        let tile = self
+            .cdf
+            .partition_point(|&c| c <= u)
+            .min(self.cdf.len() - 1);
+        let t = &self.by_tile[tile];
+        if t.is_empty() {
+            return rng.gen_range(0..n_poses);
+        }
+        t[rng.gen_range(0..t.len())]
     }
 }
 
@@ -178,6 +277,7 @@ pub struct RecoveryEnv {
     /// Results of the last step per env: (reward, done, time_out, success, episode stats).
     scratch: Vec<StepScratch>,
     pub unstable_resets: u64,
+    pub sampler: ResetSampler,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -186,6 +286,8 @@ struct StepScratch {
     done: bool,
     time_out: bool,
     episode: Option<EpisodeStats>,
+    /// (tile, success) of an episode that ended this step.
+    finished: Option<(usize, bool)>,
 }
 
 pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
@@ -227,6 +329,11 @@ impl RecoveryEnv {
         let h_star = world.robot.nominal_base_height();
         let default_q = world.robot.default_joint_pos();
         let max_steps = (cfg.episode_s / world.physics.control_dt()).round() as u32;
+        let num_tiles = match world.ground.as_ref() {
+            quadwheel_sim::Ground::Terrain(t) => t.tiles.len(),
+            _ => 0,
+        };
+        let sampler = ResetSampler::new(&poses, num_tiles, cfg.reset_weighting);
         let mut envs = Vec::with_capacity(num_envs);
         for i in 0..num_envs {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -254,10 +361,11 @@ impl RecoveryEnv {
             max_steps,
             scratch: vec![StepScratch::default(); num_envs],
             unstable_resets: 0,
+            sampler,
         };
         let poses = env.poses.clone();
         for e in env.envs.iter_mut() {
-            reset_env(e, &poses);
+            reset_env(e, &poses, &env.sampler);
         }
         Ok(env)
     }
@@ -267,8 +375,8 @@ impl RecoveryEnv {
     }
 }
 
-fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset) {
-    let i = e.rng.gen_range(0..poses.poses.len());
+fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset, sampler: &ResetSampler) {
+    let i = sampler.sample(&mut e.rng, poses.poses.len());
     let p = &poses.poses[i];
     // Poses were validated against this model when loaded; a size mismatch cannot happen here.
     let _ = e.sim.set_state(&p.qpos, &p.qvel);
@@ -402,6 +510,7 @@ impl VecEnv for RecoveryEnv {
                 e.noise_step as f64,
             ]);
         }
+        w.put_f64s(&self.sampler.tile_success);
         Some(w.bytes)
     }
 
@@ -421,6 +530,15 @@ impl VecEnv for RecoveryEnv {
             }
             (e.step, e.ret, e.pose_index, e.noise_step) =
                 (v[0] as u32, v[1] as f32, v[2] as usize, v[3] as u64);
+        }
+        // Checkpoints from before the reset curriculum end here; theirs starts afresh.
+        if !r.at_end() {
+            let ts = r.f64s()?;
+            if ts.len() != self.sampler.tile_success.len() {
+                return Err("env state holds another number of terrain tiles".into());
+            }
+            self.sampler.tile_success = ts;
+            self.sampler.update_cdf();
         }
         Ok(())
     }
@@ -445,6 +563,7 @@ impl VecEnv for RecoveryEnv {
         let limits = self.world.robot.joint_limits();
         let dt = self.world.physics.control_dt();
         let poses = self.poses.clone();
+        let sampler = &self.sampler;
         let w = &cfg.rewards;
         let weights = [
             w.dof_torq,
@@ -482,8 +601,9 @@ impl VecEnv for RecoveryEnv {
                             done: true,
                             time_out: true,
                             episode: None,
+                            finished: None,
                         };
-                        reset_env(e, &poses);
+                        reset_env(e, &poses, sampler);
                         return;
                     }
                     let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
@@ -499,7 +619,9 @@ impl VecEnv for RecoveryEnv {
                     let done = success || time_out;
                     e.ret += r as f32;
                     let mut episode = None;
+                    let mut finished = None;
                     if done {
+                        finished = Some((poses.poses[e.pose_index].tile as usize, success));
                         let mut extras = e.term_sums.to_vec();
                         extras.push(if success {
                             e.step as f32 * dt as f32
@@ -512,13 +634,14 @@ impl VecEnv for RecoveryEnv {
                             success: Some(success),
                             extras,
                         });
-                        reset_env(e, &poses);
+                        reset_env(e, &poses, sampler);
                     }
                     *s = StepScratch {
                         reward: r as f32,
                         done,
                         time_out: time_out || (success && cfg.bootstrap_on_success),
                         episode,
+                        finished,
                     };
                 });
         });
@@ -530,6 +653,13 @@ impl VecEnv for RecoveryEnv {
             if let Some(ep) = s.episode.take() {
                 out.episodes.push(ep);
             }
+            // In env order after the parallel step: the same numbers for any thread count.
+            if let Some((tile, success)) = s.finished.take() {
+                self.sampler.record(tile, success, self.cfg.reset_ema);
+            }
+        }
+        if self.cfg.reset_weighting > 0.0 {
+            self.sampler.update_cdf();
         }
         self.unstable_resets = self.envs.iter().map(|e| e.sim.unstable_resets).sum();
     }
@@ -594,6 +724,45 @@ pub struct RecoveryEvalRow {
     pub mean_time_s: f64,
     /// Trials whose drop did not settle (not counted).
     pub skipped: usize,
+    /// The same trials split by the tile's difficulty, in five equal bins over [0, 1].
+    pub by_difficulty: Vec<DifficultyBin>,
+}
+
+/// Success over the trials whose tile difficulty falls in `[lo, hi)`.
+#[derive(Debug, Clone, Serialize)]
+pub struct DifficultyBin {
+    pub lo: f64,
+    pub hi: f64,
+    pub trials: usize,
+    pub success_rate: f64,
+}
+
+/// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
+pub const DIFFICULTY_BINS: usize = 5;
+
+fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
+    (0..DIFFICULTY_BINS)
+        .map(|b| {
+            let lo = b as f64 / DIFFICULTY_BINS as f64;
+            let hi = (b + 1) as f64 / DIFFICULTY_BINS as f64;
+            let last = b + 1 == DIFFICULTY_BINS;
+            let inside: Vec<bool> = valid
+                .iter()
+                .filter(|r| r.2 >= lo && (r.2 < hi || (last && r.2 <= hi)))
+                .map(|r| r.0)
+                .collect();
+            DifficultyBin {
+                lo,
+                hi,
+                trials: inside.len(),
+                success_rate: if inside.is_empty() {
+                    f64::NAN
+                } else {
+                    inside.iter().filter(|&&ok| ok).count() as f64 / inside.len() as f64
+                },
+            }
+        })
+        .collect()
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -628,72 +797,75 @@ pub fn evaluate_recovery(
     let done = std::sync::atomic::AtomicUsize::new(0);
     let layout = recovery_layout(cfg);
     let eval_seed = seed ^ 0x5eed_0000_e7a1_0000;
-    let results: Vec<Option<(bool, f64)>> = pool.install(|| {
+    let results: Vec<Option<(bool, f64, f64)>> = pool.install(|| {
         (0..trials)
             .collect::<Vec<_>>()
             .par_chunks(32)
-            .map(|chunk| -> Result<Vec<Option<(bool, f64)>>, TaskError> {
-                let mut pol = policy.clone();
-                let mut state = RecoveryEnvState {
-                    sim: world.make_sim()?,
-                    noise_seed: eval_seed ^ chunk[0] as u64,
-                    noise_step: 0,
-                    rng: ChaCha8Rng::seed_from_u64(eval_seed),
-                    last_action: [0.0; NUM_JOINTS],
-                    step: 0,
-                    ret: 0.0,
-                    term_sums: [0.0; 7],
-                    pose_index: 0,
-                };
-                let mut obs = vec![0.0f32; layout.obs_dim()];
-                let mut critic = vec![0.0f32; layout.critic_obs_dim()];
-                let mut action = vec![0.0f32; layout.action_dim()];
-                let mut out = Vec::with_capacity(chunk.len());
-                for &t in chunk {
-                    state.rng.set_stream(t as u64 + 1);
-                    let Some(_) = crate::poses::drop_on(
-                        &mut state.sim,
-                        terrain,
-                        drop,
-                        eval_seed,
-                        t as u64,
-                        Some(kinds),
-                    ) else {
-                        out.push(None);
-                        continue;
+            .map(
+                |chunk| -> Result<Vec<Option<(bool, f64, f64)>>, TaskError> {
+                    let mut pol = policy.clone();
+                    let mut state = RecoveryEnvState {
+                        sim: world.make_sim()?,
+                        noise_seed: eval_seed ^ chunk[0] as u64,
+                        noise_step: 0,
+                        rng: ChaCha8Rng::seed_from_u64(eval_seed),
+                        last_action: [0.0; NUM_JOINTS],
+                        step: 0,
+                        ret: 0.0,
+                        term_sums: [0.0; 7],
+                        pose_index: 0,
                     };
-                    state.last_action = [0.0; NUM_JOINTS];
-                    let mut result = (false, f64::NAN);
-                    for step in 1..=max_steps {
-                        state.noise_step += 1;
-                        write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
-                        pol.act(&obs, &mut action);
-                        let targets = action_to_targets(
-                            &action,
-                            cfg.action_clip,
-                            cfg.leg_action_scale,
-                            cfg.wheel_action_scale,
-                            &default_q,
-                            &limits,
-                        );
-                        if !state.sim.control_step(&targets) {
-                            break;
+                    let mut obs = vec![0.0f32; layout.obs_dim()];
+                    let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+                    let mut action = vec![0.0f32; layout.action_dim()];
+                    let mut out = Vec::with_capacity(chunk.len());
+                    for &t in chunk {
+                        state.rng.set_stream(t as u64 + 1);
+                        let Some(pose) = crate::poses::drop_on(
+                            &mut state.sim,
+                            terrain,
+                            drop,
+                            eval_seed,
+                            t as u64,
+                            Some(kinds),
+                        ) else {
+                            out.push(None);
+                            continue;
+                        };
+                        state.last_action = [0.0; NUM_JOINTS];
+                        let mut result = (false, f64::NAN);
+                        for step in 1..=max_steps {
+                            state.noise_step += 1;
+                            write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
+                            pol.act(&obs, &mut action);
+                            let targets = action_to_targets(
+                                &action,
+                                cfg.action_clip,
+                                cfg.leg_action_scale,
+                                cfg.wheel_action_scale,
+                                &default_q,
+                                &limits,
+                            );
+                            if !state.sim.control_step(&targets) {
+                                break;
+                            }
+                            state.last_action.copy_from_slice(&action);
+                            if clearance(&state.sim, h_star, cfg.epsilon).1 {
+                                result = (true, step as f64 * dt);
+                                break;
+                            }
                         }
-                        state.last_action.copy_from_slice(&action);
-                        if clearance(&state.sim, h_star, cfg.epsilon).1 {
-                            result = (true, step as f64 * dt);
-                            break;
-                        }
+                        let difficulty = terrain.tiles[pose.tile as usize].difficulty;
+                        out.push(Some((result.0, result.1, difficulty)));
+                        progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                     }
-                    out.push(Some(result));
-                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
-                }
-                Ok(out)
-            })
+                    Ok(out)
+                },
+            )
             .collect::<Result<Vec<_>, TaskError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;
-    let valid: Vec<(bool, f64)> = results.iter().flatten().copied().collect();
+    let valid: Vec<(bool, f64, f64)> = results.iter().flatten().copied().collect();
     let ok: Vec<f64> = valid.iter().filter(|r| r.0).map(|r| r.1).collect();
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
@@ -709,5 +881,6 @@ pub fn evaluate_recovery(
             ok.iter().sum::<f64>() / ok.len() as f64
         },
         skipped: results.len() - valid.len(),
+        by_difficulty: difficulty_bins(&valid),
     })
 }

@@ -124,3 +124,48 @@ fn pose_dataset_round_trips_resumes_and_refuses_foreign_files() {
     assert!(e.contains("robot"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn reset_sampler_draws_failing_tiles_more_often_and_keeps_a_uniform_share() {
+    use quadwheel_tasks::poses::Pose;
+    use quadwheel_tasks::recovery::ResetSampler;
+    use rand::SeedableRng;
+    let cfg = small_config();
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let pose = |tile| Pose {
+        tile,
+        qpos: vec![],
+        qvel: vec![],
+    };
+    // 100 poses on tile 0, 100 on tile 1.
+    let poses = PoseDataset {
+        header: PoseDataset::new_header(&world, 0).unwrap(),
+        poses: (0..200)
+            .map(|i| pose(if i < 100 { 0 } else { 1 }))
+            .collect(),
+    };
+    let count_tile1 = |s: &ResetSampler| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        (0..4000).filter(|_| s.sample(&mut rng, 200) >= 100).count() as f64 / 4000.0
+    };
+    // Uniform (the paper's): half the draws on each tile, whatever the success rates.
+    let mut uniform = ResetSampler::new(&poses, 2, 0.0);
+    for _ in 0..200 {
+        uniform.record(0, true, 0.05);
+        uniform.record(1, false, 0.05);
+    }
+    let u = count_tile1(&uniform);
+    assert!((u - 0.5).abs() < 0.03, "uniform share on tile 1: {u}");
+    // Weighted half and half: tile 0 always succeeds, tile 1 always fails, so tile 1 gets the whole
+    // weighted half and its uniform quarter: ~75 %.
+    let mut weighted = ResetSampler::new(&poses, 2, 0.5);
+    for _ in 0..200 {
+        weighted.record(0, true, 0.05);
+        weighted.record(1, false, 0.05);
+    }
+    assert!(weighted.tile_success[0] > 0.99 && weighted.tile_success[1] < 0.01);
+    // The sampler's weights are refreshed by the env after each step; refresh them here.
+    let weighted = ResetSampler::with_success(&poses, 2, 0.5, weighted.tile_success.clone());
+    let w = count_tile1(&weighted);
+    assert!((w - 0.75).abs() < 0.03, "weighted share on tile 1: {w}");
+}

@@ -256,16 +256,22 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{:<10} {:>7} {:>14} {:>14}",
+            "{:<10} {:>7} {:>14} {:>14}   success by difficulty (5 bins, %)",
             "terrain", "trials", "success (%)", "avg time (s)"
         );
         for r in &rows {
+            let bins: Vec<String> = r
+                .by_difficulty
+                .iter()
+                .map(|b| format!("{:.0}", 100.0 * b.success_rate))
+                .collect();
             println!(
-                "{:<10} {:>7} {:>14.1} {:>14.2}",
+                "{:<10} {:>7} {:>14.1} {:>14.2}   {}",
                 r.terrain,
                 r.trials,
                 100.0 * r.success_rate,
-                r.mean_time_s
+                r.mean_time_s,
+                bins.join(" / ")
             );
         }
     }

@@ -1,0 +1,100 @@
+//! Why do recovery trials fail? Runs the shipped policy from held-out drops on one terrain kind and,
+//! for the failed trials, says which part of the paper's success test was missing most of the time:
+//! four feet in contact, uprightness (g_bz), or clearance. Also prints the per-trial step height.
+//! `cargo run --release -p quadwheel-tasks --example recovery_failures -- [stairs_up|stairs_down|slope|discrete] [N]`
+use quadwheel_robot::RobotConfig;
+use quadwheel_sim::{Ground, TerrainKind};
+use quadwheel_tasks::poses::drop_on;
+use quadwheel_tasks::recovery::{
+    action_to_targets, clearance, recovery_layout, write_obs, RecoveryEnvState, RecoveryTrainConfig,
+};
+use rand::SeedableRng;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let kind = match args.get(1).map(String::as_str).unwrap_or("stairs_up") {
+        "stairs_down" => TerrainKind::StairsDown,
+        "slope" => TerrainKind::Slope,
+        "discrete" => TerrainKind::Discrete,
+        "flat" => TerrainKind::Flat,
+        _ => TerrainKind::StairsUp,
+    };
+    let n: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(60);
+    let cfg = RecoveryTrainConfig::from_file(std::path::Path::new("configs/recovery.toml"))?;
+    let world = cfg.world(RobotConfig::default())?;
+    let Ground::Terrain(terrain) = world.ground.as_ref() else {
+        return Ok(());
+    };
+    let layout = recovery_layout(&cfg.task);
+    let mut pol = quadwheel_rl::policy::Policy::load(
+        std::path::Path::new("policies/recovery.safetensors"),
+        &layout,
+    )?;
+    let (h, dq, lim) = (
+        world.robot.nominal_base_height(),
+        world.robot.default_joint_pos(),
+        world.robot.joint_limits(),
+    );
+    let mut st = RecoveryEnvState {
+        sim: world.make_sim()?,
+        noise_seed: 7,
+        noise_step: 0,
+        rng: rand_chacha::ChaCha8Rng::seed_from_u64(7),
+        last_action: [0.0; 16],
+        step: 0,
+        ret: 0.0,
+        term_sums: [0.0; 7],
+        pose_index: 0,
+    };
+    let mut obs = vec![0.0f32; layout.obs_dim()];
+    let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+    let mut act = vec![0.0f32; layout.action_dim()];
+    let steps = (cfg.task.episode_s / world.physics.control_dt()).round() as usize;
+    let (mut ok_n, mut tot) = (0, 0);
+    for i in 0..n {
+        let Some(pose) = drop_on(&mut st.sim, terrain, &cfg.drop, 1234, i, Some(&[kind])) else {
+            continue;
+        };
+        tot += 1;
+        let diff = terrain.tiles[pose.tile as usize].difficulty;
+        st.last_action = [0.0; 16];
+        let (mut feet4, mut upright, mut clear, mut ok) = (0, 0, 0, false);
+        let mut last = (0.0, 0.0, 0usize);
+        for _ in 0..steps {
+            st.noise_step += 1;
+            write_obs(&mut st, &cfg.task, &world, &dq, &mut obs, &mut critic);
+            pol.act(&obs, &mut act);
+            let t = action_to_targets(&act, cfg.task.action_clip, 0.5, 1.0, &dq, &lim);
+            if !st.sim.control_step(&t) {
+                break;
+            }
+            st.last_action.copy_from_slice(&act);
+            let (c, pass) = clearance(&st.sim, h, 0.1);
+            let gz = st.sim.projected_gravity()[2];
+            let f = st.sim.contacts.feet_in_contact();
+            feet4 += (f == 4) as usize;
+            upright += (gz <= -0.95) as usize;
+            clear += c.is_some_and(|c| c.abs() < 0.1) as usize;
+            last = (c.unwrap_or(f64::NAN), gz, f);
+            if pass {
+                ok = true;
+                break;
+            }
+        }
+        if ok {
+            ok_n += 1;
+        } else {
+            println!(
+                "fail d={diff:.2} feet4 {:.2} upright {:.2} clear {:.2} | end c {:+.3} gz {:+.3} feet {}",
+                feet4 as f64 / steps as f64,
+                upright as f64 / steps as f64,
+                clear as f64 / steps as f64,
+                last.0,
+                last.1,
+                last.2
+            );
+        }
+    }
+    println!("{} / {} succeeded", ok_n, tot);
+    Ok(())
+}
