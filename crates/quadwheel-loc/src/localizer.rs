@@ -100,6 +100,10 @@ pub struct LocalizerConfig {
     /// How late (s) a depth frame may arrive relative to the IMU and still be applied at its own
     /// time (inertial mode keeps this much IMU history). 0 = apply late frames at the current time.
     pub max_latency: f64,
+    /// When the registration from the prediction fits badly (low inlier ratio or high residual),
+    /// register again from the prediction's position with the last corrected orientation, and use
+    /// that result if it is trusted (still gated by the filter).
+    pub retry_from_last_good: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -117,6 +121,7 @@ impl Default for LocalizerConfig {
             relocalization: RelocalizationConfig::default(),
             seed: 0,
             max_latency: 0.25,
+            retry_from_last_good: false,
         }
     }
 }
@@ -255,6 +260,8 @@ pub struct LocalizerStats {
     pub relocalizations: usize,
     /// Relocalisation searches (frames searched while lost).
     pub relocalization_attempts: usize,
+    /// Frames rescued by the retry from the last corrected orientation.
+    pub retries: usize,
 }
 
 /// What tracking one frame did.
@@ -501,7 +508,22 @@ impl Localizer {
         stamp: f64,
     ) -> TrackStep {
         let prior = self.filter.pose();
-        let res = register_points(pts, cam, sdf, &prior, &self.cfg.registration);
+        let mut res = register_points(pts, cam, sdf, &prior, &self.cfg.registration);
+        if self.cfg.retry_from_last_good
+            && matches!(
+                res.fitness.verdict,
+                FitnessVerdict::LowInlierRatio | FitnessVerdict::HighResidual
+            )
+        {
+            // The prediction may sit outside the registration's basin (an extrapolated tilt rate
+            // of a shaking body): retry with the orientation of the last corrected pose.
+            let seed = Isometry3::from_parts(prior.translation, self.last_good.rotation);
+            let retry = register_points(pts, cam, sdf, &seed, &self.cfg.registration);
+            if retry.fitness.trusted {
+                self.stats.retries += 1;
+                res = retry;
+            }
+        }
         let mut step = TrackStep {
             fitness: res.fitness,
             corrected: false,

@@ -111,6 +111,15 @@ pub struct RegistrationConfig {
     pub max_rms: f64,
     /// Trusted only with the (range-scaled) Hessian condition number below this.
     pub max_condition: f64,
+    /// Degeneracy-aware solving (Zhang, Kaess and Singh, "On degeneracy of optimization-based state
+    /// estimation problems", ICRA 2016): eigen-directions of the range-scaled Hessian whose
+    /// eigenvalue is below `largest / degenerate_condition` are unobserved by the frame. The solver
+    /// does not move along them (the result keeps the initial guess there, e.g. the filter's
+    /// prediction) and the covariance carries no information along them, so a filter is corrected
+    /// only where the frame constrains the pose (a single wall: not along it; a frame without the
+    /// floor: not in height). Infinite = off (every direction is solved, weakly constrained ones
+    /// with their inverse-Hessian variance).
+    pub degenerate_condition: f64,
     /// A point whose field gradient points away from the camera by more than this cosine (its
     /// nearest surface is a back face: it fell through a thin wall) is treated as an outlier.
     /// Visible surfaces face the camera. Set to a value below -1 to disable.
@@ -146,6 +155,7 @@ impl Default for RegistrationConfig {
             min_structure_inlier_ratio: 0.75,
             max_rms: 0.03,
             max_condition: 2e3,
+            degenerate_condition: f64::INFINITY,
             min_facing_cosine: -0.2,
             point_sigma: 0.005,
             covariance_inflation: 20.0,
@@ -193,6 +203,8 @@ pub struct Fitness {
     pub condition_number: f64,
     /// Smallest eigenvalue of the range-scaled Hessian, per valid point.
     pub min_eigenvalue: f64,
+    /// Eigen-directions left unobserved (see `RegistrationConfig::degenerate_condition`), 0-6.
+    pub unobserved_directions: usize,
     /// LM iterations run.
     pub iterations: usize,
     /// Whether the step fell below the convergence threshold.
@@ -369,6 +381,105 @@ fn evaluate(
     a
 }
 
+/// The range scaling of the Hessian: rotation rows/columns divided by the points' RMS lever arm,
+/// so that eigenvalues compare metres with metres.
+fn range_scale(acc: &Accum) -> Matrix6<f64> {
+    let lever = (acc.sum_lever2 / acc.used.max(1) as f64).sqrt().max(0.1);
+    let mut d = Vector6::repeat(1.0);
+    for i in 3..6 {
+        d[i] = 1.0 / lever;
+    }
+    Matrix6::from_diagonal(&d)
+}
+
+/// The unobserved directions of a frame (range-scaled coordinates of right increments).
+#[derive(Debug, Clone, Copy)]
+struct WeakDirections {
+    /// Range scaling `D` (scaled Hessian `D H D`).
+    scale: Matrix6<f64>,
+    /// Eigenvalues of the full scaled Hessian (condition number, smallest eigenvalue).
+    values: Vector6<f64>,
+    /// Eigen-decomposition of the scaled Hessian compressed to the observed subspace
+    /// (`P D H D P`, `P` the projector that removes the unobserved directions).
+    vectors: Matrix6<f64>,
+    compressed: Vector6<f64>,
+    /// Which compressed eigen-directions are unobserved.
+    weak: [bool; 6],
+    /// Orthonormal basis of the unobserved directions (first `count` columns).
+    basis: Matrix6<f64>,
+    count: usize,
+}
+
+impl WeakDirections {
+    fn of(acc: &Accum, cfg: &RegistrationConfig) -> Self {
+        let scale = range_scale(acc);
+        let hs = scale * acc.h * scale;
+        let e = SymmetricEigen::new(hs);
+        let max = e.eigenvalues.max().max(0.0);
+        let mut basis = Matrix6::zeros();
+        let mut count = 0;
+        let add = |u: Vector6<f64>, basis: &mut Matrix6<f64>, count: &mut usize| {
+            let mut u = u;
+            for k in 0..*count {
+                let b = basis.column(k).into_owned();
+                u -= b * b.dot(&u);
+            }
+            let n = u.norm();
+            if n > 1e-6 && *count < 6 {
+                basis.set_column(*count, &(u / n));
+                *count += 1;
+            }
+        };
+        if cfg.degenerate_condition.is_finite() && max > 0.0 {
+            for i in 0..6 {
+                if e.eigenvalues[i] < max / cfg.degenerate_condition.max(1.0) {
+                    add(
+                        e.eigenvectors.column(i).into_owned(),
+                        &mut basis,
+                        &mut count,
+                    );
+                }
+            }
+        }
+        let (vectors, compressed, weak) = if count == 0 {
+            (e.eigenvectors, e.eigenvalues, [false; 6])
+        } else {
+            let u = basis.columns(0, count);
+            let p = Matrix6::identity() - u * u.transpose();
+            let c = SymmetricEigen::new(p * hs * p);
+            let mut weak = [false; 6];
+            for (i, w) in weak.iter_mut().enumerate() {
+                *w = (u.transpose() * c.eigenvectors.column(i)).norm_squared() > 0.5;
+            }
+            (c.eigenvectors, c.eigenvalues, weak)
+        };
+        Self {
+            scale,
+            values: e.eigenvalues,
+            vectors,
+            compressed,
+            weak,
+            basis,
+            count,
+        }
+    }
+
+    /// Remove the unobserved components of a step (right increment `(rho, phi)`).
+    fn project(&self, step: &Vector6<f64>) -> Vector6<f64> {
+        if self.count == 0 {
+            return *step;
+        }
+        // Scaled coordinates: s = D^-1 step.
+        let inv = Matrix6::from_diagonal(&self.scale.diagonal().map(|x| 1.0 / x));
+        let mut s = inv * step;
+        for k in 0..self.count {
+            let b = self.basis.column(k);
+            s -= b * b.dot(&s);
+        }
+        self.scale * s
+    }
+}
+
 /// The robust cost the registration minimises, at `pose` (for scoring and diagnostics).
 pub fn robust_cost(
     pts: &[Point3<f64>],
@@ -406,6 +517,7 @@ pub fn register_points(
             if !step.iter().all(|x| x.is_finite()) {
                 break;
             }
+            let step = WeakDirections::of(&acc, cfg).project(&step);
             let cand = boxplus(&pose, &step);
             let cand_acc = evaluate(pts, cam_body, sdf, &cand, cfg);
             if !cfg.lm_accept_test || cand_acc.cost <= acc.cost {
@@ -458,16 +570,10 @@ fn finish(
     };
     // Range-scaled Hessian: rotation rows/columns divided by the points' RMS lever arm, so the
     // condition number compares metres with metres.
+    let weak = WeakDirections::of(acc, cfg);
     let (cond, min_eig) = {
-        let lever = (acc.sum_lever2 / acc.used.max(1) as f64).sqrt().max(0.1);
-        let mut d = Vector6::repeat(1.0);
-        for i in 3..6 {
-            d[i] = 1.0 / lever;
-        }
-        let dm = Matrix6::from_diagonal(&d);
-        let e = SymmetricEigen::new(dm * acc.h * dm);
-        let max = e.eigenvalues.max();
-        let min = e.eigenvalues.min();
+        let max = weak.values.max();
+        let min = weak.values.min();
         let cond = if min > max * 1e-15 && min > 0.0 {
             max / min
         } else {
@@ -497,7 +603,7 @@ fn finish(
     let trusted = verdict == FitnessVerdict::Trusted;
     let pose = if finite { pose } else { *initial };
     let covariance = if trusted {
-        covariance_from(acc, &pose, cfg)
+        covariance_from(acc, &weak, &pose, cfg)
     } else {
         Matrix6::identity() * 1e6
     };
@@ -513,6 +619,7 @@ fn finish(
             rms_residual: rms,
             condition_number: cond,
             min_eigenvalue: min_eig,
+            unobserved_directions: weak.count,
             iterations,
             converged,
             verdict,
@@ -523,15 +630,29 @@ fn finish(
     }
 }
 
-fn covariance_from(acc: &Accum, pose: &Isometry3<f64>, cfg: &RegistrationConfig) -> Matrix6<f64> {
+/// Variance (scaled units: m^2, rad^2 m^2) given to an unobserved direction: no information.
+const UNOBSERVED_VARIANCE: f64 = 1e4;
+
+fn covariance_from(
+    acc: &Accum,
+    weak: &WeakDirections,
+    pose: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> Matrix6<f64> {
     let dof = (acc.sum_w - 6.0).max(1.0);
     let sigma2 =
         (acc.sum_wr2 / dof).max(cfg.point_sigma * cfg.point_sigma) * cfg.covariance_inflation;
-    let e = SymmetricEigen::new(acc.h);
-    let max = e.eigenvalues.max().max(1e-12);
-    let inv = e.eigenvalues.map(|l| 1.0 / l.max(max * 1e-9));
-    let cov_rho =
-        e.eigenvectors * Matrix6::from_diagonal(&inv) * e.eigenvectors.transpose() * sigma2;
+    // Inverse of the scaled Hessian D H D, then H^-1 = D (D H D)^-1 D.
+    let max = weak.compressed.max().max(1e-12);
+    let inv = Vector6::from_fn(|i, _| {
+        if weak.weak[i] {
+            UNOBSERVED_VARIANCE
+        } else {
+            sigma2 / weak.compressed[i].max(max * 1e-9)
+        }
+    });
+    let cov_scaled = weak.vectors * Matrix6::from_diagonal(&inv) * weak.vectors.transpose();
+    let cov_rho = weak.scale * cov_scaled * weak.scale;
     // Right increment (rho, phi) -> [dp world, dtheta body]: dp = R rho (first order).
     let r: Matrix3<f64> = pose.rotation.to_rotation_matrix().into_inner();
     let mut a = Matrix6::identity();

@@ -163,3 +163,66 @@ fn bench_320x240_is_fast_enough() {
     // 15 ms is the target on one core in release; tests may run unoptimised-ish or on a loaded box.
     assert!(b.mean_ms < 30.0, "{b:?}");
 }
+
+/// A floor and one long wall (along x): nothing fixes x. With degeneracy-aware solving the solver
+/// leaves x at the initial guess and reports no information along it, while y (towards the wall)
+/// is corrected (as it is without it).
+#[test]
+fn single_wall_leaves_the_along_wall_direction_unobserved() {
+    use quadwheel_loc::synthetic::OrientedBox;
+    let world = BoxWorld {
+        floor: true,
+        boxes: vec![OrientedBox::new([0.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
+        known_bounds: None,
+    };
+    let intr = CameraIntrinsics::from_hfov(160, 120, 87f64.to_radians());
+    let mount = CameraMount::default().body_cam();
+    let truth = body_pose(0.0, 0.0, 0.6);
+    let img = render_depth(&world, &intr, &(truth * mount), 6.0, 0.0);
+    let init = Isometry3::from_parts(Vector3::new(0.05, -0.03, 0.3).into(), truth.rotation);
+    let base = RegistrationConfig {
+        max_points: 800,
+        max_condition: f64::INFINITY,
+        ..Default::default()
+    };
+    let plain = register(&img, &world, &init, &mount, &base);
+    let aware = register(
+        &img,
+        &world,
+        &init,
+        &mount,
+        &RegistrationConfig {
+            degenerate_condition: 1e3,
+            ..base
+        },
+    );
+    eprintln!("plain {:?}\naware {:?}", plain.fitness, aware.fitness);
+    assert_eq!(plain.fitness.unobserved_directions, 0);
+    assert!(
+        aware.fitness.unobserved_directions >= 1,
+        "{:?}",
+        aware.fitness
+    );
+    assert!(aware.fitness.trusted, "{:?}", aware.fitness);
+    let p = aware.pose.translation.vector;
+    assert!(
+        (p.y - 0.0).abs() < 0.005,
+        "towards the wall corrected: {p:?}"
+    );
+    assert!((p.x - 0.05).abs() < 0.005, "along the wall kept: {p:?}");
+    assert!(
+        aware.covariance[(0, 0)] > 1.0,
+        "{}",
+        aware.covariance[(0, 0)]
+    );
+    assert!(
+        aware.covariance[(1, 1)] < 1e-3,
+        "{}",
+        aware.covariance[(1, 1)]
+    );
+    assert!(
+        (plain.pose.translation.vector.y).abs() < 0.005,
+        "{:?}",
+        plain.pose
+    );
+}
