@@ -11,7 +11,7 @@
 
 use nalgebra::Isometry3;
 use quadwheel_loc::eval::{compare, Comparison, SensorLog};
-use quadwheel_loc::{CameraMount, LocalizerConfig};
+use quadwheel_loc::{CameraMount, LocalizerConfig, RegistrationConfig};
 use quadwheel_map::{DepthImage, ImuSample, VoxelMap};
 use quadwheel_nav::{plan, PlannerConfig};
 use quadwheel_robot::{RobotConfig, World};
@@ -88,6 +88,14 @@ pub fn eval_camera() -> DepthCameraConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct LocalizationEvalConfig {
     /// Localizer settings (`mode` is overridden per replay; `camera` is set from `camera.mount_*`).
+    /// Default: [`eval_localizer_config`] with degeneracy-aware registration (directions below
+    /// 1/500 of the strongest are left to the motion model; frames that see the floor, walls and
+    /// an obstacle measured condition numbers 50-650, a single wall and the floor 1e3-5e4), no
+    /// loss by uncertainty on frames that corrected the filter, and a retry from the last
+    /// corrected orientation. Measured on the default world (4 policy trials): vision-only slid
+    /// along the long wall (x unobserved) and, once its x std passed 0.5 m, declared a loss and
+    /// relocalised metres along the wall (a wall is the same everywhere), 3.9-10 m trial RMSE;
+    /// with these settings it holds x by constant velocity until the end walls fix it again.
     pub localizer: LocalizerConfig,
     /// Depth camera (noise on by default).
     pub camera: DepthCameraConfig,
@@ -124,7 +132,15 @@ pub struct LocalizationEvalConfig {
 impl Default for LocalizationEvalConfig {
     fn default() -> Self {
         Self {
-            localizer: eval_localizer_config(),
+            localizer: LocalizerConfig {
+                registration: RegistrationConfig {
+                    degenerate_condition: 500.0,
+                    ..eval_localizer_config().registration
+                },
+                lost_on_std_when_corrected: false,
+                retry_from_last_good: true,
+                ..eval_localizer_config()
+            },
             camera: eval_camera(),
             imu_noise: ImuNoiseConfig::default(),
             camera_hz: 10.0,

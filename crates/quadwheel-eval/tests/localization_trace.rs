@@ -1,6 +1,10 @@
-//! Per-frame traces of the localization evaluation (diagnostics): `QW_LOC_TRACE=<csv>` records
-//! `QW_TRIALS` (default 4) policy-tracker trials of the default world and writes one line per frame
-//! and mode.
+//! Per-frame traces of the localization evaluation (diagnostics, ignored by default):
+//! `QW_LOC_TRACE=<csv>` records `QW_TRIALS` (default 4, seed `QW_SEED`) policy-tracker trials of the
+//! default world and writes one line per frame and mode (error, truth, status, fitness, innovation,
+//! filter height std, unobserved directions). `QW_MAP=unculled` surveys the map and records the
+//! frames with the floor unculled (see `localization::unculled_camera`); `QW_DEGEN`, `QW_MAXCOND`,
+//! `QW_STDLOSS`, `QW_RETRY`, `QW_CV_ACC`, `QW_CV_ANG` override localizer settings.
+//! `cargo test --release -p quadwheel-eval --test localization_trace -- --ignored --nocapture`
 
 use quadwheel_eval::localization::{localizer_config_for, record_trial, LocalizationEvalConfig};
 use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
@@ -72,6 +76,9 @@ fn localization_trace() {
     }
     if let Some(v) = env("QW_CV_ACC") {
         cfg.localizer.constant_velocity.accel_noise_density = v;
+    }
+    if let Some(v) = env("QW_STDLOSS") {
+        cfg.localizer.lost_on_std_when_corrected = v > 0.0;
     }
     if let Some(v) = env("QW_RETRY") {
         cfg.localizer.retry_from_last_good = v > 0.0;

@@ -93,6 +93,12 @@ pub struct LocalizerConfig {
     pub lost_after_untrusted: usize,
     /// Lost when the position standard deviation (largest axis) grows past this (m).
     pub max_position_std: f64,
+    /// Whether the position-std loss also applies on frames that corrected the filter. With
+    /// degeneracy-aware registration (`registration.degenerate_condition`) a frame can correct the
+    /// observed directions while the uncertainty along an unobserved one (along a corridor) grows:
+    /// that is not a loss, and a relocalisation there would be ambiguous. Off = only frames that
+    /// did not correct the filter (coasting) can declare a loss by uncertainty.
+    pub lost_on_std_when_corrected: bool,
     /// Relocalisation search.
     pub relocalization: RelocalizationConfig,
     /// Seed of the relocalisation sampler.
@@ -118,6 +124,7 @@ impl Default for LocalizerConfig {
             lost_after_misaligned: 5,
             lost_after_untrusted: 45,
             max_position_std: 0.5,
+            lost_on_std_when_corrected: true,
             relocalization: RelocalizationConfig::default(),
             seed: 0,
             max_latency: 0.25,
@@ -471,7 +478,8 @@ impl Localizer {
             let pos_std = (0..3).map(|i| cov[(i, i)]).fold(0.0f64, f64::max).sqrt();
             if self.misaligned_run >= self.cfg.lost_after_misaligned.max(1)
                 || self.untrusted_run >= self.cfg.lost_after_untrusted.max(1)
-                || pos_std > self.cfg.max_position_std
+                || (pos_std > self.cfg.max_position_std
+                    && (!corrected || self.cfg.lost_on_std_when_corrected))
             {
                 self.status = LocalizationStatus::Lost;
                 self.stats.losses += 1;
@@ -637,8 +645,10 @@ impl Localizer {
                 && ((r.pose.translation.vector - best.pose.translation.vector).norm() > 0.15
                     || r.pose.rotation.angle_to(&best.pose.rotation) > 5f64.to_radians())
         });
+        // A candidate that leaves a direction unobserved (a corridor) is not unique either.
         let ok = best.fitness.trusted
             && !ambiguous
+            && best.fitness.unobserved_directions == 0
             && best.fitness.inlier_ratio >= rc.min_inlier_ratio
             && best.fitness.structure_inlier_ratio >= rc.min_inlier_ratio;
         if ambiguous {
