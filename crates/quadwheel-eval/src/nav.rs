@@ -34,7 +34,8 @@ use quadwheel_nav::kinematic::crop_into;
 use quadwheel_nav::supervisor::Transition;
 use quadwheel_nav::{
     path_length, plan, AbortCause, LocalizationStatus, Mode, Mppi, MppiConfig, PlannerConfig,
-    PolicyCommand, Pose2D, Supervisor, SupervisorConfig, SupervisorInput, Twist,
+    PolicyCommand, Pose2D, RotationShim, RotationShimConfig, Supervisor, SupervisorConfig,
+    SupervisorInput, Twist,
 };
 use quadwheel_rl::policy::Policy;
 use quadwheel_robot::{World, NUM_JOINTS};
@@ -163,6 +164,8 @@ pub struct NavEvalConfig {
     pub planner: PlannerConfig,
     /// MPPI (its `vy` limits are cut to ~0 for a tracker that is not omnidirectional).
     pub mppi: MppiConfig,
+    /// NAV2's rotation shim in front of MPPI, used when the tracker cannot side-step.
+    pub rotation_shim: RotationShimConfig,
     /// Supervisor (its `goal_tolerance` is set to `goal_tolerance - goal_margin`).
     pub supervisor: SupervisorConfig,
     /// Success radius around B, true position (m).
@@ -202,7 +205,17 @@ impl Default for NavEvalConfig {
             camera_hz: 10.0,
             imu_substeps: 4,
             planner: PlannerConfig::default(),
-            mppi: MppiConfig::default(),
+            // NAV2's critics less GoalAngle: the experiment's goal B is a position (success is
+            // "within 0.3 m", no heading), and a heading pulled towards the world's default goal yaw
+            // made the legged robot circle B (seen: it turned away at 0.35 m and drove off).
+            mppi: MppiConfig {
+                critics: MppiConfig::nav2_critics()
+                    .into_iter()
+                    .filter(|c| *c != quadwheel_nav::mppi::CriticKind::GoalAngle)
+                    .collect(),
+                ..MppiConfig::default()
+            },
+            rotation_shim: RotationShimConfig::default(),
             supervisor: SupervisorConfig::default(),
             goal_tolerance: 0.3,
             goal_margin: 0.05,
@@ -497,6 +510,7 @@ fn run_trial<'p>(
     }
     let mut mppi =
         Mppi::try_new(mcfg, seed.wrapping_add(trial as u64)).map_err(EvalError::Config)?;
+    let mut shim = (!shake.omnidirectional()).then(|| RotationShim::new(cfg.rotation_shim));
     let mut sup_cfg = cfg.supervisor.clone();
     sup_cfg.goal_tolerance = (cfg.goal_tolerance - cfg.goal_margin).max(0.05);
     let mut sup = Supervisor::new(sup_cfg);
@@ -622,6 +636,9 @@ fn run_trial<'p>(
             }
             let t0 = std::time::Instant::now();
             nav_cmd = mppi.compute(&est, &vel, &path, &goal, &local);
+            if let Some(shim) = shim.as_mut() {
+                nav_cmd = shim.filter(&est, &path, &goal, nav_cmd);
+            }
             mppi_s += t0.elapsed().as_secs_f64();
             mppi_n += 1;
             next_mppi += f64::from(mppi.config().model_dt);
@@ -662,6 +679,9 @@ fn run_trial<'p>(
         }
         if out.reset_controller {
             mppi.reset();
+            if let Some(shim) = shim.as_mut() {
+                shim.reset();
+            }
         }
         if out.clear_costmaps {
             live = VoxelMap::new(*live.config());

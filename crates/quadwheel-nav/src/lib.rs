@@ -5,6 +5,8 @@
 //! - [`mppi`]: NAV2's MPPI controller (omnidirectional model, named weighted critics), f32 SoA
 //!   buffers, no allocation per control cycle.
 //! - [`bench`](mod@bench): the `quadwheel bench mppi` numbers (`hz`, `hz_simple`).
+//! - [`rotation_shim`]: NAV2's rotation shim: turn on the spot towards the path (or the near goal)
+//!   before MPPI drives, for a robot that cannot side-step.
 //! - [`supervisor`]: the recovery-aware state machine (NAVIGATE / RECOVER / RELOCALIZE and NAV2's
 //!   behaviours), pure logic.
 //! - [`scene`]: synthetic indoor scenes (boxes) with analytic distance maps and NAV2 inflation, for
@@ -23,6 +25,7 @@ pub mod bench;
 pub mod kinematic;
 pub mod mppi;
 pub mod planner;
+pub mod rotation_shim;
 pub mod scene;
 pub mod supervisor;
 mod types;
@@ -30,6 +33,7 @@ mod types;
 pub use bench::{bench_mppi, BenchOptions, MppiBench};
 pub use mppi::{CriticKind, Mppi, MppiConfig, MppiInputs, MppiStatus};
 pub use planner::{path_length, plan, PlanError, PlannerConfig};
+pub use rotation_shim::{RotationShim, RotationShimConfig};
 pub use supervisor::{
     AbortCause, LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorConfig,
     SupervisorInput, SupervisorOutput, Transition,

@@ -740,6 +740,9 @@ pub struct DifficultyBin {
 /// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
 pub const DIFFICULTY_BINS: usize = 5;
 
+/// One eval trial: (success, time to success, tile difficulty); `None` when the drop did not settle.
+type TrialOutcome = Option<(bool, f64, f64)>;
+
 fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
     (0..DIFFICULTY_BINS)
         .map(|b| {
@@ -797,71 +800,69 @@ pub fn evaluate_recovery(
     let done = std::sync::atomic::AtomicUsize::new(0);
     let layout = recovery_layout(cfg);
     let eval_seed = seed ^ 0x5eed_0000_e7a1_0000;
-    let results: Vec<Option<(bool, f64, f64)>> = pool.install(|| {
+    let results: Vec<TrialOutcome> = pool.install(|| {
         (0..trials)
             .collect::<Vec<_>>()
             .par_chunks(32)
-            .map(
-                |chunk| -> Result<Vec<Option<(bool, f64, f64)>>, TaskError> {
-                    let mut pol = policy.clone();
-                    let mut state = RecoveryEnvState {
-                        sim: world.make_sim()?,
-                        noise_seed: eval_seed ^ chunk[0] as u64,
-                        noise_step: 0,
-                        rng: ChaCha8Rng::seed_from_u64(eval_seed),
-                        last_action: [0.0; NUM_JOINTS],
-                        step: 0,
-                        ret: 0.0,
-                        term_sums: [0.0; 7],
-                        pose_index: 0,
+            .map(|chunk| -> Result<Vec<TrialOutcome>, TaskError> {
+                let mut pol = policy.clone();
+                let mut state = RecoveryEnvState {
+                    sim: world.make_sim()?,
+                    noise_seed: eval_seed ^ chunk[0] as u64,
+                    noise_step: 0,
+                    rng: ChaCha8Rng::seed_from_u64(eval_seed),
+                    last_action: [0.0; NUM_JOINTS],
+                    step: 0,
+                    ret: 0.0,
+                    term_sums: [0.0; 7],
+                    pose_index: 0,
+                };
+                let mut obs = vec![0.0f32; layout.obs_dim()];
+                let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+                let mut action = vec![0.0f32; layout.action_dim()];
+                let mut out = Vec::with_capacity(chunk.len());
+                for &t in chunk {
+                    state.rng.set_stream(t as u64 + 1);
+                    let Some(pose) = crate::poses::drop_on(
+                        &mut state.sim,
+                        terrain,
+                        drop,
+                        eval_seed,
+                        t as u64,
+                        Some(kinds),
+                    ) else {
+                        out.push(None);
+                        continue;
                     };
-                    let mut obs = vec![0.0f32; layout.obs_dim()];
-                    let mut critic = vec![0.0f32; layout.critic_obs_dim()];
-                    let mut action = vec![0.0f32; layout.action_dim()];
-                    let mut out = Vec::with_capacity(chunk.len());
-                    for &t in chunk {
-                        state.rng.set_stream(t as u64 + 1);
-                        let Some(pose) = crate::poses::drop_on(
-                            &mut state.sim,
-                            terrain,
-                            drop,
-                            eval_seed,
-                            t as u64,
-                            Some(kinds),
-                        ) else {
-                            out.push(None);
-                            continue;
-                        };
-                        state.last_action = [0.0; NUM_JOINTS];
-                        let mut result = (false, f64::NAN);
-                        for step in 1..=max_steps {
-                            state.noise_step += 1;
-                            write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
-                            pol.act(&obs, &mut action);
-                            let targets = action_to_targets(
-                                &action,
-                                cfg.action_clip,
-                                cfg.leg_action_scale,
-                                cfg.wheel_action_scale,
-                                &default_q,
-                                &limits,
-                            );
-                            if !state.sim.control_step(&targets) {
-                                break;
-                            }
-                            state.last_action.copy_from_slice(&action);
-                            if clearance(&state.sim, h_star, cfg.epsilon).1 {
-                                result = (true, step as f64 * dt);
-                                break;
-                            }
+                    state.last_action = [0.0; NUM_JOINTS];
+                    let mut result = (false, f64::NAN);
+                    for step in 1..=max_steps {
+                        state.noise_step += 1;
+                        write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
+                        pol.act(&obs, &mut action);
+                        let targets = action_to_targets(
+                            &action,
+                            cfg.action_clip,
+                            cfg.leg_action_scale,
+                            cfg.wheel_action_scale,
+                            &default_q,
+                            &limits,
+                        );
+                        if !state.sim.control_step(&targets) {
+                            break;
                         }
-                        let difficulty = terrain.tiles[pose.tile as usize].difficulty;
-                        out.push(Some((result.0, result.1, difficulty)));
-                        progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                        state.last_action.copy_from_slice(&action);
+                        if clearance(&state.sim, h_star, cfg.epsilon).1 {
+                            result = (true, step as f64 * dt);
+                            break;
+                        }
                     }
-                    Ok(out)
-                },
-            )
+                    let difficulty = terrain.tiles[pose.tile as usize].difficulty;
+                    out.push(Some((result.0, result.1, difficulty)));
+                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                }
+                Ok(out)
+            })
             .collect::<Result<Vec<_>, TaskError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;

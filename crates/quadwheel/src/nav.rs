@@ -177,7 +177,18 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
     let mut tracker = make_tracker(&a)?;
-    let cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    let pb = crate::progress_bar(a.trials as u64, "eval nav");
+    let bar = pb.clone();
+    cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
+        move |p: &quadwheel_eval::nav::NavProgress| {
+            bar.set_position(p.trial as u64);
+            bar.set_message(format!(
+                "{:?} {:.1} m to goal, sim {:.0} s",
+                p.mode, p.distance_to_goal_m, p.time_s
+            ));
+        },
+    )));
     let mut rc = if a.recovery_policy.exists() {
         Some(quadwheel_eval::nav::RecoveryController::load(
             &a.recovery_policy,
@@ -205,9 +216,28 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
         a.push,
         a.seed,
     )?;
+    pb.finish_and_clear();
     if a.json {
         println!("{}", serde_json::to_string(&e)?);
     } else {
+        println!(
+            "{:>5} {:>8} {:>18} {:>8} {:>12} {:>12} {:>8}",
+            "trial", "success", "failure", "time (s)", "to goal (m)", "loc rmse (m)", "pushed"
+        );
+        for r in &e.per_trial {
+            println!(
+                "{:>5} {:>8} {:>18} {:>8.1} {:>12.2} {:>12.3} {:>8}",
+                r.trial,
+                r.success,
+                r.failure.map(|f| format!("{f:?}")).unwrap_or_default(),
+                r.time_s,
+                r.final_distance_m,
+                r.loc_rmse_m,
+                r.pushed_at_s
+                    .map(|t| format!("{t:.1} s"))
+                    .unwrap_or_default()
+            );
+        }
         println!(
             "trials {}: success {:.0}%, mean time {:.1} s",
             e.trials,

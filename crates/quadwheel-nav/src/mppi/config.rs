@@ -296,6 +296,13 @@ pub struct MppiConfig {
     /// 0.5 m/s; it must cover the horizon (0.7 m/s x 2.8 s = 1.96 m) or the path critics cap the
     /// speed (~0.46 m/s measured with 1.7), hence 2.5.
     pub prune_distance: f32,
+    /// Within this distance of the goal the speed limits shrink in proportion to the distance
+    /// (Regulated Pure Pursuit's `approach_velocity_scaling_dist`; NAV2's MPPI has none). A robot
+    /// whose tracker lags the command (a legged policy) otherwise sweeps past the goal at full speed.
+    /// 0 turns it off.
+    pub approach_velocity_scaling_dist: f32,
+    /// The scaled speed limit never drops below this (RPP's `min_approach_linear_velocity`, m/s).
+    pub min_approach_linear_velocity: f32,
     /// Resample noise every cycle (NAV2 default false: one noise set drawn at reset).
     pub regenerate_noises: bool,
     /// Smooth the optimal sequence with NAV2's 9-point Savitzky-Golay filter (padded with the
@@ -335,6 +342,8 @@ impl Default for MppiConfig {
             ay_max: 3.0,
             az_max: 3.5,
             prune_distance: 2.5,
+            approach_velocity_scaling_dist: 1.0,
+            min_approach_linear_velocity: 0.1,
             regenerate_noises: false,
             savitzky_golay: true,
             critics: Self::nav2_critics(),

@@ -256,6 +256,27 @@ impl Mppi {
 
     /// One control cycle on general inputs. Returns the command.
     pub fn compute_with(&mut self, inp: &MppiInputs<'_>) -> Twist {
+        // Approach scaling: this cycle's linear speed limits shrink near the goal; the configured
+        // limits are put back afterwards (every part of the cycle reads the limits from `cfg`).
+        let (vx_max, vx_min, vy_max) = (self.cfg.vx_max, self.cfg.vx_min, self.cfg.vy_max);
+        let d = self.cfg.approach_velocity_scaling_dist;
+        if d > 0.0 {
+            let goal_dist = (inp.pose.x - inp.goal.x).hypot(inp.pose.y - inp.goal.y) as f32;
+            let floor = (self.cfg.min_approach_linear_velocity / vx_max).clamp(0.0, 1.0);
+            let scale = (goal_dist / d).clamp(floor, 1.0);
+            self.cfg.vx_max = vx_max * scale;
+            self.cfg.vx_min = vx_min * scale;
+            self.cfg.vy_max = vy_max
+                * scale
+                    .max(self.cfg.min_approach_linear_velocity / vy_max)
+                    .min(1.0);
+        }
+        let cmd = self.compute_cycle(inp);
+        (self.cfg.vx_max, self.cfg.vx_min, self.cfg.vy_max) = (vx_max, vx_min, vy_max);
+        cmd
+    }
+
+    fn compute_cycle(&mut self, inp: &MppiInputs<'_>) -> Twist {
         let cfg_t = self.cfg.time_steps;
         let dt = self.cfg.model_dt;
         let pose = [inp.pose.x as f32, inp.pose.y as f32, inp.pose.yaw as f32];
