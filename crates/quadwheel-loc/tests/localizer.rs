@@ -325,3 +325,113 @@ fn late_depth_frames_are_applied_at_their_own_time() {
     assert!((late - r0).abs() < 0.0005, "rewound {late} vs on time {r0}");
     assert!(naive > late, "the rewind should matter: {naive} vs {late}");
 }
+
+/// Relocalisation along a single long wall is not unique (any x fits): with degeneracy-aware
+/// registration the localizer stays lost there rather than accepting a pose, and relocalises at
+/// once from the same start offset in the observable room.
+#[test]
+fn relocalization_is_refused_where_a_direction_is_unobserved() {
+    use quadwheel_loc::synthetic::OrientedBox;
+    let wall = BoxWorld {
+        floor: true,
+        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
+        known_bounds: None,
+    };
+    let room = BoxWorld::test_room();
+    let truth = Isometry3::from_parts(
+        Vector3::new(4.0, 0.0, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
+    );
+    // Started 0.5 m and 25 deg off: the registration from there fails and the localizer is lost.
+    let start = Isometry3::from_parts(
+        Vector3::new(4.3, -0.4, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6 + 25f64.to_radians()),
+    );
+    let mut cfg = LocalizerConfig {
+        mode: FusionMode::VisionOnly,
+        ..Default::default()
+    };
+    cfg.registration.degenerate_condition = 500.0;
+    cfg.registration.max_condition = f64::INFINITY;
+    // The candidates' ambiguity test off: the refusal must come from the unobserved direction.
+    cfg.relocalization.ambiguity_margin = -1.0;
+    let run = |world: &BoxWorld| {
+        let mut loc = Localizer::new(cfg, start).expect("config");
+        let cam = loc.config().camera.body_cam();
+        let mut events = Vec::new();
+        let mut err = f64::INFINITY;
+        for k in 0..40 {
+            let mut img = render_depth(world, &intr(), &(truth * cam), 6.0, 0.1 * k as f64);
+            img.stamp = 0.1 * k as f64;
+            let u = loc.on_depth(&img, world);
+            events.extend(u.event);
+            err = (u.pose.translation.vector - truth.translation.vector).norm();
+        }
+        (events, loc.status(), err)
+    };
+    let (ev_wall, status_wall, _) = run(&wall);
+    let (ev_room, status_room, err_room) = run(&room);
+    eprintln!("wall {ev_wall:?} {status_wall:?}; room {ev_room:?} {status_room:?} {err_room:.4} m");
+    assert!(ev_wall.contains(&LocalizationEvent::Lost), "{ev_wall:?}");
+    assert!(
+        !ev_wall.contains(&LocalizationEvent::Relocalized),
+        "{ev_wall:?}"
+    );
+    assert_eq!(status_wall, LocalizationStatus::Lost);
+    assert!(
+        ev_room.contains(&LocalizationEvent::Relocalized),
+        "{ev_room:?}"
+    );
+    assert_eq!(status_room, LocalizationStatus::Tracking);
+    assert!(err_room < 0.02, "{err_room}");
+}
+
+/// Standing beside a single long wall, vision-only: x is unobserved, its variance grows with the
+/// constant-velocity model while y, z and the rotation are corrected every frame. By default that
+/// growth declares a loss; with `lost_on_std_when_corrected` off the localizer keeps tracking (and
+/// the pose stays right).
+#[test]
+fn uncertainty_along_an_unobserved_direction_is_not_a_loss_when_corrected() {
+    use quadwheel_loc::synthetic::OrientedBox;
+    let wall = BoxWorld {
+        floor: true,
+        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
+        known_bounds: None,
+    };
+    let truth = Isometry3::from_parts(
+        Vector3::new(4.0, 0.0, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
+    );
+    let run = |lost_on_std_when_corrected: bool| {
+        let mut cfg = LocalizerConfig {
+            mode: FusionMode::VisionOnly,
+            lost_on_std_when_corrected,
+            ..Default::default()
+        };
+        cfg.registration.degenerate_condition = 500.0;
+        cfg.registration.max_condition = f64::INFINITY;
+        let mut loc = Localizer::new(cfg, truth).expect("config");
+        let cam = loc.config().camera.body_cam();
+        let (mut losses, mut worst, mut x_std) = (0, 0.0f64, 0.0);
+        for k in 1..=40 {
+            let mut img = render_depth(&wall, &intr(), &(truth * cam), 6.0, 0.0);
+            img.stamp = 0.1 * k as f64;
+            let u = loc.on_depth(&img, &wall);
+            losses += (u.event == Some(LocalizationEvent::Lost)) as usize;
+            worst = worst.max((u.pose.translation.vector - truth.translation.vector).norm());
+            x_std = u.covariance[(0, 0)].sqrt();
+        }
+        (losses, loc.status(), worst, x_std)
+    };
+    let strict = run(true);
+    let lenient = run(false);
+    eprintln!("strict {strict:?}; lenient {lenient:?}");
+    assert!(strict.0 >= 1, "{strict:?}");
+    assert_eq!(lenient.0, 0, "{lenient:?}");
+    assert_eq!(lenient.1, LocalizationStatus::Tracking);
+    assert!(lenient.2 < 0.01, "{lenient:?}");
+    assert!(
+        lenient.3 > 0.5,
+        "x is unobserved: its std grows {lenient:?}"
+    );
+}
