@@ -5,7 +5,8 @@
 //!   [`SignedDistanceField`](quadwheel_map::SignedDistanceField) (residual = distance at the
 //!   transformed point, Jacobian from the field's gradient), robust Levenberg-Marquardt on right
 //!   se(3) increments of `T_world_body`, and a [`Fitness`] report whose `trusted` flag refuses empty,
-//!   degenerate or misaligned frames.
+//!   degenerate or misaligned frames; optionally degeneracy-aware (directions the frame does not
+//!   constrain are left at the prediction and carry no information to the filter).
 //! - [`eskf`]: an error-state Kalman filter propagated with the IMU (biases estimated, gravity
 //!   aligned) and a vision-only constant-velocity filter, both corrected with registered poses
 //!   ([`FusionMode`] selects; same API through [`PoseFilter`]).
