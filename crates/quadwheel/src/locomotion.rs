@@ -1,6 +1,6 @@
 //! `quadwheel train locomotion`.
 
-use crate::recovery::{run_training, TrainArgs};
+use crate::train::{run_training, TrainArgs};
 use anyhow::{Context, Result};
 use quadwheel_robot::RobotConfig;
 use quadwheel_tasks::locomotion::{LocomotionEnv, LocomotionTrainConfig};

@@ -8,6 +8,7 @@ mod nav;
 mod plot;
 mod poses;
 mod recovery;
+mod train;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -75,9 +76,9 @@ enum Command {
 #[derive(Subcommand)]
 pub enum TrainTask {
     /// The fall-recovery policy (paper Sec. II-A).
-    Recovery(recovery::TrainArgs),
+    Recovery(train::TrainArgs),
     /// The velocity-tracking locomotion policy over a terrain curriculum (paper Sec. II-B).
-    Locomotion(recovery::TrainArgs),
+    Locomotion(train::TrainArgs),
 }
 
 #[derive(Subcommand)]
