@@ -55,3 +55,45 @@ fn localization_on_an_unculled_map_meets_the_targets() {
     assert_eq!(r.losses_fused, 0, "{r:?}");
     assert_eq!(r.unrecovered_fused + r.unrecovered_vision, 0, "{r:?}");
 }
+
+/// The floor seen from 9 m beyond the origin (camera range 8 m), robot standing at x = 9, y = -1.8
+/// facing +x: with the cutoff raised, the bottom half of the image (the floor 1-3 m ahead) returns
+/// depth. (With the camera's own 8 m cutoff MuJoCo culls the floor plane there; the count is
+/// printed for the record.)
+#[test]
+fn unculled_camera_sees_the_floor_far_from_the_origin() {
+    use quadwheel_sim::sensors::DepthCamera;
+    use quadwheel_sim::{Ground, PhysicsConfig, SimWorld};
+    use rand::SeedableRng;
+    let world = World::default_world();
+    let robot = RobotConfig::default();
+    let sw = SimWorld::new(
+        robot.clone(),
+        Ground::World(world.clone()),
+        PhysicsConfig::default(),
+    )
+    .expect("sim world");
+    let mut sim = sw.make_sim().expect("sim");
+    sim.set_pose(
+        [9.0, -1.8, robot.nominal_base_height()],
+        [1.0, 0.0, 0.0, 0.0],
+        &robot.default_joint_pos(),
+    );
+    let cfg = LocalizationEvalConfig::default().camera;
+    let (w, h) = (cfg.width, cfg.height);
+    let mut floor_returns = |cam_cfg| {
+        let mut cam = DepthCamera::new(cam_cfg);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut depth = vec![0.0f32; w * h];
+        cam.capture(&mut sim, &mut rng, &mut depth);
+        clip_range(&mut depth, cfg.max_range);
+        depth[w * h * 3 / 4..].iter().filter(|&&z| z > 0.0).count()
+    };
+    let culled = floor_returns(cfg.clone());
+    let unculled = floor_returns(unculled_camera(&cfg, &world));
+    eprintln!(
+        "bottom-quarter returns: camera cutoff {culled}, raised cutoff {unculled} of {}",
+        w * h / 4
+    );
+    assert!(unculled as f64 > 0.9 * (w * h / 4) as f64, "{unculled}");
+}
