@@ -3,7 +3,8 @@
 //! default world and writes one line per frame and mode (error, truth, status, fitness, innovation,
 //! filter height std, unobserved directions). `QW_MAP=unculled` surveys the map and records the
 //! frames with the floor unculled (see `localization::unculled_camera`); `QW_DEGEN`, `QW_MAXCOND`,
-//! `QW_STDLOSS`, `QW_RETRY`, `QW_CV_ACC`, `QW_CV_ANG` override localizer settings.
+//! `QW_STDLOSS`, `QW_RETRY`, `QW_CV_ACC`, `QW_CV_ANG` override localizer settings;
+//! `QW_TRACKER=wheels` drives with the legs-locked wheel tracker.
 //! `cargo test --release -p quadwheel-eval --test localization_trace -- --ignored --nocapture`
 
 use quadwheel_eval::localization::{localizer_config_for, record_trial, LocalizationEvalConfig};
@@ -56,13 +57,20 @@ fn localization_trace() {
     let world = World::default_world();
     let map = prior(&world);
     let lcfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).expect("config");
-    let mut tracker = PolicyTracker::load(
+    let mut policy = PolicyTracker::load(
         &repo("policies/locomotion.safetensors"),
         lcfg.task.clone(),
         &RobotConfig::default(),
         seed,
     )
     .expect("policy");
+    let mut wheels = quadwheel_eval::nav_tracker::WheelTracker::new(&RobotConfig::default());
+    let tracker: &mut dyn quadwheel_eval::nav_tracker::VelocityTracker =
+        if std::env::var("QW_TRACKER").is_ok_and(|v| v == "wheels") {
+            &mut wheels
+        } else {
+            &mut policy
+        };
     let mut cfg = LocalizationEvalConfig {
         uncull_floor: std::env::var("QW_MAP").is_ok_and(|v| v == "unculled"),
         ..LocalizationEvalConfig::default()
@@ -93,7 +101,7 @@ fn localization_trace() {
     let mut worst = 0.0f64;
     for trial in 0..trials {
         let (log, init, _, _) =
-            record_trial(&world, &map, &mut tracker, &cfg, trial, seed).expect("trial");
+            record_trial(&world, &map, tracker, &cfg, trial, seed).expect("trial");
         for mode in [FusionMode::Inertial, FusionMode::VisionOnly] {
             let r = replay(&log, LocalizerConfig { mode, ..loc }, init, &map).expect("replay");
             for ((u, e), tr) in r.updates.iter().zip(&r.errors).zip(&log.truth) {
@@ -246,6 +254,17 @@ fn localization_map_probe() {
             let b = map.distance_and_gradient(&q);
             eprintln!(
                 "({x},{y}) z0.02 {:?}  z0.3 {:?}",
+                a.map(|(d, g)| (d, g.z / g.norm())),
+                b.map(|(d, g)| (d, g.z / g.norm()))
+            );
+        }
+    }
+    for x in [6.0, 10.0] {
+        for z in [1.2, 1.3, 1.4, 1.45, 1.5, 1.55, 1.6, 1.7] {
+            let a = map.distance_and_gradient(&nalgebra::Point3::new(x, -2.98, z));
+            let b = map.distance_and_gradient(&nalgebra::Point3::new(x, -3.1, z));
+            eprintln!(
+                "wall x {x} z {z}: face+2cm {:?}  above {:?}",
                 a.map(|(d, g)| (d, g.z / g.norm())),
                 b.map(|(d, g)| (d, g.z / g.norm()))
             );
