@@ -11,7 +11,7 @@
 
 use nalgebra::Isometry3;
 use quadwheel_loc::eval::{compare, Comparison, SensorLog};
-use quadwheel_loc::{CameraMount, LocalizerConfig, RegistrationConfig};
+use quadwheel_loc::{CameraMount, ConstantVelocityConfig, LocalizerConfig, RegistrationConfig};
 use quadwheel_map::{DepthImage, ImuSample, VoxelMap};
 use quadwheel_nav::{plan, PlannerConfig};
 use quadwheel_robot::{RobotConfig, World};
@@ -92,10 +92,13 @@ pub struct LocalizationEvalConfig {
     /// 1/500 of the strongest are left to the motion model; frames that see the floor, walls and
     /// an obstacle measured condition numbers 50-650, a single wall and the floor 1e3-5e4), no
     /// loss by uncertainty on frames that corrected the filter, and a retry from the last
-    /// corrected orientation. Measured on the default world (4 policy trials): vision-only slid
-    /// along the long wall (x unobserved) and, once its x std passed 0.5 m, declared a loss and
-    /// relocalised metres along the wall (a wall is the same everywhere), 3.9-10 m trial RMSE;
-    /// with these settings it holds x by constant velocity until the end walls fix it again.
+    /// corrected orientation; the vision-only model's vertical acceleration density is 0.05
+    /// m/s^2/sqrt(Hz) (horizontal 0.5: a ground robot). Measured on the default world with the
+    /// floor unculled in map and frames (policy tracker): vision-only slid along the long wall (x
+    /// unobserved) and, once its x std passed 0.5 m, declared a loss and relocalised metres along
+    /// the wall (a wall is the same everywhere), and beside a wall filling the view its height,
+    /// free to wander, was pulled 0.3-2 m off by a frame that barely constrained it: 4.35 m
+    /// RMSE over 4 trials. With these settings: 4.6 cm over 10 trials, no loss (fused 1.1 cm).
     pub localizer: LocalizerConfig,
     /// Depth camera (noise on by default).
     pub camera: DepthCameraConfig,
@@ -136,6 +139,10 @@ impl Default for LocalizationEvalConfig {
                 registration: RegistrationConfig {
                     degenerate_condition: 500.0,
                     ..eval_localizer_config().registration
+                },
+                constant_velocity: ConstantVelocityConfig {
+                    vertical_accel_noise_density: Some(0.05),
+                    ..eval_localizer_config().constant_velocity
                 },
                 lost_on_std_when_corrected: false,
                 retry_from_last_good: true,

@@ -91,6 +91,9 @@ fn localization_trace() {
     if let Some(v) = env("QW_RETRY") {
         cfg.localizer.retry_from_last_good = v > 0.0;
     }
+    if let Some(v) = env("QW_CV_VERT") {
+        cfg.localizer.constant_velocity.vertical_accel_noise_density = Some(v);
+    }
     if let Some(v) = env("QW_CV_ANG") {
         cfg.localizer.constant_velocity.angular_accel_noise_density = v;
     }

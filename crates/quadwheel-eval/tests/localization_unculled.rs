@@ -22,10 +22,9 @@ fn unculled_camera_reaches_past_the_world_and_clip_restores_the_range() {
     assert_eq!(d, vec![0.5, 7.9, 0.0, 0.0, 0.0]);
 }
 
-/// Two wheel-tracker trials (A to B and back) on the unculled map and frames: fused tracks to a
-/// couple of centimetres, neither mode ends lost, and the IMU improves on vision-only by at least
-/// the 40 %. Measured: fused 1.7 cm (0.8 / 2.2 cm), vision-only 0.69 m (1.1 cm A to B;
-/// 0.98 m back, where it slides along the long wall with x unobserved and no loss declared).
+/// Two wheel-tracker trials (A to B and back) on the unculled map and frames: both modes track to
+/// centimetres without a loss, and the IMU improves on vision-only by at least the 40 %.
+/// Measured: fused 1.7 cm (0.8 / 2.2 cm), vision-only 4.4 cm (1.2 / 6.2 cm), improvement 62 %.
 #[test]
 fn localization_on_an_unculled_map_meets_the_targets() {
     let world = World::default_world();
@@ -49,10 +48,9 @@ fn localization_on_an_unculled_map_meets_the_targets() {
     );
     assert!(r.distance_m > 20.0, "{r:?}");
     assert!(r.rmse_fused_m < 0.03, "{r:?}");
-    assert!(r.rmse_vision_m < 1.5, "{r:?}");
-    assert!(r.per_trial[0].rmse_vision_m < 0.03, "{r:?}");
+    assert!(r.rmse_vision_m < 0.08, "{r:?}");
     assert!(r.improvement >= 0.4, "{r:?}");
-    assert_eq!(r.losses_fused, 0, "{r:?}");
+    assert_eq!(r.losses_fused + r.losses_vision, 0, "{r:?}");
     assert_eq!(r.unrecovered_fused + r.unrecovered_vision, 0, "{r:?}");
 }
 

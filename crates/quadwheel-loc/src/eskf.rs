@@ -75,8 +75,13 @@ impl Default for EskfConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ConstantVelocityConfig {
-    /// White linear-acceleration density driving the velocity (m/s^2/sqrt(Hz)).
+    /// White linear-acceleration density driving the horizontal velocity (world x, y;
+    /// m/s^2/sqrt(Hz)).
     pub accel_noise_density: f64,
+    /// White linear-acceleration density driving the vertical velocity (world z). A ground robot's
+    /// height hardly changes: a smaller density keeps a frame that barely constrains the height
+    /// (a close wall filling the view) from moving it. `None` = `accel_noise_density`.
+    pub vertical_accel_noise_density: Option<f64>,
     /// White angular-acceleration density driving the body rates (rad/s^2/sqrt(Hz)).
     pub angular_accel_noise_density: f64,
     /// Initial position std (m).
@@ -93,6 +98,7 @@ impl Default for ConstantVelocityConfig {
     fn default() -> Self {
         Self {
             accel_noise_density: 0.5,
+            vertical_accel_noise_density: None,
             angular_accel_noise_density: 6.0,
             initial_position_std: 0.05,
             initial_rotation_std: 0.03,
@@ -485,16 +491,21 @@ impl ConstantVelocityFilter {
             &dq.to_rotation_matrix().into_inner().transpose(),
         );
         set_block3(&mut f, ITH, IW, &(i3 * dt));
-        let (sa, sw) = (
-            self.cfg.accel_noise_density.powi(2),
-            self.cfg.angular_accel_noise_density.powi(2),
-        );
+        let sa = self.cfg.accel_noise_density.powi(2);
+        let sv = self
+            .cfg
+            .vertical_accel_noise_density
+            .map_or(sa, |d| d.powi(2));
+        let sw = self.cfg.angular_accel_noise_density.powi(2);
         let mut qd = SMatrix::<f64, 12, 12>::zeros();
-        for (a, b, s) in [(IP, IV, sa), (ITH, IW, sw)] {
-            set_block3(&mut qd, a, a, &(i3 * s * dt.powi(3) / 3.0));
-            set_block3(&mut qd, a, b, &(i3 * s * dt.powi(2) / 2.0));
-            set_block3(&mut qd, b, a, &(i3 * s * dt.powi(2) / 2.0));
-            set_block3(&mut qd, b, b, &(i3 * s * dt));
+        for (a, b, s) in [
+            (IP, IV, Matrix3::from_diagonal(&Vector3::new(sa, sa, sv))),
+            (ITH, IW, i3 * sw),
+        ] {
+            set_block3(&mut qd, a, a, &(s * dt.powi(3) / 3.0));
+            set_block3(&mut qd, a, b, &(s * dt.powi(2) / 2.0));
+            set_block3(&mut qd, b, a, &(s * dt.powi(2) / 2.0));
+            set_block3(&mut qd, b, b, &(s * dt));
         }
         let p = f * self.cov * f.transpose() + qd;
         self.cov = 0.5 * (p + p.transpose());

@@ -28,3 +28,34 @@ fn perfect_imu_tracks_a_shaking_circle_without_vision() {
     assert!(worst_p < 0.02, "position error {worst_p}");
     assert!(worst_r < 0.1f64.to_radians(), "rotation error {worst_r}");
 }
+
+/// The constant-velocity filter's vertical acceleration density: with it ten times smaller than
+/// the horizontal one, the height's uncertainty after a second without frames is about ten times
+/// smaller too (initial velocity std 0: the process noise is the only growth).
+#[test]
+fn vertical_acceleration_density_shrinks_the_height_uncertainty() {
+    use quadwheel_loc::{ConstantVelocityConfig, ConstantVelocityFilter};
+    let pose = nalgebra::Isometry3::translation(1.0, 2.0, 0.3);
+    let base = ConstantVelocityConfig {
+        initial_velocity_std: 0.0,
+        ..Default::default()
+    };
+    let grow = |cfg: ConstantVelocityConfig| {
+        let mut f = ConstantVelocityFilter::new(cfg, &pose);
+        f.predict_to(0.0);
+        f.predict_to(1.0);
+        let c = f.pose_covariance();
+        (c[(0, 0)].sqrt(), c[(2, 2)].sqrt())
+    };
+    let (x_iso, z_iso) = grow(base);
+    let (x, z) = grow(ConstantVelocityConfig {
+        vertical_accel_noise_density: Some(base.accel_noise_density / 10.0),
+        ..base
+    });
+    eprintln!("isotropic x {x_iso:.4} z {z_iso:.4}; vertical /10: x {x:.4} z {z:.4}");
+    assert!((x - x_iso).abs() < 1e-12 && (z_iso - x_iso).abs() < 1e-12);
+    // Position std = sqrt(p0^2 + q t^3 / 3): the process share shrinks tenfold.
+    let p0 = base.initial_position_std;
+    let share = |s: f64| (s * s - p0 * p0).sqrt();
+    assert!((share(z) / share(x) - 0.1).abs() < 1e-6, "{z} vs {x}");
+}
