@@ -94,7 +94,7 @@ pub struct LocalizationEvalConfig {
     /// loss by uncertainty on frames that corrected the filter, and a retry from the last
     /// corrected orientation; the vision-only model's vertical acceleration density is 0.05
     /// m/s^2/sqrt(Hz) (horizontal 0.5: a ground robot). Measured on the default world with the
-    /// floor unculled in map and frames (policy tracker): vision-only slid along the long wall (x
+    /// floor in view of map and frames (policy tracker): vision-only slid along the long wall (x
     /// unobserved) and, once its x std passed 0.5 m, declared a loss and relocalised metres along
     /// the wall (a wall is the same everywhere), and beside a wall filling the view its height,
     /// free to wander, was pulled 0.3-2 m off by a frame that barely constrained it: 4.35 m
@@ -122,12 +122,6 @@ pub struct LocalizationEvalConfig {
     pub shake: ShakeConfig,
     /// Frames of each trial left out of the RMSE (filter start-up).
     pub skip_frames: usize,
-    /// Record the depth frames with the ray cutoff raised past the world ([`unculled_camera`]), so
-    /// that the floor is seen everywhere. Off by default: the prior map built by the survey
-    /// (`mapbuild`) has the same culling (no floor beyond x ~ 9.5 m on the default world), and
-    /// frames that see a floor the map lacks fit worse than frames that both lack it. Turn it on
-    /// with a map surveyed by the same unculled camera.
-    pub uncull_floor: bool,
     /// Global planner for the routes.
     pub planner: PlannerConfig,
 }
@@ -159,7 +153,6 @@ impl Default for LocalizationEvalConfig {
             start_jitter: 0.2,
             shake: ShakeConfig::default(),
             skip_frames: 3,
-            uncull_floor: false,
             planner: PlannerConfig::default(),
         }
     }
@@ -310,37 +303,6 @@ pub(crate) fn yaw_quat(yaw: f64) -> [f64; 4] {
     [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
 }
 
-/// The camera `cfg` with its ray cutoff raised past the farthest point of `world` from the origin.
-///
-/// MuJoCo's `mj_multiRay` (what [`DepthCamera::capture`] casts with, its cutoff = `max_range`)
-/// culls a geom when its centre is farther than the cutoff from the ray origin, less its bounding
-/// radius, and an infinite plane's bounding radius is 0: the floor (centred at the origin) vanished
-/// from every frame taken more than `max_range` from the origin. Measured on the default world
-/// (policy tracker, trial 2): past x ~ 7.8 m the frames held only walls, the registration's height
-/// rested on the walls' top edges and the fused estimate rose 16 cm (trial RMSE 7.3 cm; the
-/// other trials 1.4-2.3 cm). Returns are clipped back to `max_range` by [`clip_range`].
-pub fn unculled_camera(cfg: &DepthCameraConfig, world: &World) -> DepthCameraConfig {
-    let reach = crate::mapbuild::world_bounds(world).map_or(0.0, |b| {
-        let x = b[0].abs().max(b[2].abs());
-        let y = b[1].abs().max(b[3].abs());
-        x.hypot(y) + 2.0
-    });
-    DepthCameraConfig {
-        max_range: cfg.max_range.max(reach),
-        ..cfg.clone()
-    }
-}
-
-/// Zero (no return) every depth beyond `max_range` (m).
-pub fn clip_range(depth: &mut [f32], max_range: f64) {
-    let r = max_range as f32;
-    for z in depth.iter_mut() {
-        if *z > r {
-            *z = 0.0;
-        }
-    }
-}
-
 /// Records one trial's sensor stream: the log, the initial pose (truth at the first frame), the
 /// distance driven (m) and the largest roll/pitch rate (rad/s).
 pub fn record_trial(
@@ -391,12 +353,7 @@ pub fn record_trial(
         }
     }
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
-    let range = cfg.camera.max_range;
-    let mut cam = DepthCamera::new(if cfg.uncull_floor {
-        unculled_camera(&cfg.camera, world)
-    } else {
-        cfg.camera.clone()
-    });
+    let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
     let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / dt).round().max(1.0) as usize;
@@ -413,9 +370,6 @@ pub fn record_trial(
     for tick in 0..ticks {
         if tick.is_multiple_of(frame_every) {
             cam.capture(&mut sim, &mut rng, &mut depth);
-            if cfg.uncull_floor {
-                clip_range(&mut depth, range);
-            }
             log.frames.push(DepthImage {
                 intrinsics: intr,
                 depth: depth.clone(),

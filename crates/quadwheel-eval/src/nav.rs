@@ -189,6 +189,8 @@ pub struct NavEvalConfig {
     /// The push comes when the true distance driven reaches a fraction, uniform in this range,
     /// of the first plan's length.
     pub push_window: [f64; 2],
+    /// The push waits until the side it throws the robot to is clear of boxes for this far (m).
+    pub push_clearance: f64,
     /// Body shake superimposed on the tracker (0 amplitude = none; a learned gait shakes itself).
     pub shake: ShakeConfig,
     /// Trajectories are recorded every this many control ticks.
@@ -227,6 +229,7 @@ impl Default for NavEvalConfig {
             live_map: true,
             push_speed: 3.0,
             push_window: [0.25, 0.6],
+            push_clearance: 1.5,
             shake: ShakeConfig {
                 amplitude: 0.0,
                 frequency: 2.5,
@@ -377,6 +380,21 @@ pub struct NavEval {
     /// Per-trial detail.
     #[serde(skip)]
     pub per_trial: Vec<NavTrial>,
+}
+
+/// Whether the strip from `pos` along heading `dir` for `len` m is clear of every box by 0.5 m
+/// (the trunk's half diagonal and a margin).
+fn open_along(world: &World, pos: [f64; 3], dir: f64, len: f64) -> bool {
+    let (s, c) = dir.sin_cos();
+    let steps = (len / 0.1).ceil().max(1.0) as usize;
+    (0..=steps).all(|k| {
+        let d = len * k as f64 / steps as f64;
+        let (x, y) = (pos[0] + d * c, pos[1] + d * s);
+        world
+            .boxes
+            .iter()
+            .all(|b| footprint_distance(b, x, y) > 0.5)
+    })
 }
 
 /// Trunk footprint (at the true pose) overlapping a box: "trunk contact with an obstacle".
@@ -554,8 +572,19 @@ fn run_trial<'p>(
         let truth_yaw = st.sim.yaw();
         // The push.
         if let Some(at) = push_at {
-            if pushed_at_s.is_none() && driven_dist >= at {
-                let perp = truth_yaw + push_sign * std::f64::consts::FRAC_PI_2;
+            // Pushed over in the open: the side the push throws the robot to must be clear for
+            // `push_clearance` (the other side is tried; with neither clear, the push waits). A
+            // push that slams the trunk into a box tests the pusher, not the recovery.
+            let side = (pushed_at_s.is_none() && driven_dist >= at)
+                .then(|| {
+                    [push_sign, -push_sign].into_iter().find(|&sg| {
+                        let perp = truth_yaw + sg * std::f64::consts::FRAC_PI_2;
+                        open_along(world, truth_pos, perp, cfg.push_clearance)
+                    })
+                })
+                .flatten();
+            if let Some(sg) = side {
+                let perp = truth_yaw + sg * std::f64::consts::FRAC_PI_2;
                 st.sim.push([
                     cfg.push_speed * perp.cos(),
                     cfg.push_speed * perp.sin(),

@@ -1,8 +1,7 @@
 //! Per-frame traces of the localization evaluation (diagnostics, ignored by default):
 //! `QW_LOC_TRACE=<csv>` records `QW_TRIALS` (default 4, seed `QW_SEED`) policy-tracker trials of the
 //! default world and writes one line per frame and mode (error, truth, status, fitness, innovation,
-//! filter height std, unobserved directions). `QW_MAP=unculled` surveys the map and records the
-//! frames with the floor unculled (see `localization::unculled_camera`); `QW_DEGEN`, `QW_MAXCOND`,
+//! filter height std, unobserved directions). `QW_DEGEN`, `QW_MAXCOND`,
 //! `QW_STDLOSS`, `QW_RETRY`, `QW_CV_ACC`, `QW_CV_ANG` override localizer settings;
 //! `QW_TRACKER=wheels` drives with the legs-locked wheel tracker.
 //! `cargo test --release -p quadwheel-eval --test localization_trace -- --ignored --nocapture`
@@ -24,14 +23,6 @@ fn repo(p: &str) -> std::path::PathBuf {
 
 fn prior(world: &World) -> VoxelMap {
     let cfg = MapBuildConfig::default();
-    if std::env::var("QW_MAP").is_ok_and(|v| v == "unculled") {
-        let t0 = std::time::Instant::now();
-        let cam = quadwheel_eval::localization::unculled_camera(&cfg.camera, world);
-        let c = MapBuildConfig { camera: cam, ..cfg };
-        let m = build_prior_map(world, &c).expect("map builds").0;
-        eprintln!("unculled map built in {:.1}s", t0.elapsed().as_secs_f64());
-        return m;
-    }
     let path = repo(&format!("out/maps/{}.qwmap", world.name));
     if let Ok((mut m, name)) = VoxelMap::load(&path, cfg.map) {
         if name == world.name {
@@ -72,7 +63,6 @@ fn localization_trace() {
             &mut policy
         };
     let mut cfg = LocalizationEvalConfig {
-        uncull_floor: std::env::var("QW_MAP").is_ok_and(|v| v == "unculled"),
         ..LocalizationEvalConfig::default()
     };
     let env = |k: &str| std::env::var(k).ok().and_then(|s| s.parse::<f64>().ok());

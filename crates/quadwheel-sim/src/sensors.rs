@@ -109,6 +109,9 @@ pub struct DepthCamera {
     geomid: Vec<i32>,
 }
 
+/// The cutoff handed to `mj_multiRay` (m): large enough that it culls nothing in a world.
+const RAY_CUTOFF: f64 = 1e6;
+
 impl DepthCamera {
     pub fn new(config: DepthCameraConfig) -> Self {
         let (w, h) = (config.width, config.height);
@@ -180,7 +183,10 @@ impl DepthCamera {
             &self.dirs_world,
             &mut self.dist,
             &mut self.geomid,
-            self.config.max_range,
+            // Not `max_range`: mj_multiRay's cutoff culls geoms by the distance to their *centre*,
+            // so the infinite floor (centred at the origin) vanished from every frame taken more
+            // than `max_range` from the origin. Returns past `max_range` are dropped below.
+            RAY_CUTOFF,
         );
         let c = &self.config;
         for (k, r) in self.rays_cam.iter().enumerate() {

@@ -1,7 +1,7 @@
 //! Why do recovery trials fail? Runs the shipped policy from held-out drops on one terrain kind and,
 //! for the failed trials, says which part of the paper's success test was missing most of the time:
 //! four feet in contact, uprightness (g_bz), or clearance. Also prints the per-trial step height.
-//! `cargo run --release -p quadwheel-tasks --example recovery_failures -- [stairs_up|stairs_down|slope|discrete] [N]`
+//! `cargo run --release -p quadwheel-tasks --example recovery_failures -- [stairs_up|stairs_down|slope|discrete] [N] [POLICY]`
 use quadwheel_robot::RobotConfig;
 use quadwheel_sim::{Ground, TerrainKind};
 use quadwheel_tasks::poses::drop_on;
@@ -27,7 +27,11 @@ fn main() -> anyhow::Result<()> {
     };
     let layout = recovery_layout(&cfg.task);
     let mut pol = quadwheel_rl::policy::Policy::load(
-        std::path::Path::new("policies/recovery.safetensors"),
+        std::path::Path::new(
+            args.get(3)
+                .map(String::as_str)
+                .unwrap_or("policies/recovery.safetensors"),
+        ),
         &layout,
     )?;
     let (h, dq, lim) = (
