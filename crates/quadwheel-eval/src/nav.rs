@@ -156,6 +156,11 @@ pub struct NavEvalConfig {
     pub camera: DepthCameraConfig,
     /// IMU noise.
     pub imu_noise: ImuNoiseConfig,
+    /// Accelerometer range (m/s^2, per axis): readings saturate there, as a real IMU's do
+    /// (16 g on a typical MEMS part). The sim's contact impacts spike far past it.
+    pub imu_accel_range: f64,
+    /// Gyro range (rad/s, per axis): readings saturate there (2000 deg/s typical).
+    pub imu_gyro_range: f64,
     /// Depth frame rate (Hz), rounded to whole control ticks.
     pub camera_hz: f64,
     /// Physics steps per 50 Hz control tick (IMU at the physics rate).
@@ -204,6 +209,8 @@ impl Default for NavEvalConfig {
             localizer: eval_localizer_config(),
             camera: eval_camera(),
             imu_noise: ImuNoiseConfig::default(),
+            imu_accel_range: 16.0 * 9.81,
+            imu_gyro_range: 2000f64.to_radians(),
             camera_hz: 10.0,
             imu_substeps: 4,
             planner: PlannerConfig::default(),
@@ -419,6 +426,14 @@ fn trunk_hits_box(world: &World, trunk: [f64; 2], pos: [f64; 3], yaw: f64) -> bo
                 footprint_distance(b, pos[0] + c * lx - s * ly, pos[1] + s * lx + c * ly) <= 0.0
             })
     })
+}
+
+/// Clamps each axis of an IMU reading to `±range` (a sensor's full scale).
+fn saturate(v: &mut [f64; 3], range: f64) {
+    let r = range.abs();
+    for x in v.iter_mut() {
+        *x = x.clamp(-r, r);
+    }
 }
 
 fn pose2(iso: &Isometry3<f64>) -> Pose2D {
@@ -702,9 +717,16 @@ fn run_trial<'p>(
                 });
             }
         }
+        // The localizer follows the supervisor: vision gated and the position held from the fall
+        // on; relocalisation from the pre-fall position once the robot stands (RELOCALIZE then
+        // waits for the relocalisation, not merely for "not lost yet").
+        if out.mode == Mode::Recover && !loc.is_fallen() {
+            loc.on_fall(t);
+        }
         if in_recover && out.mode != Mode::Recover && recovery_success {
             recovered = true;
             shake.reset();
+            loc.on_upright(t);
         }
         if out.reset_controller {
             mppi.reset();
@@ -784,7 +806,9 @@ fn run_trial<'p>(
                 )));
             }
             t += dt_sub;
-            let s = noise.sample(&st.sim, t, &mut st.rng);
+            let mut s = noise.sample(&st.sim, t, &mut st.rng);
+            saturate(&mut s.accel, cfg.imu_accel_range);
+            saturate(&mut s.gyro, cfg.imu_gyro_range);
             gyro_z = s.gyro[2];
             loc.on_imu(&s);
         }

@@ -399,6 +399,13 @@ impl Eskf {
     pub fn set_velocity(&mut self, v: Vector3<f64>) {
         self.v = v;
     }
+    /// Hold the position at `p` (world) at rest: position set, velocity zeroed; orientation,
+    /// biases and covariance are left as propagated. For a robot lying fallen, whose integrated
+    /// accelerations (impacts past the IMU's range) say nothing about where it lies.
+    pub fn hold_translation(&mut self, p: &Vector3<f64>) {
+        self.p = *p;
+        self.v = Vector3::zeros();
+    }
     /// `T_world_body`.
     pub fn pose(&self) -> Isometry3<f64> {
         Isometry3::from_parts(Translation3::from(self.p), self.q)
@@ -541,6 +548,12 @@ impl ConstantVelocityFilter {
         }
     }
 
+    /// Hold the position at `p` (world) at rest: position set, linear velocity zeroed.
+    pub fn hold_translation(&mut self, p: &Vector3<f64>) {
+        self.p = *p;
+        self.v = Vector3::zeros();
+    }
+
     /// Re-seed the pose; velocity and rates zeroed (`velocity_std`, initial rate std).
     pub fn reset_pose(&mut self, pose: &Isometry3<f64>, cov: &Matrix6<f64>, velocity_std: f64) {
         self.p = pose.translation.vector;
@@ -634,6 +647,14 @@ impl PoseFilter {
         match self {
             PoseFilter::Inertial(f) => f.correct_pose(meas, cov, gate),
             PoseFilter::VisionOnly(f) => f.correct_pose(meas, cov, gate),
+        }
+    }
+    /// Hold the position at `p` (world), velocity zeroed (a fallen robot; see
+    /// [`Eskf::hold_translation`]).
+    pub fn hold_translation(&mut self, p: &Vector3<f64>) {
+        match self {
+            PoseFilter::Inertial(f) => f.hold_translation(p),
+            PoseFilter::VisionOnly(f) => f.hold_translation(p),
         }
     }
     /// Re-seed the pose after a relocalisation.

@@ -269,6 +269,10 @@ pub struct LocalizerStats {
     pub relocalization_attempts: usize,
     /// Frames rescued by the retry from the last corrected orientation.
     pub retries: usize,
+    /// Falls reported with [`Localizer::on_fall`].
+    pub falls: usize,
+    /// Depth frames left unused because the robot lay fallen.
+    pub fallen_frames: usize,
 }
 
 /// What tracking one frame did.
@@ -300,6 +304,9 @@ pub struct Localizer {
     rng: ChaCha8Rng,
     /// Recent IMU samples with the filter state after each (inertial mode), for late frames.
     history: VecDeque<(ImuSample, PoseFilter)>,
+    /// While fallen (between [`Localizer::on_fall`] and [`Localizer::on_upright`]): the position
+    /// held, the last pose a depth frame corrected.
+    fallen: Option<Vector3<f64>>,
     stats: LocalizerStats,
 }
 
@@ -327,6 +334,7 @@ impl Localizer {
             probation: None,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             history: VecDeque::new(),
+            fallen: None,
             stats: LocalizerStats::default(),
             cfg,
         })
@@ -335,6 +343,11 @@ impl Localizer {
     /// Feed one IMU sample (ignored in vision-only mode). Samples must come in time order.
     pub fn on_imu(&mut self, sample: &ImuSample) {
         self.filter.on_imu(sample);
+        if let Some(p) = &self.fallen {
+            // Orientation keeps integrating the gyro; position and velocity do not integrate the
+            // accelerations of a tumble (impacts, saturated samples, an unseen push).
+            self.filter.hold_translation(p);
+        }
         if let Some((_, backup)) = &mut self.probation {
             // Keep the pre-relocalisation filter current, to fall back on.
             backup.on_imu(sample);
@@ -402,6 +415,23 @@ impl Localizer {
         self.filter.predict_to(depth.stamp);
         let pts =
             crate::registration::extract_points(depth, &self.body_cam, &self.cfg.registration);
+        if let Some(p) = &self.fallen {
+            // A tumbling or lying robot's frames are not registered: from a prior this far off
+            // they do not fit, and a frame that happens to fit a wrong pose must not correct.
+            self.filter.hold_translation(p);
+            self.stats.fallen_frames += 1;
+            return LocalizationUpdate {
+                stamp: depth.stamp,
+                pose: self.filter.pose(),
+                covariance: self.filter.pose_covariance(),
+                velocity: self.filter.velocity(),
+                status: self.status,
+                fitness: Fitness::not_registered(pts.len()),
+                corrected: false,
+                mahalanobis2: None,
+                event: None,
+            };
+        }
         let cam = Point3::from(self.body_cam.translation.vector);
         let mut event = None;
         let mut corrected = false;
@@ -655,6 +685,51 @@ impl Localizer {
             tracing::debug!(best_score, "relocalisation ambiguous");
         }
         (best, ok)
+    }
+
+    /// The robot fell (a supervisor's fall detection). Until [`Localizer::on_upright`]: depth
+    /// frames are not registered, and the position is held at the last pose a frame corrected
+    /// (the accelerations of a tumble, past a real IMU's range and with impacts between samples,
+    /// integrate to a velocity that says nothing; seen: an estimate flying off at 3 m/s while
+    /// the robot lay still) while the orientation keeps following the gyro. The status becomes
+    /// [`LocalizationStatus::Lost`]. A second call while fallen does nothing.
+    pub fn on_fall(&mut self, stamp: f64) {
+        if self.fallen.is_some() {
+            return;
+        }
+        let p = self.last_good.translation.vector;
+        self.filter.hold_translation(&p);
+        self.fallen = Some(p);
+        self.status = LocalizationStatus::Lost;
+        self.probation = None;
+        self.history.clear();
+        self.stats.falls += 1;
+        tracing::info!(stamp, "fallen: vision gated, position held");
+    }
+
+    /// The robot stands again (the recovery's success test passed) and is about still: a
+    /// zero-velocity update, then relocalisation (status stays [`LocalizationStatus::Lost`]; the
+    /// next frames search around the held pre-fall position with the gyro's orientation and
+    /// around the last corrected pose, widening) until a candidate is confirmed and
+    /// [`LocalizationEvent::Relocalized`] is reported. Does nothing unless fallen.
+    pub fn on_upright(&mut self, stamp: f64) {
+        let Some(p) = self.fallen.take() else {
+            return;
+        };
+        self.filter.hold_translation(&p);
+        self.status = LocalizationStatus::Lost;
+        self.attempt = 0;
+        self.misaligned_run = 0;
+        self.untrusted_run = 0;
+        self.probation = None;
+        self.history.clear();
+        tracing::info!(stamp, "upright: relocalising from the pre-fall position");
+    }
+
+    /// Whether the robot is marked fallen ([`Localizer::on_fall`] without
+    /// [`Localizer::on_upright`] since).
+    pub fn is_fallen(&self) -> bool {
+        self.fallen.is_some()
     }
 
     /// Current `T_world_body` (the filter's state at its last input).

@@ -215,6 +215,29 @@ pub struct Fitness {
     pub trusted: bool,
 }
 
+impl Fitness {
+    /// The fitness of a frame that was not registered (`points` extracted, none used): verdict
+    /// `TooFewPoints`, not trusted. E.g. a frame taken while the robot lies fallen.
+    pub fn not_registered(points: usize) -> Self {
+        Self {
+            points,
+            valid_points: 0,
+            inliers: 0,
+            inlier_ratio: 0.0,
+            structure_points: 0,
+            structure_inlier_ratio: 0.0,
+            rms_residual: f64::INFINITY,
+            condition_number: f64::INFINITY,
+            min_eigenvalue: 0.0,
+            unobserved_directions: 6,
+            iterations: 0,
+            converged: false,
+            verdict: FitnessVerdict::TooFewPoints,
+            trusted: false,
+        }
+    }
+}
+
 /// Result of one registration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RegistrationResult {

@@ -1,0 +1,109 @@
+//! Localization through a fall in `eval nav --push`: the estimate must not fly off while the
+//! robot lies fallen (vision gated, position held from the fall on), and RELOCALIZE must wait for
+//! a relocalisation before NAVIGATE resumes.
+
+use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
+use quadwheel_eval::nav::{eval_nav, NavEvalConfig, RecoveryPolicy};
+use quadwheel_eval::nav_tracker::WheelTracker;
+use quadwheel_nav::Mode;
+use quadwheel_robot::{RobotConfig, World};
+
+/// A test double for the recovery policy: lets the robot lie for `wait` control ticks, then stands
+/// it up where it lies (a teleport to the default pose at its x, y and heading) and holds it.
+struct LieThenStand {
+    ticks: usize,
+    wait: usize,
+}
+
+impl RecoveryPolicy for LieThenStand {
+    fn targets(
+        &mut self,
+        st: &mut quadwheel_tasks::recovery::RecoveryEnvState,
+        world: &quadwheel_sim::SimWorld,
+    ) -> quadwheel_sim::JointTargets {
+        let q = world.robot.default_joint_pos();
+        if self.ticks == self.wait {
+            let p = st.sim.base_pos();
+            let yaw = st.sim.yaw();
+            let h = world.robot.nominal_base_height();
+            st.sim.set_pose(
+                [p[0], p[1], h],
+                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
+                &q,
+            );
+        }
+        self.ticks += 1;
+        quadwheel_sim::JointTargets {
+            leg_pos: std::array::from_fn(|i| q[i]),
+            wheel_vel: [0.0; 4],
+            wheel_hold: None,
+        }
+    }
+}
+
+#[test]
+fn pushed_trial_keeps_the_estimate_near_and_relocalises_before_navigating() {
+    let world = World::default_world();
+    let (map, _) =
+        build_prior_map(&world, &MapBuildConfig::default()).expect("the prior map builds");
+    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    // One second lying fallen (50 Hz control ticks).
+    let mut rec = LieThenStand { ticks: 0, wait: 50 };
+    let r = eval_nav(
+        &world,
+        &map,
+        &mut tracker,
+        Some(&mut rec),
+        &NavEvalConfig::default(),
+        1,
+        true,
+        5,
+    )
+    .expect("eval runs");
+    let t = &r.per_trial[0];
+    let pushed = t.pushed_at_s.expect("pushed");
+    let resumed = t
+        .modes
+        .iter()
+        .find(|m| m.from == Mode::Relocalize && m.to == Mode::Navigate)
+        .map(|m| m.time_s);
+    let upright = t
+        .modes
+        .iter()
+        .find(|m| m.from == Mode::Recover)
+        .map(|m| m.time_s);
+    let worst = |t0: f64, t1: f64| {
+        t.loc_error
+            .iter()
+            .filter(|e| e[0] >= t0 && e[0] < t1)
+            .fold(0.0f64, |a, e| a.max(e[1]))
+    };
+    let (before, during, after) = (
+        worst(1.0, pushed),
+        worst(pushed, resumed.unwrap_or(f64::INFINITY)),
+        worst(resumed.unwrap_or(f64::INFINITY), f64::INFINITY),
+    );
+    eprintln!(
+        "{:?} t {:.1}s loc rmse {:.3} m; pushed {pushed:.2} s, upright {upright:?}, NAVIGATE again \
+         {resumed:?}; worst error before {before:.3}, fallen {during:.3}, after {after:.3} m; \
+         relocalisations {}; modes {:?}",
+        t.failure, t.time_s, t.loc_rmse_m, t.loc_relocalizations, t.modes
+    );
+    assert_eq!(r.falls, 1);
+    assert_eq!(r.success_rate, 1.0, "{:?}", t.failure);
+    // RELOCALIZE waited for a relocalisation (not for "not lost yet").
+    assert!(t.loc_relocalizations >= 1, "{t:?}");
+    let (up, back) = (
+        upright.expect("stood up"),
+        resumed.expect("navigated again"),
+    );
+    assert!(
+        back > up && back < up + 3.0,
+        "upright {up}, navigating {back}"
+    );
+    // Fallen, the estimate stays within the slide of the push (it flew 5-8 m off before).
+    assert!(during < 2.0, "error while fallen {during}");
+    assert!(after < 0.1, "error after relocalising {after}");
+    assert!(before < 0.1, "error before the push {before}");
+    assert!(t.loc_rmse_m < 0.5, "{}", t.loc_rmse_m);
+}

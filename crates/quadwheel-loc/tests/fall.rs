@@ -1,0 +1,134 @@
+//! A fall in the box world: an unseen displacement (the push), a second of tumbling with
+//! saturated impact accelerations and blank depth frames, then the robot stands again. With the
+//! fall reported ([`Localizer::on_fall`] / [`Localizer::on_upright`]) the estimate stays near the
+//! pre-fall position and is relocalised once upright; without, the impact spikes integrate to a
+//! velocity that carries the estimate away.
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use quadwheel_loc::eval::Scenario;
+use quadwheel_loc::synthetic::{BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
+use quadwheel_loc::{
+    FusionMode, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig,
+};
+
+const FALL: (f64, f64) = (2.0, 3.0);
+
+struct Run {
+    /// (frame time, translation error m, status).
+    errors: Vec<(f64, f64, LocalizationStatus)>,
+    relocalized_at: Option<f64>,
+    localizer: Localizer,
+}
+
+fn run(report_fall: bool) -> Run {
+    let world = BoxWorld::test_room();
+    let traj = ShakingCircle::smooth(Vector3::new(4.0, 0.0, 0.3), 1.0, 0.4);
+    // The push: 0.5 m sideways and 25 deg of yaw the IMU never sees (a velocity kick).
+    let p = traj.state(FALL.0).pose.translation.vector;
+    let rot = UnitQuaternion::from_euler_angles(0.0, 0.0, 25f64.to_radians());
+    let offset = Isometry3::from_parts((p - rot * p + Vector3::new(0.2, -0.45, 0.0)).into(), rot);
+    let sc = Scenario {
+        traj,
+        imu_noise: ImuNoise {
+            accel_sigma: 0.02,
+            gyro_sigma: 0.002,
+            ..ImuNoise::perfect()
+        },
+        depth_noise: Some(DepthNoise {
+            per_pixel_sigma_at_1m: 0.002,
+            frame_scale_sigma: 0.0,
+            dropout: 0.01,
+        }),
+        kidnap: Some((FALL.0, offset)),
+        blind: Some(FALL),
+        ..Scenario::shaking_circle(5.0, 5)
+    };
+    let mut log = sc.record(&world);
+    // Impacts while tumbling: saturated (16 g) spikes, one-sided, a few samples each.
+    for s in log.imu.iter_mut() {
+        let k = ((s.stamp - FALL.0) * 200.0).round() as i64;
+        if s.stamp >= FALL.0 && s.stamp < FALL.1 && k % 40 < 3 {
+            s.accel[1] += 16.0 * 9.81;
+        }
+    }
+    let mut cfg = LocalizerConfig {
+        mode: FusionMode::Inertial,
+        ..Default::default()
+    };
+    cfg.eskf.accel_noise_density = sc.imu_noise.accel_sigma / 200f64.sqrt();
+    cfg.eskf.gyro_noise_density = sc.imu_noise.gyro_sigma / 200f64.sqrt();
+    let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("config");
+    let (mut k, mut fell, mut stood) = (0, false, false);
+    let mut out = Run {
+        errors: Vec::new(),
+        relocalized_at: None,
+        localizer: loc.clone(),
+    };
+    for (frame, truth) in log.frames.iter().zip(&log.truth) {
+        while k < log.imu.len() && log.imu[k].stamp <= frame.stamp + 1e-9 {
+            let s = log.imu[k];
+            if report_fall && !fell && s.stamp >= FALL.0 {
+                loc.on_fall(s.stamp);
+                fell = true;
+            }
+            if report_fall && !stood && s.stamp >= FALL.1 {
+                loc.on_upright(s.stamp);
+                stood = true;
+            }
+            loc.on_imu(&s);
+            k += 1;
+        }
+        let u = loc.on_depth(frame, &world);
+        if u.event == Some(LocalizationEvent::Relocalized) && out.relocalized_at.is_none() {
+            out.relocalized_at = Some(frame.stamp);
+        }
+        let e = (u.pose.translation.vector - truth.translation.vector).norm();
+        out.errors.push((frame.stamp, e, u.status));
+    }
+    out.localizer = loc;
+    out
+}
+
+fn worst(r: &Run, t0: f64, t1: f64) -> f64 {
+    r.errors
+        .iter()
+        .filter(|(t, _, _)| *t >= t0 && *t < t1)
+        .fold(0.0f64, |a, (_, e, _)| a.max(*e))
+}
+
+#[test]
+fn reported_fall_holds_the_position_and_relocalises_once_upright() {
+    let with = run(true);
+    let without = run(false);
+    let s = with.localizer.stats();
+    let (held, after) = (
+        worst(&with, FALL.0, FALL.1),
+        worst(&with, FALL.1 + 0.6, 5.1),
+    );
+    let (flown, flown_after) = (
+        worst(&without, FALL.0, FALL.1),
+        worst(&without, FALL.1, FALL.1 + 0.6),
+    );
+    eprintln!(
+        "with fall reported: stats {s:?}, relocalised at {:?}, worst error fallen {held:.3} m, \
+         from 0.6 s after standing {:.1} mm; without: fallen {flown:.3} m, after {flown_after:.3} m",
+        with.relocalized_at,
+        after * 1e3
+    );
+    assert_eq!(s.falls, 1, "{s:?}");
+    assert!(s.fallen_frames >= 20, "{s:?}");
+    // Held at the last corrected pose: off by the push (0.5 m) and the path driven while fallen
+    // (0.4 m in the second), not by integrated impacts.
+    assert!(held < 1.0, "error while fallen {held}");
+    // The cause: the same spikes, not reported, carry the estimate metres away.
+    assert!(flown > 2.0 * held, "unreported fall: {flown} vs {held}");
+    assert!(
+        with.relocalized_at
+            .is_some_and(|t| t >= FALL.1 && t < FALL.1 + 0.6),
+        "relocalised at {:?}",
+        with.relocalized_at
+    );
+    assert_eq!(with.localizer.status(), LocalizationStatus::Tracking);
+    assert!(after < 0.05, "error after relocalising {after}");
+    assert!(worst(&with, 0.4, FALL.0) < 0.03, "before the fall");
+}
