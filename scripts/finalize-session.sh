@@ -23,7 +23,7 @@ export RUST_LOG=warn
 ( /usr/bin/time -f "%e s wall" -o out/final/eval_nav_100_time.txt \
     $Q eval nav --trials 100 --json > out/final/eval_nav_100.json 2>/dev/null ) &
 nav_pid=$!
-$Q eval recovery --terrain all --trials 200 --json > out/final/eval_recovery.json 2>/dev/null
+/usr/bin/time -f "%e s wall" -o out/final/eval_recovery_time.txt $Q eval recovery --terrain all --trials 200 --json > out/final/eval_recovery.json 2>/dev/null
 $Q eval tracking --episodes 100 --out out/final/tracking --json > out/final/eval_tracking.json 2>/dev/null
 $Q eval terrain --trials-per-level 10 --plot out/final/terrain.png --json > out/final/eval_terrain.json 2>/dev/null
 $Q eval nav --trials 20 --push --json > out/final/eval_nav_push.json 2>/dev/null

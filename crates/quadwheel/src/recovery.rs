@@ -19,7 +19,9 @@ pub struct EvalArgs {
     /// flat | slopes | stairs | discrete | all
     #[arg(long, default_value = "all")]
     pub terrain: String,
-    #[arg(long, default_value_t = 500)]
+    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): about
+    /// 45 min on 2 cores (800 trials take ~20 s); `--trials 200` gives the README's table in a minute.
+    #[arg(long, default_value_t = 25_000)]
     pub trials: usize,
     #[arg(long)]
     pub json: bool,
