@@ -6,7 +6,8 @@ cd "$(dirname "$0")/.."
 Q=${Q:-target/release/quadwheel}
 pkill -f "quadwheel train" && sleep 3
 mkdir -p out/final policies
-for task in recovery locomotion; do
+# TASKS="recovery" exports only that one (a policy shipped by hand stays as it is).
+for task in ${TASKS:-recovery locomotion}; do
   ck=$(ls runs/$task/model_*.safetensors 2>/dev/null | sort -V | tail -1)
   [ -n "$ck" ] || continue
   it=$(basename "$ck" .safetensors | cut -d_ -f2)
