@@ -12,10 +12,8 @@ fn repo(p: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
 }
 
-/// The shipped locomotion policy follows a 0.5 m/s forward command on flat ground after 2 s. The
-/// locomotion issue asks for 0.1 m/s; the shipped policy (iteration 3000) still overshoots at this
-/// speed (0.645 m/s measured on this seed; `eval tracking` fit slope 1.07), so this guard holds it
-/// to what it measured, 0.2 m/s, until a policy meets the issue's figure.
+/// The shipped locomotion policy follows a 0.5 m/s forward command on flat ground after 2 s, within
+/// the locomotion issue's 0.1 m/s (fixed seed). Measured at shipping (iteration 3600): 0.578 m/s.
 #[test]
 fn shipped_locomotion_policy_follows_half_a_metre_per_second() {
     let cfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
@@ -53,7 +51,7 @@ fn shipped_locomotion_policy_follows_half_a_metre_per_second() {
     }
     let mean = vx.iter().sum::<f64>() / vx.len() as f64;
     assert!(
-        (mean - 0.5).abs() < 0.2,
+        (mean - 0.5).abs() < 0.1,
         "mean vx {mean:.3} m/s over 2-3 s for a 0.5 m/s command"
     );
 }
@@ -97,5 +95,6 @@ fn shipped_recovery_policy_regression_guard() {
     );
 }
 
-/// Measured at shipping: 99.0 % over these 96 trials (seed 11); the issue's own guard is 85 %.
+/// Measured at shipping (iteration 3700): 99.0 % over these 96 trials (seed 11), mean time 0.65 s;
+/// the issue's own guard is 85 %.
 const RECOVERY_FLOOR: f64 = 0.85;
