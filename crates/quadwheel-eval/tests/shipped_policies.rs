@@ -95,6 +95,6 @@ fn shipped_recovery_policy_regression_guard() {
     );
 }
 
-/// Measured at shipping (iteration 3700): 99.0 % over these 96 trials (seed 11), mean time 0.65 s;
+/// Measured at shipping (iteration 4600): 100 % over these 96 trials (seed 11), mean time 0.59 s;
 /// the issue's own guard is 85 %.
 const RECOVERY_FLOOR: f64 = 0.85;

@@ -22,7 +22,7 @@ pub struct DemoArgs {
     pub locomotion_policy: PathBuf,
     /// Recovery policy used after a fall. The default is the recovery run's iteration 1225: on
     /// falls from a push while walking it recovered more often than the later, drop-tuned
-    /// policies/recovery.safetensors (iteration 3700): 95 % vs 85 % of 20 pushed A-to-B trials.
+    /// policies/recovery.safetensors (iteration 3700 measured: 95 % vs 85 % of 20 pushed A-to-B trials).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
 }

@@ -20,7 +20,7 @@ pub struct EvalArgs {
     #[arg(long, default_value = "all")]
     pub terrain: String,
     /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): about
-    /// 35 min on 2 cores (800 trials took 16.8 s); `--trials 200` gives the README's table in 20 s.
+    /// 25 min on 2 cores (800 trials took 10.6 s); `--trials 200` gives the README's table in 11 s.
     #[arg(long, default_value_t = 25_000)]
     pub trials: usize,
     #[arg(long)]
