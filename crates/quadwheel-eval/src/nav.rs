@@ -75,6 +75,49 @@ pub trait RecoveryPolicy {
     }
 }
 
+/// A scripted stand-up for RECOVER, with no policy behind it: lets the robot lie for `wait_ticks`
+/// control ticks, then sets it upright in the default pose where it lies (x, y and heading kept)
+/// and holds that pose. A test double that exercises the loop around RECOVER (clearance test,
+/// RELOCALIZE, replan, NAVIGATE again), not a policy.
+#[derive(Debug, Clone, Default)]
+pub struct ScriptedStandUp {
+    /// Control ticks to lie fallen before standing up.
+    pub wait_ticks: usize,
+    ticks: usize,
+}
+
+impl ScriptedStandUp {
+    /// Stands up after `wait_ticks` control ticks (0: at once).
+    pub fn new(wait_ticks: usize) -> Self {
+        Self {
+            wait_ticks,
+            ticks: 0,
+        }
+    }
+}
+
+impl RecoveryPolicy for ScriptedStandUp {
+    fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets {
+        let q = world.robot.default_joint_pos();
+        if self.ticks == self.wait_ticks {
+            let p = st.sim.base_pos();
+            let yaw = st.sim.yaw();
+            let h = world.robot.nominal_base_height();
+            st.sim.set_pose(
+                [p[0], p[1], h],
+                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
+                &q,
+            );
+        }
+        self.ticks += 1;
+        JointTargets {
+            leg_pos: std::array::from_fn(|i| q[i]),
+            wheel_vel: [0.0; 4],
+            wheel_hold: None,
+        }
+    }
+}
+
 impl RecoveryPolicy for RecoveryController {
     fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets {
         let layout = recovery_layout(&self.config);

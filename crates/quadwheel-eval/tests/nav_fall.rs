@@ -3,43 +3,10 @@
 //! a relocalisation before NAVIGATE resumes.
 
 use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
-use quadwheel_eval::nav::{eval_nav, NavEvalConfig, RecoveryPolicy};
+use quadwheel_eval::nav::{eval_nav, NavEvalConfig, ScriptedStandUp};
 use quadwheel_eval::nav_tracker::WheelTracker;
 use quadwheel_nav::Mode;
 use quadwheel_robot::{RobotConfig, World};
-
-/// A test double for the recovery policy: lets the robot lie for `wait` control ticks, then stands
-/// it up where it lies (a teleport to the default pose at its x, y and heading) and holds it.
-struct LieThenStand {
-    ticks: usize,
-    wait: usize,
-}
-
-impl RecoveryPolicy for LieThenStand {
-    fn targets(
-        &mut self,
-        st: &mut quadwheel_tasks::recovery::RecoveryEnvState,
-        world: &quadwheel_sim::SimWorld,
-    ) -> quadwheel_sim::JointTargets {
-        let q = world.robot.default_joint_pos();
-        if self.ticks == self.wait {
-            let p = st.sim.base_pos();
-            let yaw = st.sim.yaw();
-            let h = world.robot.nominal_base_height();
-            st.sim.set_pose(
-                [p[0], p[1], h],
-                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
-                &q,
-            );
-        }
-        self.ticks += 1;
-        quadwheel_sim::JointTargets {
-            leg_pos: std::array::from_fn(|i| q[i]),
-            wheel_vel: [0.0; 4],
-            wheel_hold: None,
-        }
-    }
-}
 
 #[test]
 fn pushed_trial_keeps_the_estimate_near_and_relocalises_before_navigating() {
@@ -48,7 +15,7 @@ fn pushed_trial_keeps_the_estimate_near_and_relocalises_before_navigating() {
         build_prior_map(&world, &MapBuildConfig::default()).expect("the prior map builds");
     let mut tracker = WheelTracker::new(&RobotConfig::default());
     // One second lying fallen (50 Hz control ticks).
-    let mut rec = LieThenStand { ticks: 0, wait: 50 };
+    let mut rec = ScriptedStandUp::new(50);
     let r = eval_nav(
         &world,
         &map,

@@ -175,45 +175,12 @@ fn push_topples_the_robot_and_without_a_recovery_policy_the_trial_fails() {
     assert_eq!(r.failures.fall_unrecovered, 1);
 }
 
-/// A test double for the recovery policy: stands the robot up in place (a teleport to the
-/// default pose at its current x, y and heading), then holds the default pose. It exercises the
-/// loop around RECOVER (clearance test, RELOCALIZE, replan, NAVIGATE again), not a policy.
-struct TeleportRecovery {
-    done: bool,
-}
-
-impl quadwheel_eval::nav::RecoveryPolicy for TeleportRecovery {
-    fn targets(
-        &mut self,
-        st: &mut quadwheel_tasks::recovery::RecoveryEnvState,
-        world: &quadwheel_sim::SimWorld,
-    ) -> quadwheel_sim::JointTargets {
-        let q = world.robot.default_joint_pos();
-        if !self.done {
-            let p = st.sim.base_pos();
-            let yaw = st.sim.yaw();
-            let h = world.robot.nominal_base_height();
-            st.sim.set_pose(
-                [p[0], p[1], h],
-                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
-                &q,
-            );
-            self.done = true;
-        }
-        quadwheel_sim::JointTargets {
-            leg_pos: std::array::from_fn(|i| q[i]),
-            wheel_vel: [0.0; 4],
-            wheel_hold: None,
-        }
-    }
-}
-
 #[test]
 fn pushed_trial_resumes_navigation_after_recovery() {
     let world = World::default_world();
     let (map, _) = prior();
     let mut tracker = WheelTracker::new(&RobotConfig::default());
-    let mut rec = TeleportRecovery { done: false };
+    let mut rec = quadwheel_eval::nav::ScriptedStandUp::new(0);
     let r = eval_nav(
         &world,
         map,

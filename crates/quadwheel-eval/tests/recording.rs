@@ -287,37 +287,6 @@ fn hand_built_trial_recording_reads_back() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Stands the robot up in place after a fall (as in tests/report.rs).
-struct TeleportRecovery {
-    done: bool,
-}
-
-impl quadwheel_eval::nav::RecoveryPolicy for TeleportRecovery {
-    fn targets(
-        &mut self,
-        st: &mut quadwheel_tasks::recovery::RecoveryEnvState,
-        world: &quadwheel_sim::SimWorld,
-    ) -> quadwheel_sim::JointTargets {
-        let q = world.robot.default_joint_pos();
-        if !self.done {
-            let p = st.sim.base_pos();
-            let yaw = st.sim.yaw();
-            let h = world.robot.nominal_base_height();
-            st.sim.set_pose(
-                [p[0], p[1], h],
-                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
-                &q,
-            );
-            self.done = true;
-        }
-        quadwheel_sim::JointTargets {
-            leg_pos: std::array::from_fn(|i| q[i]),
-            wheel_vel: [0.0; 4],
-            wheel_hold: None,
-        }
-    }
-}
-
 /// A real pushed trial (wheel tracker, teleport recovery, seed 5 as in tests/report.rs) on the
 /// default world, recorded (kept in `QW_RECORDING_DIR` when set).
 #[test]
@@ -328,7 +297,7 @@ fn real_pushed_trial_recording() {
     let world = World::default_world();
     let (map, _) = build_prior_map(&world, &MapBuildConfig::default()).expect("map builds");
     let mut tracker = WheelTracker::new(&quadwheel_robot::RobotConfig::default());
-    let mut rec = TeleportRecovery { done: false };
+    let mut rec = quadwheel_eval::nav::ScriptedStandUp::new(0);
     let cfg = NavEvalConfig::default();
     let r =
         eval_nav(&world, &map, &mut tracker, Some(&mut rec), &cfg, 1, true, 5).expect("eval runs");

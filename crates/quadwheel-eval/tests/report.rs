@@ -204,38 +204,6 @@ fn hand_built_trial_report_has_all_files_and_a_self_contained_html() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Stands the robot up in place after a fall (as in tests/nav_stack.rs): exercises the loop
-/// around RECOVER, not a policy.
-struct TeleportRecovery {
-    done: bool,
-}
-
-impl quadwheel_eval::nav::RecoveryPolicy for TeleportRecovery {
-    fn targets(
-        &mut self,
-        st: &mut quadwheel_tasks::recovery::RecoveryEnvState,
-        world: &quadwheel_sim::SimWorld,
-    ) -> quadwheel_sim::JointTargets {
-        let q = world.robot.default_joint_pos();
-        if !self.done {
-            let p = st.sim.base_pos();
-            let yaw = st.sim.yaw();
-            let h = world.robot.nominal_base_height();
-            st.sim.set_pose(
-                [p[0], p[1], h],
-                [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
-                &q,
-            );
-            self.done = true;
-        }
-        quadwheel_sim::JointTargets {
-            leg_pos: std::array::from_fn(|i| q[i]),
-            wheel_vel: [0.0; 4],
-            wheel_hold: None,
-        }
-    }
-}
-
 /// A real pushed trial (wheel tracker, teleport recovery) on the default world (~10 s: the prior
 /// map survey and one 45 s trial); the report goes to `QW_REPORT_DIR` (default: a temp dir,
 /// removed afterwards) to be looked at.
@@ -247,7 +215,7 @@ fn real_pushed_trial_report() {
     let world = World::default_world();
     let (map, _) = build_prior_map(&world, &MapBuildConfig::default()).expect("map builds");
     let mut tracker = WheelTracker::new(&quadwheel_robot::RobotConfig::default());
-    let mut rec = TeleportRecovery { done: false };
+    let mut rec = quadwheel_eval::nav::ScriptedStandUp::new(0);
     let r = eval_nav(
         &world,
         &map,
