@@ -55,6 +55,7 @@ fn main() -> anyhow::Result<()> {
     let mut act = vec![0.0f32; layout.action_dim()];
     let steps = (cfg.task.episode_s / world.physics.control_dt()).round() as usize;
     let (mut ok_n, mut tot) = (0, 0);
+    let mut times: Vec<(f64, f64)> = Vec::new();
     for i in 0..n {
         let Some(pose) = drop_on(&mut st.sim, terrain, &cfg.drop, 1234, i, Some(&[kind])) else {
             continue;
@@ -64,7 +65,9 @@ fn main() -> anyhow::Result<()> {
         st.last_action = [0.0; 16];
         let (mut feet4, mut upright, mut clear, mut ok) = (0, 0, 0, false);
         let mut last = (0.0, 0.0, 0usize);
-        for _ in 0..steps {
+        // first control step at which the robot was upright (g_bz <= -0.95), and the success step
+        let (mut t_upright, mut t_success) = (None, None);
+        for k in 0..steps {
             st.noise_step += 1;
             write_obs(&mut st, &cfg.task, &world, &dq, &mut obs, &mut critic);
             pol.act(&obs, &mut act);
@@ -80,13 +83,24 @@ fn main() -> anyhow::Result<()> {
             upright += (gz <= -0.95) as usize;
             clear += c.is_some_and(|c| c.abs() < 0.1) as usize;
             last = (c.unwrap_or(f64::NAN), gz, f);
+            if gz <= -0.95 && t_upright.is_none() {
+                t_upright = Some(k + 1);
+            }
             if pass {
+                t_success = Some(k + 1);
                 ok = true;
                 break;
             }
         }
         if ok {
             ok_n += 1;
+            let dt = world.physics.control_dt();
+            let (tu, ts) = (
+                t_upright.unwrap_or(0) as f64 * dt,
+                t_success.unwrap_or(0) as f64 * dt,
+            );
+            times.push((tu, ts));
+            println!("ok   d={diff:.2} upright at {tu:.2} s, success at {ts:.2} s");
         } else {
             println!(
                 "fail d={diff:.2} feet4 {:.2} upright {:.2} clear {:.2} | end c {:+.3} gz {:+.3} feet {}",
@@ -100,5 +114,13 @@ fn main() -> anyhow::Result<()> {
         }
     }
     println!("{} / {} succeeded", ok_n, tot);
+    if !times.is_empty() {
+        let n = times.len() as f64;
+        println!(
+            "successes: mean time to upright {:.2} s, to success {:.2} s",
+            times.iter().map(|t| t.0).sum::<f64>() / n,
+            times.iter().map(|t| t.1).sum::<f64>() / n
+        );
+    }
     Ok(())
 }

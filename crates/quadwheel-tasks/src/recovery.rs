@@ -735,6 +735,8 @@ pub struct DifficultyBin {
     pub hi: f64,
     pub trials: usize,
     pub success_rate: f64,
+    /// Mean time to success over this bin's successful trials, s (NaN when none succeeded).
+    pub mean_time_s: f64,
 }
 
 /// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
@@ -749,11 +751,11 @@ fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
             let lo = b as f64 / DIFFICULTY_BINS as f64;
             let hi = (b + 1) as f64 / DIFFICULTY_BINS as f64;
             let last = b + 1 == DIFFICULTY_BINS;
-            let inside: Vec<bool> = valid
+            let inside: Vec<&(bool, f64, f64)> = valid
                 .iter()
                 .filter(|r| r.2 >= lo && (r.2 < hi || (last && r.2 <= hi)))
-                .map(|r| r.0)
                 .collect();
+            let times: Vec<f64> = inside.iter().filter(|r| r.0).map(|r| r.1).collect();
             DifficultyBin {
                 lo,
                 hi,
@@ -761,7 +763,12 @@ fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
                 success_rate: if inside.is_empty() {
                     f64::NAN
                 } else {
-                    inside.iter().filter(|&&ok| ok).count() as f64 / inside.len() as f64
+                    times.len() as f64 / inside.len() as f64
+                },
+                mean_time_s: if times.is_empty() {
+                    f64::NAN
+                } else {
+                    times.iter().sum::<f64>() / times.len() as f64
                 },
             }
         })
@@ -884,4 +891,28 @@ pub fn evaluate_recovery(
         skipped: results.len() - valid.len(),
         by_difficulty: difficulty_bins(&valid),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn difficulty_bins_split_success_and_time_by_tile_difficulty() {
+        // (success, time to success, difficulty): bin 0 has one success of two, bin 4 holds d = 1.0.
+        let trials = [
+            (true, 0.5, 0.1),
+            (false, f64::NAN, 0.15),
+            (true, 1.0, 0.9),
+            (true, 2.0, 1.0),
+        ];
+        let bins = difficulty_bins(&trials);
+        assert_eq!(bins.len(), DIFFICULTY_BINS);
+        assert_eq!((bins[0].trials, bins[0].success_rate), (2, 0.5));
+        assert_eq!(bins[0].mean_time_s, 0.5);
+        assert_eq!((bins[4].trials, bins[4].success_rate), (2, 1.0));
+        assert_eq!(bins[4].mean_time_s, 1.5);
+        assert_eq!(bins[2].trials, 0);
+        assert!(bins[2].success_rate.is_nan() && bins[2].mean_time_s.is_nan());
+    }
 }

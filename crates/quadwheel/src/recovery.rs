@@ -127,14 +127,14 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{:<10} {:>7} {:>14} {:>14}   success by difficulty (5 bins, %)",
+            "{:<10} {:>7} {:>14} {:>14}   by difficulty (5 bins): success % (avg time s)",
             "terrain", "trials", "success (%)", "avg time (s)"
         );
         for r in &rows {
             let bins: Vec<String> = r
                 .by_difficulty
                 .iter()
-                .map(|b| format!("{:.0}", 100.0 * b.success_rate))
+                .map(|b| format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s))
                 .collect();
             println!(
                 "{:<10} {:>7} {:>14.1} {:>14.2}   {}",
