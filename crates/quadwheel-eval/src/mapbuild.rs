@@ -34,6 +34,28 @@ pub enum EvalError {
     /// An invalid setting or input.
     #[error("{0}")]
     Config(String),
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    /// An output (report plot, recording) could not be produced.
+    #[error("{}: {msg}", path.display())]
+    Output {
+        path: std::path::PathBuf,
+        msg: String,
+    },
+}
+
+impl EvalError {
+    /// An I/O error on `path`.
+    pub fn io(path: &std::path::Path, source: std::io::Error) -> EvalError {
+        EvalError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
 }
 
 /// Survey settings.

@@ -68,7 +68,10 @@ pub struct RecordingStats {
 }
 
 fn rec_err(path: &Path, e: impl std::fmt::Display) -> EvalError {
-    EvalError::Config(format!("recording: {}: {e}", path.display()))
+    EvalError::Output {
+        path: path.to_path_buf(),
+        msg: format!("recording: {e}"),
+    }
 }
 
 /// Seconds from the trial start to nanoseconds (negative and non-finite times clamp to 0).
@@ -378,7 +381,7 @@ pub fn write_mcap(
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| rec_err(dir, e))?;
+    std::fs::create_dir_all(dir).map_err(|e| EvalError::io(dir, e))?;
     let name = path
         .file_name()
         .and_then(|s| s.to_str())
@@ -386,7 +389,7 @@ pub fn write_mcap(
     let tmp = dir.join(format!(".{name}.tmp"));
     let mut msgs = messages(world, costmap, trial);
     msgs.sort_by_key(|m| m.1); // stable: per-topic order kept at equal times
-    let file = std::fs::File::create(&tmp).map_err(|e| rec_err(&tmp, e))?;
+    let file = std::fs::File::create(&tmp).map_err(|e| EvalError::io(&tmp, e))?;
     let opts = mcap::WriteOptions::new()
         .compression(None)
         .profile("")
@@ -428,10 +431,12 @@ pub fn write_mcap(
     }
     w.finish().map_err(|e| rec_err(&tmp, e))?;
     let mut inner = w.into_inner();
-    inner.flush().map_err(|e| rec_err(&tmp, e))?;
+    inner.flush().map_err(|e| EvalError::io(&tmp, e))?;
     drop(inner);
-    std::fs::rename(&tmp, path).map_err(|e| rec_err(path, e))?;
-    let bytes = std::fs::metadata(path).map_err(|e| rec_err(path, e))?.len();
+    std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, e))?;
+    let bytes = std::fs::metadata(path)
+        .map_err(|e| EvalError::io(path, e))?
+        .len();
     tracing::info!(path = %path.display(), bytes, messages = msgs.len(), "recording written");
     Ok(RecordingStats {
         path: path.to_path_buf(),

@@ -116,16 +116,12 @@ fn hex(c: RGBColor) -> String {
     format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
 }
 
-fn io_err(path: &Path, e: std::io::Error) -> EvalError {
-    EvalError::Config(format!("report: {}: {e}", path.display()))
-}
-
 /// Writes `bytes` to a temp file next to `path`, then renames it onto `path`.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
     let name = path.file_name().and_then(|s| s.to_str()).unwrap_or("file");
     let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+    std::fs::write(&tmp, bytes).map_err(|e| EvalError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, e))
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
@@ -139,14 +135,17 @@ fn draw_png(
     ensure_plot_font();
     let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
     let tmp = path.with_file_name(format!(".{stem}.tmp.png"));
-    let plot_err = |msg: String| EvalError::Config(format!("report: {}: {msg}", path.display()));
+    let plot_err = |msg: String| EvalError::Output {
+        path: path.to_path_buf(),
+        msg: format!("report plot: {msg}"),
+    };
     {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_err(e.to_string()))?;
         draw(&root).map_err(plot_err)?;
         root.present().map_err(|e| plot_err(e.to_string()))?;
     }
-    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+    std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, e))
 }
 
 fn s(e: &dyn std::fmt::Display) -> String {
@@ -913,7 +912,7 @@ pub fn write_demo_report(
     trial: &NavTrial,
     summary: &serde_json::Value,
 ) -> Result<DemoReport, EvalError> {
-    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    std::fs::create_dir_all(dir).map_err(|e| EvalError::io(dir, e))?;
     let files: Vec<PathBuf> = REPORT_FILES.iter().map(|f| dir.join(f)).collect();
     let nums = TrialNumbers::of(trial);
     let segs = mode_segments(trial);
@@ -923,7 +922,7 @@ pub fn write_demo_report(
     draw_localization(&files[3], trial, &segs)?;
     let pngs = files[..4]
         .iter()
-        .map(|p| std::fs::read(p).map_err(|e| io_err(p, e)))
+        .map(|p| std::fs::read(p).map_err(|e| EvalError::io(p, e)))
         .collect::<Result<Vec<_>, _>>()?;
     let keys = key_rows(trial, &nums);
     let mut sum = Vec::new();

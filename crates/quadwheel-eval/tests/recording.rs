@@ -284,6 +284,14 @@ fn hand_built_trial_recording_reads_back() {
     };
     assert!(write_mcap(&dir.join("bad.mcap"), &world, &bad, &trial).is_err());
     assert!(!dir.join("bad.mcap").exists());
+    // A directory that cannot be made (its parent is a file) is an I/O error naming the path.
+    let blocked = path.join("sub").join("run.mcap");
+    match write_mcap(&blocked, &world, &costmap, &trial) {
+        Err(e @ quadwheel_eval::mapbuild::EvalError::Io { .. }) => {
+            assert!(e.to_string().contains("run.mcap"), "{e}")
+        }
+        other => panic!("expected an I/O error, got {other:?}"),
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
