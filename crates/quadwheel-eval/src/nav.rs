@@ -260,11 +260,19 @@ impl Default for NavEvalConfig {
             // NAV2's critics less GoalAngle: the experiment's goal B is a position (success is
             // "within 0.3 m", no heading), and a heading pulled towards the world's default goal yaw
             // made the legged robot circle B (seen: it turned away at 0.35 m and drove off).
+            // PathFollow at twice NAV2's weight: with NAV2's 5.0 the sampled mean settles near
+            // 0.55 m/s in the open hall once the tracker follows its command closely (a known NAV2
+            // trait, navigation2#4970; the 0.7 limit was reached only while the tracker overshot);
+            // at 10.0 MPPI asks for its 0.7 m/s limit on the straights (4 trials: 24.4 s -> 20.7 s).
             mppi: MppiConfig {
                 critics: MppiConfig::nav2_critics()
                     .into_iter()
                     .filter(|c| *c != quadwheel_nav::mppi::CriticKind::GoalAngle)
                     .collect(),
+                path_follow: quadwheel_nav::mppi::PathFollowCriticConfig {
+                    cost_weight: 10.0,
+                    ..Default::default()
+                },
                 ..MppiConfig::default()
             },
             rotation_shim: RotationShimConfig::default(),

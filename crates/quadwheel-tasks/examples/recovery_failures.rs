@@ -67,6 +67,8 @@ fn main() -> anyhow::Result<()> {
         let mut last = (0.0, 0.0, 0usize);
         // first control step at which the robot was upright (g_bz <= -0.95), and the success step
         let (mut t_upright, mut t_success) = (None, None);
+        // after the first upright step: steps missing four feet, clearance, uprightness
+        let (mut miss_feet, mut miss_clear, mut miss_up, mut after) = (0, 0, 0, 0);
         for k in 0..steps {
             st.noise_step += 1;
             write_obs(&mut st, &cfg.task, &world, &dq, &mut obs, &mut critic);
@@ -86,6 +88,12 @@ fn main() -> anyhow::Result<()> {
             if gz <= -0.95 && t_upright.is_none() {
                 t_upright = Some(k + 1);
             }
+            if t_upright.is_some() && !pass {
+                after += 1;
+                miss_feet += (f != 4) as usize;
+                miss_clear += !c.is_some_and(|c| c.abs() < 0.1) as usize;
+                miss_up += (gz > -0.95) as usize;
+            }
             if pass {
                 t_success = Some(k + 1);
                 ok = true;
@@ -100,7 +108,9 @@ fn main() -> anyhow::Result<()> {
                 t_success.unwrap_or(0) as f64 * dt,
             );
             times.push((tu, ts));
-            println!("ok   d={diff:.2} upright at {tu:.2} s, success at {ts:.2} s");
+            println!(
+                "ok   d={diff:.2} upright at {tu:.2} s, success at {ts:.2} s; after upright, steps missing feet {miss_feet} clearance {miss_clear} upright {miss_up} of {after}"
+            );
         } else {
             println!(
                 "fail d={diff:.2} feet4 {:.2} upright {:.2} clear {:.2} | end c {:+.3} gz {:+.3} feet {}",

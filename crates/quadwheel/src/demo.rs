@@ -25,6 +25,9 @@ pub struct DemoArgs {
     /// policies/recovery.safetensors (iteration 3700 measured: 95 % vs 85 % of 20 pushed A-to-B trials).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
+    /// MPPI settings to change (TOML, the fields of `MppiConfig`); the rest keep the eval's values.
+    #[arg(long)]
+    pub mppi_config: Option<PathBuf>,
 }
 
 pub fn run(a: DemoArgs) -> Result<()> {
@@ -37,6 +40,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         tracker: a.tracker.clone(),
         locomotion_policy: a.locomotion_policy.clone(),
         recovery_policy: a.recovery_policy.clone(),
+        mppi_config: a.mppi_config.clone(),
         json: false,
         seed: a.seed,
     };
@@ -58,6 +62,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
     let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    if let Some(p) = &a.mppi_config {
+        cfg.mppi = crate::nav::mppi_with_overrides(&cfg.mppi, p)?;
+    }
     // Live progress line: mode, distance to goal, sim time, real-time factor.
     let pb = indicatif::ProgressBar::new_spinner();
     let started = std::time::Instant::now();

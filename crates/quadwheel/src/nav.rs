@@ -43,10 +43,50 @@ pub struct NavArgs {
     /// policies/recovery.safetensors (iteration 3700 measured: 95 % vs 85 % of 20 pushed A-to-B trials).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
+    /// MPPI settings to change (TOML, the fields of `MppiConfig`, e.g. `vx_std = 0.15` or
+    /// `[path_follow]` tables); the fields not named keep the eval's values.
+    #[arg(long)]
+    pub mppi_config: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// Overlays the TOML file at `path` on `base`: tables merge key by key, other values replace.
+fn merge_toml(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge_toml(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// `cfg` with the settings of the TOML file at `path` laid over it (unknown fields refused).
+pub fn mppi_with_overrides(
+    cfg: &quadwheel_nav::mppi::MppiConfig,
+    path: &Path,
+) -> Result<quadwheel_nav::mppi::MppiConfig> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading MPPI config {}", path.display()))?;
+    let over: toml::Value =
+        toml::from_str(&text).with_context(|| format!("parsing MPPI config {}", path.display()))?;
+    let mut base = toml::Value::try_from(cfg)?;
+    merge_toml(&mut base, over);
+    let out: quadwheel_nav::mppi::MppiConfig = base
+        .try_into()
+        .with_context(|| format!("MPPI config {}", path.display()))?;
+    out.validate()
+        .map_err(|e| anyhow::anyhow!("MPPI config {}: {e}", path.display()))?;
+    Ok(out)
 }
 
 pub fn load_world(path: Option<&Path>) -> Result<World> {
@@ -180,6 +220,9 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
     )?;
     let mut tracker = make_tracker(&a)?;
     let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    if let Some(p) = &a.mppi_config {
+        cfg.mppi = mppi_with_overrides(&cfg.mppi, p)?;
+    }
     let pb = crate::progress_bar(a.trials as u64, "eval nav");
     let bar = pb.clone();
     cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
