@@ -293,3 +293,38 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(name: &str, text: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("qw-mppi-{}-{name}.toml", std::process::id()));
+        std::fs::write(&p, text).expect("temp file");
+        p
+    }
+
+    #[test]
+    fn mppi_overrides_change_only_the_named_fields_and_refuse_unknown_ones() {
+        let base = quadwheel_eval::nav::NavEvalConfig::default().mppi;
+        let p = write(
+            "ok",
+            "vx_std = 0.15\n[path_follow]\noffset_from_furthest = 9\n",
+        );
+        let cfg = mppi_with_overrides(&base, &p).expect("valid overrides");
+        assert_eq!(cfg.vx_std, 0.15);
+        assert_eq!(cfg.path_follow.offset_from_furthest, 9);
+        // untouched fields keep the eval's values, not MppiConfig::default()'s
+        assert_eq!(cfg.path_follow.cost_weight, base.path_follow.cost_weight);
+        assert_eq!(cfg.critics, base.critics);
+        assert_eq!(cfg.batch_size, base.batch_size);
+        let bad = write("bad", "vx_sdt = 0.1\n");
+        let e = mppi_with_overrides(&base, &bad).expect_err("unknown field");
+        assert!(format!("{e:#}").contains("vx_sdt"), "{e:#}");
+        let invalid = write("invalid", "batch_size = 0\n");
+        assert!(mppi_with_overrides(&base, &invalid).is_err());
+        for p in [p, bad, invalid] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
