@@ -3,7 +3,7 @@
 use crate::env::PolicyLayout;
 use crate::files::Reader;
 use crate::mlp::{Activation, CpuMlp, MlpBackend, MlpSpec};
-use crate::trainer::{FORMAT_VERSION, POLICY_FORMAT};
+use crate::trainer::{CheckpointState, CHECKPOINT_FORMAT, FORMAT_VERSION, POLICY_FORMAT};
 use crate::RlError;
 use std::path::Path;
 
@@ -18,7 +18,7 @@ pub struct Policy {
 }
 
 impl Policy {
-    /// Load `path`, refusing a truncated file, a file that is not a policy, another format version, or an
+    /// Load `path` (a policy file or a training checkpoint), refusing a truncated file, a file that is not a policy, another format version, or an
     /// observation/action layout different from `expected` (critic terms are not compared); the error names
     /// the first difference.
     pub fn load(path: &Path, expected: &PolicyLayout) -> Result<Self, RlError> {
@@ -42,6 +42,9 @@ impl Policy {
         let bytes = std::fs::read(path).map_err(|e| RlError::Io(path.display().to_string(), e))?;
         let r = Reader::new(path, &bytes)?;
         let fmt = r.meta("format")?;
+        if fmt == CHECKPOINT_FORMAT {
+            return Self::from_checkpoint(&r, expected, hidden);
+        }
         if fmt != POLICY_FORMAT {
             return Err(r.err(format!(
                 "not a policy file (format '{fmt}', expected '{POLICY_FORMAT}')"
@@ -116,6 +119,64 @@ impl Policy {
             norm,
             norm_buf: Vec::new(),
             iteration,
+        })
+    }
+
+    /// The actor of a training checkpoint (`model_<iter>.safetensors`), with the same checks as a
+    /// policy file: evaluate a run's checkpoints without exporting them first.
+    fn from_checkpoint(
+        r: &Reader<'_>,
+        expected: &PolicyLayout,
+        hidden: Option<&[usize]>,
+    ) -> Result<Self, RlError> {
+        let ver = r.meta("format_version")?;
+        if ver != FORMAT_VERSION {
+            return Err(r.err(format!(
+                "checkpoint format version {ver}, this build reads {FORMAT_VERSION}"
+            )));
+        }
+        let cfg: crate::config::PpoConfig = r.meta_json("config")?;
+        let state: CheckpointState = r.meta_json("state")?;
+        let layout = state.layout;
+        if let Some(d) = expected.diff(&layout, false) {
+            return Err(r.err(format!(
+                "observation/action layout differs from the task: {d}"
+            )));
+        }
+        if let Some(h) = hidden {
+            if cfg.actor_hidden != h {
+                return Err(r.err(format!(
+                    "network shape differs: file has hidden {:?}, expected {h:?}",
+                    cfg.actor_hidden
+                )));
+            }
+        }
+        let mut sizes = vec![layout.obs_dim()];
+        sizes.extend(&cfg.actor_hidden);
+        sizes.push(layout.action_dim());
+        let spec = MlpSpec {
+            sizes,
+            activation: cfg.activation,
+        };
+        let params = r.f32("actor", &[spec.num_params()])?;
+        let norm = if cfg.empirical_normalization {
+            let d = layout.obs_dim();
+            let nm = crate::normalizer::EmpiricalNormalizer::from_stats(
+                r.f64("obs_norm.mean", d)?,
+                r.f64("obs_norm.var", d)?,
+                state.obs_norm_count,
+                crate::normalizer::EmpiricalNormalizer::new(d).eps,
+            );
+            Some(nm.scale_offset())
+        } else {
+            None
+        };
+        Ok(Self {
+            layout,
+            net: CpuMlp::from_params(spec, params),
+            norm,
+            norm_buf: Vec::new(),
+            iteration: state.iteration,
         })
     }
 

@@ -115,16 +115,16 @@ impl RngState {
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct CheckpointState {
-    iteration: usize,
+pub(crate) struct CheckpointState {
+    pub(crate) iteration: usize,
     total_steps: u64,
     lr_bits: u32,
     adam_t: u64,
     rng: RngState,
     num_envs: usize,
-    layout: PolicyLayout,
+    pub(crate) layout: PolicyLayout,
     recent_episodes: Vec<EpisodeStats>,
-    obs_norm_count: u64,
+    pub(crate) obs_norm_count: u64,
     critic_obs_norm_count: u64,
     env_state: bool,
 }

@@ -5,9 +5,18 @@ use quadwheel_rl::trainer::{Trainer, TrainerOptions};
 use quadwheel_rl::{PolicyLayout, Term, VecEnv};
 
 fn trained(dir: &std::path::Path, hidden: Vec<usize>) -> Trainer<PointMass> {
+    trained_with(dir, hidden, false)
+}
+
+fn trained_with(
+    dir: &std::path::Path,
+    hidden: Vec<usize>,
+    empirical_normalization: bool,
+) -> Trainer<PointMass> {
     let cfg = quadwheel_rl::PpoConfig {
         actor_hidden: hidden.clone(),
         critic_hidden: hidden,
+        empirical_normalization,
         ..small_config(4)
     };
     let mut t = Trainer::new(
@@ -94,10 +103,48 @@ fn bad_policy_files_are_refused_by_name() {
     // other network shape
     let e = err_of(Policy::load_expecting(&path, &layout, &[512, 256, 128]));
     assert!(e.contains("network shape") && e.contains("[32, 16]"), "{e}");
-    // a checkpoint is not a policy
-    let e = err_of(Policy::load(&dir.join("model_2.safetensors"), &layout));
-    assert!(e.contains("not a policy file"), "{e}");
+    // a checkpoint's actor is checked the same way
+    let ckpt = dir.join("model_2.safetensors");
+    let e = err_of(Policy::load_expecting(&ckpt, &layout, &[512, 256, 128]));
+    assert!(e.contains("network shape") && e.contains("[32, 16]"), "{e}");
+    let mut other = layout.clone();
+    other.obs_terms[0].size = 3;
+    let e = err_of(Policy::load(&ckpt, &other));
+    assert!(e.contains("goal_offset"), "{e}");
+    // a file that is neither
+    let stray = dir.join("train_log.csv");
+    assert!(Policy::load(&stray, &layout).is_err());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_checkpoint_loads_as_the_policy_it_holds() {
+    for norm in [false, true] {
+        let dir = tmp_dir(&format!("policy-from-ckpt-{norm}"));
+        same_actions_from_checkpoint_and_policy(&dir, norm);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+fn same_actions_from_checkpoint_and_policy(dir: &std::path::Path, norm: bool) {
+    let t = trained_with(dir, vec![32, 16], norm);
+    let layout = t.env.layout();
+    let mut from_policy = Policy::load(&dir.join("policy.safetensors"), &layout).unwrap();
+    let mut from_ckpt = Policy::load(&dir.join("model_2.safetensors"), &layout).unwrap();
+    assert_eq!(from_ckpt.sizes(), from_policy.sizes());
+    assert_eq!(from_ckpt.iteration(), 2);
+    let obs = [0.3f32, -0.2, 0.1, 0.05, -1.0, 0.5, 0.0, 0.2];
+    let (mut a, mut b) = ([0.0f32; 4], [0.0f32; 4]);
+    from_policy.act(&obs, &mut a);
+    from_ckpt.act(&obs, &mut b);
+    for i in 0..4 {
+        assert!(
+            (a[i] - b[i]).abs() < 1e-6,
+            "normalisation {norm}, action {i}: {} vs {}",
+            a[i],
+            b[i]
+        );
+    }
 }
 
 #[test]
