@@ -207,16 +207,7 @@ pub fn pure_pursuit(path: &[(f64, f64)], pose: [f64; 3], speed: f64, lookahead: 
     };
     let (x, y, yaw) = (pose[0], pose[1], pose[2]);
     // Nearest path point, then the first point at least `lookahead` beyond it.
-    let near = path
-        .iter()
-        .enumerate()
-        .min_by(|a, b| {
-            let da = (a.1 .0 - x).hypot(a.1 .1 - y);
-            let db = (b.1 .0 - x).hypot(b.1 .1 - y);
-            da.total_cmp(&db)
-        })
-        .map(|(i, _)| i)
-        .unwrap_or(0);
+    let near = quadwheel_nav::nearest_point_index(path, (x, y));
     let target = path[near..]
         .iter()
         .find(|p| (p.0 - x).hypot(p.1 - y) >= lookahead)

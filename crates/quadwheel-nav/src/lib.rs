@@ -32,7 +32,7 @@ mod types;
 
 pub use bench::{bench_mppi, BenchOptions, MppiBench};
 pub use mppi::{CriticKind, Mppi, MppiConfig, MppiInputs, MppiStatus};
-pub use planner::{path_length, plan, PlanError, PlannerConfig};
+pub use planner::{nearest_point_index, path_length, plan, PlanError, PlannerConfig};
 pub use rotation_shim::{RotationShim, RotationShimConfig};
 pub use supervisor::{
     AbortCause, LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorConfig,

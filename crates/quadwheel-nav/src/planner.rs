@@ -479,12 +479,29 @@ pub fn path_length(path: &[(f64, f64)]) -> f64 {
         .sum()
 }
 
+/// Index of the path point nearest to `p` (the first of equals; 0 for an empty path).
+pub fn nearest_point_index(path: &[(f64, f64)], p: (f64, f64)) -> usize {
+    let d2 = |q: &(f64, f64)| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2);
+    path.iter()
+        .enumerate()
+        .min_by(|a, b| d2(a.1).total_cmp(&d2(b.1)))
+        .map_or(0, |(i, _)| i)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::scene::{inflate, BoxObstacle, IndoorScene};
     use crate::types::Pose2D;
     use std::time::Instant;
+
+    #[test]
+    fn nearest_point_index_picks_the_closest_and_the_first_of_equals() {
+        let path = [(0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (1.0, 0.0)];
+        assert_eq!(nearest_point_index(&path, (1.9, 0.3)), 2);
+        assert_eq!(nearest_point_index(&path, (1.0, 0.5)), 1);
+        assert_eq!(nearest_point_index(&[], (1.0, 0.5)), 0);
+    }
 
     fn wall_scene() -> IndoorScene {
         // A 10 x 6 m room, a wall across x = 5 from y = -3 to y = 1.5: go around its top end.

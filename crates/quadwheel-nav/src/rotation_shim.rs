@@ -113,12 +113,7 @@ impl RotationShim {
 
 /// The point `dist` metres along `path` from the path point nearest `p`.
 fn sample_ahead(path: &[(f64, f64)], p: (f64, f64), dist: f64) -> (f64, f64) {
-    let d2 = |q: &(f64, f64)| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2);
-    let nearest = path
-        .iter()
-        .enumerate()
-        .min_by(|a, b| d2(a.1).total_cmp(&d2(b.1)))
-        .map_or(0, |(i, _)| i);
+    let nearest = crate::planner::nearest_point_index(path, p);
     let mut left = dist;
     for w in path[nearest..].windows(2) {
         let seg = (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1);
