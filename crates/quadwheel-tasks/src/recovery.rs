@@ -387,6 +387,56 @@ fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset, sampler: &ResetSampl
     e.term_sums = [0.0; 7];
 }
 
+/// The proprioceptive block (paper Table I, 57 values): base linear and angular velocity, projected
+/// gravity, joint positions and velocities, each with its noise when `noise` is given and enabled,
+/// then the last action. Returns the number of values written.
+fn proprio_obs(
+    p: &Proprio,
+    last_action: &[f32; NUM_JOINTS],
+    cfg: &RecoveryConfig,
+    noise: Option<&mut ChaCha8Rng>,
+    out: &mut [f32],
+) -> usize {
+    let (n, s) = (&cfg.noise, &cfg.scales);
+    let mut rng = if n.enabled { noise } else { None };
+    let mut k = 0;
+    put(
+        out,
+        &mut k,
+        &p.base_lin_vel,
+        n.base_lin_vel,
+        s.base_lin_vel,
+        rng.as_deref_mut(),
+    );
+    put(
+        out,
+        &mut k,
+        &p.base_ang_vel,
+        n.base_ang_vel,
+        s.base_ang_vel,
+        rng.as_deref_mut(),
+    );
+    put(
+        out,
+        &mut k,
+        &p.projected_gravity,
+        n.projected_gravity,
+        1.0,
+        rng.as_deref_mut(),
+    );
+    put(
+        out,
+        &mut k,
+        &p.joint_pos_rel,
+        n.joint_pos,
+        1.0,
+        rng.as_deref_mut(),
+    );
+    put(out, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
+    out[k..k + NUM_JOINTS].copy_from_slice(last_action);
+    k + NUM_JOINTS
+}
+
 /// Writes the actor (noisy) and critic (clean + height scan) observations of one env.
 pub fn write_obs(
     e: &mut RecoveryEnvState,
@@ -398,56 +448,11 @@ pub fn write_obs(
 ) {
     let p = Proprio::read(&e.sim, default_q);
     let n = &cfg.noise;
-    let s = &cfg.scales;
-    let mut k = 0;
     let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
     noise.set_stream(e.noise_step);
-    {
-        let mut rng = if n.enabled { Some(&mut noise) } else { None };
-        put(
-            obs,
-            &mut k,
-            &p.base_lin_vel,
-            n.base_lin_vel,
-            s.base_lin_vel,
-            rng.as_deref_mut(),
-        );
-        put(
-            obs,
-            &mut k,
-            &p.base_ang_vel,
-            n.base_ang_vel,
-            s.base_ang_vel,
-            rng.as_deref_mut(),
-        );
-        put(
-            obs,
-            &mut k,
-            &p.projected_gravity,
-            n.projected_gravity,
-            1.0,
-            rng.as_deref_mut(),
-        );
-        put(
-            obs,
-            &mut k,
-            &p.joint_pos_rel,
-            n.joint_pos,
-            1.0,
-            rng.as_deref_mut(),
-        );
-        put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
-    }
-    obs[k..k + NUM_JOINTS].copy_from_slice(&e.last_action);
+    proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), obs);
     // Critic: the same terms without noise, then the privileged height scan.
-    let mut c = 0;
-    put::<ChaCha8Rng>(critic, &mut c, &p.base_lin_vel, 0.0, s.base_lin_vel, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.base_ang_vel, 0.0, s.base_ang_vel, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.projected_gravity, 0.0, 1.0, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.joint_pos_rel, 0.0, 1.0, None);
-    put::<ChaCha8Rng>(critic, &mut c, &p.joint_vel, 0.0, s.joint_vel, None);
-    critic[c..c + NUM_JOINTS].copy_from_slice(&e.last_action);
-    c += NUM_JOINTS;
+    let c = proprio_obs(&p, &e.last_action, cfg, None, critic);
     let scan = &mut critic[c..c + cfg.height_scan.len()];
     height_scan(
         &cfg.height_scan,
