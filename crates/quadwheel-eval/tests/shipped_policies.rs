@@ -75,7 +75,7 @@ fn shipped_recovery_policy_regression_guard() {
         &policy,
         "flat",
         &[TerrainKind::Flat],
-        100,
+        200,
         11,
         2,
         &|_| {},
@@ -87,7 +87,11 @@ fn shipped_recovery_policy_regression_guard() {
         row.trials,
         row.mean_time_s
     );
-    assert!(row.trials >= 90);
+    assert!(
+        row.trials >= 180,
+        "only {} of 200 drops settled",
+        row.trials
+    );
     assert!(
         row.success_rate >= RECOVERY_FLOOR,
         "flat success {:.3} below the shipped floor {RECOVERY_FLOOR}",
@@ -95,6 +99,6 @@ fn shipped_recovery_policy_regression_guard() {
     );
 }
 
-/// Measured at shipping (iteration 4600): 100 % over these 96 trials (seed 11), mean time 0.59 s;
+/// Measured at shipping (iteration 4600): 100 % over these 196 settled drops of 200 (seed 11), mean 0.65 s;
 /// the issue's own guard is 85 %.
 const RECOVERY_FLOOR: f64 = 0.85;
