@@ -64,6 +64,10 @@ pub struct PpoConfig {
     pub normalize_advantage_per_mini_batch: bool,
     /// Empirical (running mean/std) observation normalisation for actor and critic inputs.
     pub empirical_normalization: bool,
+    /// Train every minibatch also on its left-right mirror image ([`crate::symmetry`]; the task must
+    /// provide [`crate::VecEnv::symmetry`]). Not with `empirical_normalization` (the stored
+    /// observations are normalised, and a mirrored normalised row is not the normalised mirror).
+    pub symmetry_augmentation: bool,
     /// Random seed (network init, action noise, minibatch shuffles).
     pub seed: u64,
     /// Iterations to train.
@@ -96,6 +100,7 @@ impl Default for PpoConfig {
             num_steps_per_env: 24,
             normalize_advantage_per_mini_batch: true,
             empirical_normalization: false,
+            symmetry_augmentation: false,
             seed: 1,
             max_iterations: 1500,
             save_interval: 50,
@@ -145,6 +150,9 @@ impl PpoConfig {
         }
         if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
             return bad("hidden sizes must be >= 1");
+        }
+        if self.symmetry_augmentation && self.empirical_normalization {
+            return bad("symmetry_augmentation needs empirical_normalization = false");
         }
         Ok(())
     }

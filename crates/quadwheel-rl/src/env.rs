@@ -172,4 +172,9 @@ pub trait VecEnv {
     fn load_state(&mut self, _state: &[u8]) -> Result<(), String> {
         Err("this environment does not support load_state".to_string())
     }
+    /// The left-right mirror of observations and actions, for `symmetry_augmentation` (default:
+    /// none: the task is not symmetric or does not say how).
+    fn symmetry(&self) -> Option<crate::symmetry::Symmetry> {
+        None
+    }
 }

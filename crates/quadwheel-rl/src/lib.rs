@@ -3,6 +3,7 @@
 //! - [`mlp`]: the network math (gemm-based MLP, Adam, grad clipping) behind [`mlp::MlpBackend`];
 //! - [`ppo`]: the PPO learner; [`config::PpoConfig`]: every hyperparameter;
 //! - [`env::VecEnv`]: what a task implements; [`trainer::Trainer`]: rollouts, updates, logs, checkpoints;
+//! - [`symmetry`]: left-right mirror maps for data augmentation (`symmetry_augmentation`);
 //! - [`policy::Policy`]: loading a trained policy and deterministic inference; [`bench`](mod@bench): `quadwheel bench ppo`.
 //!
 //! Training a task (the env implements [`VecEnv`]; see its module docs for the step contract):
@@ -40,11 +41,13 @@ pub mod mlp;
 pub mod normalizer;
 pub mod policy;
 pub mod ppo;
+pub mod symmetry;
 pub mod trainer;
 
 pub use config::{LrSchedule, PpoConfig};
 pub use env::{EpisodeStats, PolicyLayout, StepResult, Term, VecEnv};
 pub use files::write_atomic;
+pub use symmetry::{SignedPermutation, Symmetry};
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]

@@ -5,6 +5,7 @@
 use crate::config::{LrSchedule, PpoConfig};
 use crate::mlp::{clip_scale, sum_sq, Adam, CpuMlp, MlpBackend, MlpSpec};
 use crate::normalizer::EmpiricalNormalizer;
+use crate::symmetry::{SignedPermutation, Symmetry};
 use crate::RlError;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -137,6 +138,13 @@ pub fn normalize(x: &mut [f32]) {
 }
 
 /// `dst[k] = src[idx[k]]` for rows of width `w` (grows `dst` only when needed).
+/// Appends the mirror image (rows of `m.dim()`) of `buf[..len]` to `buf`.
+fn mirror_append(buf: &mut Vec<f32>, len: usize, m: &SignedPermutation) {
+    buf.resize(2 * len, 0.0);
+    let (src, dst) = buf.split_at_mut(len);
+    m.apply_rows(src, dst);
+}
+
 fn gather_rows(dst: &mut Vec<f32>, src: &[f32], w: usize, idx: &[usize]) {
     dst.resize(idx.len() * w, 0.0);
     if w == 1 {
@@ -216,6 +224,9 @@ pub struct ActorLossInputs<'a> {
     pub clip: f32,
     /// Entropy coefficient.
     pub entropy_coef: f32,
+    /// KL is averaged over the first this many rows (all rows when 0): with symmetry augmentation,
+    /// the sampled half, as rsl_rl.
+    pub kl_rows: usize,
 }
 
 /// Surrogate + entropy part of the loss given the current means `mu` `[n x A]`; writes `dL/dmu` into `grad_mu`
@@ -251,6 +262,11 @@ pub fn actor_loss(
         .sum();
     grad_log_std.fill(0.0);
     let (mut surr, mut kl) = (0.0f64, 0.0f64);
+    let kl_rows = if inp.kl_rows == 0 {
+        n
+    } else {
+        inp.kl_rows.min(n)
+    };
     let (lo, hi) = (1.0 - inp.clip, 1.0 + inp.clip);
     for i in 0..n {
         let row = i * a_dim..(i + 1) * a_dim;
@@ -267,7 +283,9 @@ pub fn actor_loss(
             let dm = om[j] - m[j];
             kl_i += (old_sigma[j] * old_sigma[j] + dm * dm) * 0.5 * inv_var[j];
         }
-        kl += kl_i as f64;
+        if i < kl_rows {
+            kl += kl_i as f64;
+        }
         let logp = -0.5 * quad - log_std_sum - a_dim as f32 * HALF_LN_2PI;
         let ratio = (logp - inp.old_log_prob[i]).exp();
         let adv = inp.adv[i];
@@ -287,7 +305,7 @@ pub fn actor_loss(
         *gs -= inp.entropy_coef;
     }
     let entropy = (a_dim as f32 * (0.5 + HALF_LN_2PI) + log_std_sum) as f64;
-    (surr / n as f64, entropy, kl / n as f64)
+    (surr / n as f64, entropy, kl / kl_rows.max(1) as f64)
 }
 
 /// (Clipped) value loss `mean(max((v-R)^2, (v_clipped-R)^2))` with `v_clipped = v_old + clamp(v - v_old, ±clip)`;
@@ -349,6 +367,8 @@ pub struct Ppo {
     perm: Vec<usize>,
     last_obs: Vec<f32>,
     last_values: Vec<f32>,
+    /// Mirror maps for `symmetry_augmentation` ([`Ppo::set_symmetry`]).
+    symmetry: Option<Symmetry>,
 }
 
 impl Ppo {
@@ -410,7 +430,16 @@ impl Ppo {
             perm: Vec::new(),
             last_obs: vec![0.0; num_envs * critic_obs_dim],
             last_values: vec![0.0; num_envs],
+            symmetry: None,
         })
+    }
+
+    /// The task's mirror maps, used by every update when `cfg.symmetry_augmentation` is on.
+    pub fn set_symmetry(&mut self, symmetry: Symmetry) -> Result<(), RlError> {
+        let st = &self.storage;
+        symmetry.validate(st.obs_dim, st.critic_obs_dim, st.action_dim)?;
+        self.symmetry = Some(symmetry);
+        Ok(())
     }
 
     /// Action dimension.
@@ -570,6 +599,9 @@ impl Ppo {
         let (actor, critic) = (&mut self.actor, &mut self.critic);
         let (log_std, old_log_std, log_std_grad) =
             (&self.log_std, &self.old_log_std, &mut self.log_std_grad);
+        // With symmetry augmentation every row is followed by its mirror image: 2n rows.
+        let sym = self.symmetry.as_ref().filter(|_| cfg.symmetry_augmentation);
+        let rows = if sym.is_some() { 2 * n } else { n };
         let MinibatchBuffers {
             obs,
             critic_obs,
@@ -590,9 +622,16 @@ impl Ppo {
                 gather_rows(old_mu, &st.mu, ad, idx);
                 gather_rows(old_log_prob, &st.log_prob, 1, idx);
                 gather_rows(adv, &st.advantages, 1, idx);
-                grad_mu.resize(n * ad, 0.0);
+                grad_mu.resize(rows * ad, 0.0);
                 if cfg.normalize_advantage_per_mini_batch {
                     normalize(adv);
+                }
+                if let Some(m) = sym {
+                    mirror_append(obs, n * st.obs_dim, &m.obs);
+                    mirror_append(actions, n * ad, &m.action);
+                    mirror_append(old_mu, n * ad, &m.action);
+                    old_log_prob.extend_from_within(..n);
+                    adv.extend_from_within(..n);
                 }
                 let inp = ActorLossInputs {
                     actions,
@@ -603,18 +642,24 @@ impl Ppo {
                     log_std,
                     clip: cfg.clip_param,
                     entropy_coef: cfg.entropy_coef,
+                    kl_rows: n,
                 };
-                let mu = actor.forward(obs, n);
+                let mu = actor.forward(obs, rows);
                 let r = actor_loss(&inp, mu, grad_mu, log_std_grad);
-                actor.backward(obs, grad_mu, n);
+                actor.backward(obs, grad_mu, rows);
                 r
             },
             || {
                 gather_rows(critic_obs, &st.critic_obs, st.critic_obs_dim, idx);
                 gather_rows(returns, &st.returns, 1, idx);
                 gather_rows(old_values, &st.values, 1, idx);
-                grad_v.resize(n, 0.0);
-                let v = critic.forward(critic_obs, n);
+                if let Some(m) = sym {
+                    mirror_append(critic_obs, n * st.critic_obs_dim, &m.critic_obs);
+                    returns.extend_from_within(..n);
+                    old_values.extend_from_within(..n);
+                }
+                grad_v.resize(rows, 0.0);
+                let v = critic.forward(critic_obs, rows);
                 let l = value_loss(
                     v,
                     old_values,
@@ -624,7 +669,7 @@ impl Ppo {
                     cfg.value_loss_coef,
                     grad_v,
                 );
-                critic.backward(critic_obs, grad_v, n);
+                critic.backward(critic_obs, grad_v, rows);
                 l
             },
         );
@@ -762,7 +807,11 @@ mod tests {
     }
 
     fn filled_ppo(seed: u64) -> Ppo {
-        let mut ppo = Ppo::new(small_cfg(), 3, 4, 2, 4).unwrap();
+        filled_ppo_with(small_cfg(), seed)
+    }
+
+    fn filled_ppo_with(cfg: PpoConfig, seed: u64) -> Ppo {
+        let mut ppo = Ppo::new(cfg, 3, 4, 2, 4).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let st = &mut ppo.storage;
         let n = st.len();
@@ -861,6 +910,94 @@ mod tests {
         let a = &ppo.storage.advantages;
         let m = a.iter().sum::<f32>() / a.len() as f32;
         assert!(m.abs() < 1e-5, "rollout advantages mean {m}");
+    }
+
+    fn toy_symmetry() -> Symmetry {
+        Symmetry {
+            obs: SignedPermutation {
+                index: vec![1, 0, 2],
+                sign: vec![1.0, 1.0, -1.0],
+            },
+            critic_obs: SignedPermutation {
+                index: vec![0, 1, 3, 2],
+                sign: vec![1.0, -1.0, 1.0, 1.0],
+            },
+            action: SignedPermutation {
+                index: vec![1, 0],
+                sign: vec![-1.0, -1.0],
+            },
+        }
+    }
+
+    #[test]
+    fn symmetry_augmentation_equals_training_on_the_mirrored_rows_too() {
+        let cfg = PpoConfig {
+            normalize_advantage_per_mini_batch: false,
+            symmetry_augmentation: true,
+            ..small_cfg()
+        };
+        let sym = toy_symmetry();
+        // Augmented: the first half of the rows, each with its mirror image.
+        let mut aug = filled_ppo_with(cfg.clone(), 7);
+        aug.set_symmetry(sym.clone()).unwrap();
+        let half = aug.storage.len() / 2;
+        let idx: Vec<usize> = (0..half).collect();
+        let sa = aug.loss_and_grads(&idx);
+        // Explicit: the same rows and, in the second half of the storage, their mirrors.
+        let mut exp = filled_ppo_with(
+            PpoConfig {
+                symmetry_augmentation: false,
+                ..cfg
+            },
+            7,
+        );
+        let st = &mut exp.storage;
+        for (buf, w, m) in [
+            (&mut st.obs, 3, Some(&sym.obs)),
+            (&mut st.critic_obs, 4, Some(&sym.critic_obs)),
+            (&mut st.actions, 2, Some(&sym.action)),
+            (&mut st.mu, 2, Some(&sym.action)),
+            (&mut st.log_prob, 1, None),
+            (&mut st.values, 1, None),
+            (&mut st.returns, 1, None),
+            (&mut st.advantages, 1, None),
+        ] {
+            let (a, b) = buf.split_at_mut(half * w);
+            match m {
+                Some(m) => m.apply_rows(a, &mut b[..half * w]),
+                None => b[..half * w].copy_from_slice(a),
+            }
+        }
+        let all: Vec<usize> = (0..2 * half).collect();
+        let se = exp.loss_and_grads(&all);
+        let close = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + x.abs().max(y.abs())))
+        };
+        assert!(close(aug.actor.grads(), exp.actor.grads()), "actor grads");
+        assert!(
+            close(aug.critic.grads(), exp.critic.grads()),
+            "critic grads"
+        );
+        assert!(
+            close(aug.log_std_grad(), exp.log_std_grad()),
+            "log-std grads"
+        );
+        assert!((sa.surrogate_loss - se.surrogate_loss).abs() < 1e-6);
+        assert!((sa.value_loss - se.value_loss).abs() < 1e-6);
+        // KL is over the sampled half only: the first half's KL, not the whole batch's.
+        let first = exp.loss_and_grads(&idx);
+        assert!((sa.kl - first.kl).abs() < 1e-9, "{} vs {}", sa.kl, first.kl);
+    }
+
+    #[test]
+    fn a_symmetry_of_the_wrong_width_is_refused() {
+        let mut ppo = filled_ppo(1);
+        let mut sym = toy_symmetry();
+        sym.action = SignedPermutation::identity(3);
+        let e = ppo.set_symmetry(sym).unwrap_err().to_string();
+        assert!(e.contains("actions") && e.contains("width 3"), "{e}");
     }
 
     #[test]

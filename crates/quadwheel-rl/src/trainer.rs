@@ -163,13 +163,22 @@ impl<E: VecEnv> Trainer<E> {
     fn new_inner(env: E, cfg: PpoConfig, opts: TrainerOptions) -> Result<Self, RlError> {
         let layout = env.layout();
         let n = env.num_envs();
-        let ppo = Ppo::new(
+        let augment = cfg.symmetry_augmentation;
+        let mut ppo = Ppo::new(
             cfg,
             layout.obs_dim(),
             layout.critic_obs_dim(),
             layout.action_dim(),
             n,
         )?;
+        if augment {
+            let sym = env.symmetry().ok_or_else(|| {
+                RlError::Config(
+                    "symmetry_augmentation is on but this task gives no symmetry".into(),
+                )
+            })?;
+            ppo.set_symmetry(sym)?;
+        }
         let mut t = Self {
             extra_names: env.episode_extra_names(),
             obs: vec![0.0; n * layout.obs_dim()],

@@ -64,6 +64,8 @@ fn main() -> anyhow::Result<()> {
         let diff = terrain.tiles[pose.tile as usize].difficulty;
         st.last_action = [0.0; 16];
         let (mut feet4, mut upright, mut clear, mut ok) = (0, 0, 0, false);
+        // steps that miss exactly one of the three conditions: only feet, only uprightness, only clearance
+        let (mut only_feet, mut only_up, mut only_clear) = (0, 0, 0);
         let mut last = (0.0, 0.0, 0usize);
         // first control step at which the robot was upright (g_bz <= -0.95), and the success step
         let (mut t_upright, mut t_success) = (None, None);
@@ -81,9 +83,13 @@ fn main() -> anyhow::Result<()> {
             let (c, pass) = clearance(&st.sim, h, 0.1);
             let gz = st.sim.projected_gravity()[2];
             let f = st.sim.contacts.feet_in_contact();
-            feet4 += (f == 4) as usize;
-            upright += (gz <= -0.95) as usize;
-            clear += c.is_some_and(|c| c.abs() < 0.1) as usize;
+            let (f4, up, cl) = (f == 4, gz <= -0.95, c.is_some_and(|c| c.abs() < 0.1));
+            feet4 += f4 as usize;
+            upright += up as usize;
+            clear += cl as usize;
+            only_feet += (!f4 && up && cl) as usize;
+            only_up += (f4 && !up && cl) as usize;
+            only_clear += (f4 && up && !cl) as usize;
             last = (c.unwrap_or(f64::NAN), gz, f);
             if gz <= -0.95 && t_upright.is_none() {
                 t_upright = Some(k + 1);
@@ -113,7 +119,7 @@ fn main() -> anyhow::Result<()> {
             );
         } else {
             println!(
-                "fail d={diff:.2} feet4 {:.2} upright {:.2} clear {:.2} | end c {:+.3} gz {:+.3} feet {}",
+                "fail d={diff:.2} feet4 {:.2} upright {:.2} clear {:.2} | missing only feet {only_feet} upright {only_up} clearance {only_clear} | end c {:+.3} gz {:+.3} feet {}",
                 feet4 as f64 / steps as f64,
                 upright as f64 / steps as f64,
                 clear as f64 / steps as f64,

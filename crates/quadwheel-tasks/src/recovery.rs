@@ -13,7 +13,9 @@
 use crate::obs::{put, ObsNoise, ObsScales, Proprio};
 use crate::poses::PoseDataset;
 use crate::TaskError;
-use quadwheel_rl::{EpisodeStats, PolicyLayout, StepResult, Term, VecEnv};
+use quadwheel_rl::{
+    EpisodeStats, PolicyLayout, SignedPermutation, StepResult, Symmetry, Term, VecEnv,
+};
 use quadwheel_robot::{NUM_JOINTS, NUM_LEG_JOINTS};
 use quadwheel_sim::sensors::{height_scan, HeightScanConfig};
 use quadwheel_sim::{JointTargets, RobotSim, SimWorld};
@@ -487,9 +489,71 @@ pub fn action_to_targets(
     }
 }
 
+/// The robot's left-right mirror on the 16 joints (project order): FL <-> FR and RL <-> RR; hip
+/// abduction (axis x) changes sign, hip flexion, knee and wheel (axis y) keep it.
+pub fn joint_mirror() -> SignedPermutation {
+    const PARTNER: [usize; 4] = [1, 0, 3, 2];
+    let mut index = vec![0; NUM_JOINTS];
+    let mut sign = vec![1.0; NUM_JOINTS];
+    for leg in 0..4 {
+        for j in 0..3 {
+            index[3 * leg + j] = 3 * PARTNER[leg] + j;
+        }
+        sign[3 * leg] = -1.0;
+        index[NUM_LEG_JOINTS + leg] = NUM_LEG_JOINTS + PARTNER[leg];
+    }
+    SignedPermutation { index, sign }
+}
+
+/// The recovery task's mirror in the robot's x-z plane (for `symmetry_augmentation`): velocities,
+/// gravity and joints as the reflection maps them (a linear vector keeps x and z and negates y; an
+/// angular one, a pseudovector, negates x and z), the height scan with its lateral index reversed.
+pub fn recovery_symmetry(cfg: &RecoveryConfig) -> Symmetry {
+    let joints = joint_mirror();
+    let mut index = Vec::new();
+    let mut sign = Vec::new();
+    let push_vec3 = |index: &mut Vec<usize>, sign: &mut Vec<f32>, s: [f32; 3]| {
+        let base = index.len();
+        index.extend([base, base + 1, base + 2]);
+        sign.extend(s);
+    };
+    let linear = [1.0, -1.0, 1.0];
+    let angular = [-1.0, 1.0, -1.0];
+    push_vec3(&mut index, &mut sign, linear); // base_lin_vel
+    push_vec3(&mut index, &mut sign, angular); // base_ang_vel
+    push_vec3(&mut index, &mut sign, linear); // projected_gravity
+    for _ in 0..3 {
+        // joint_pos, joint_vel, last_action
+        let base = index.len();
+        index.extend(joints.index.iter().map(|&i| base + i));
+        sign.extend(&joints.sign);
+    }
+    let obs = SignedPermutation {
+        index: index.clone(),
+        sign: sign.clone(),
+    };
+    let (nx, ny) = (cfg.height_scan.nx, cfg.height_scan.ny);
+    let base = index.len();
+    for ix in 0..nx {
+        for iy in 0..ny {
+            index.push(base + ix * ny + (ny - 1 - iy));
+            sign.push(1.0);
+        }
+    }
+    Symmetry {
+        obs,
+        critic_obs: SignedPermutation { index, sign },
+        action: joints,
+    }
+}
+
 impl VecEnv for RecoveryEnv {
     fn num_envs(&self) -> usize {
         self.envs.len()
+    }
+
+    fn symmetry(&self) -> Option<Symmetry> {
+        Some(recovery_symmetry(&self.cfg))
     }
 
     fn layout(&self) -> PolicyLayout {
@@ -901,6 +965,176 @@ pub fn evaluate_recovery(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::Rng;
+
+    /// Observations of a random state and of its mirror image (robot reflected in the x-z plane
+    /// through the flat tile's centre), noise off.
+    #[allow(clippy::type_complexity)]
+    fn obs_pair(
+        seed: u64,
+    ) -> (
+        Vec<f32>,
+        Vec<f32>,
+        Vec<f32>,
+        Vec<f32>,
+        RecoveryConfig,
+        [Vec<[f64; 3]>; 2],
+        f64,
+    ) {
+        let mut tc = RecoveryTrainConfig::default();
+        tc.terrain.rows = 2;
+        tc.task.noise.enabled = false;
+        let world = tc.world(quadwheel_robot::RobotConfig::default()).unwrap();
+        let quadwheel_sim::Ground::Terrain(terrain) = world.ground.as_ref() else {
+            panic!("terrain world")
+        };
+        let flat = terrain
+            .tiles
+            .iter()
+            .find(|t| t.kind == quadwheel_sim::TerrainKind::Flat)
+            .unwrap()
+            .center;
+        let default_q = world.robot.default_joint_pos();
+        let limits = world.robot.joint_limits();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut quat: [f64; 4] = std::array::from_fn(|_| rng.gen_range(-1.0..1.0));
+        let norm = quat.iter().map(|v| v * v).sum::<f64>().sqrt();
+        quat.iter_mut().for_each(|v| *v /= norm);
+        let q: [f64; NUM_JOINTS] = std::array::from_fn(|i| {
+            let [lo, hi] = limits[i];
+            rng.gen_range(lo.max(-3.0)..hi.min(3.0))
+        });
+        let last: [f32; NUM_JOINTS] = std::array::from_fn(|_| rng.gen_range(-1.0..1.0));
+        let mirror_j = joint_mirror();
+        let mirror = |v: &[f64; NUM_JOINTS]| -> [f64; NUM_JOINTS] {
+            std::array::from_fn(|i| mirror_j.sign[i] as f64 * v[mirror_j.index[i]])
+        };
+        let dy = 0.3;
+        let make = |mirrored: bool| {
+            let mut sim = world.make_sim().unwrap();
+            let ix = sim.index.clone();
+            let (pos, qt, qj) = if mirrored {
+                (
+                    [flat[0], flat[1] - dy, 0.6],
+                    [quat[0], -quat[1], quat[2], -quat[3]],
+                    mirror(&q),
+                )
+            } else {
+                ([flat[0], flat[1] + dy, 0.6], quat, q)
+            };
+            sim.set_pose(pos, qt, &qj);
+            let (qpos, mut qvel) = sim.state();
+            let mut r = ChaCha8Rng::seed_from_u64(seed ^ 1);
+            let lin: [f64; 3] = std::array::from_fn(|_| r.gen_range(-1.0..1.0));
+            let ang: [f64; 3] = std::array::from_fn(|_| r.gen_range(-2.0..2.0));
+            let qd: [f64; NUM_JOINTS] = std::array::from_fn(|_| r.gen_range(-5.0..5.0));
+            let (lin, ang, qd) = if mirrored {
+                (
+                    [lin[0], -lin[1], lin[2]],
+                    [-ang[0], ang[1], -ang[2]],
+                    mirror(&qd),
+                )
+            } else {
+                (lin, ang, qd)
+            };
+            qvel[ix.root_dof..ix.root_dof + 3].copy_from_slice(&lin);
+            qvel[ix.root_dof + 3..ix.root_dof + 6].copy_from_slice(&ang);
+            for i in 0..NUM_JOINTS {
+                qvel[ix.joint_dof[i]] = qd[i];
+            }
+            sim.set_state(&qpos, &qvel).unwrap();
+            // world positions of the base and the 16 leg bodies (FL, FR, RL, RR: hip, thigh, calf, wheel)
+            let bodies: Vec<[f64; 3]> = (0..17)
+                .map(|k| sim.physics.xpos(ix.base_body + k))
+                .collect();
+            let la: [f32; NUM_JOINTS] = if mirrored {
+                std::array::from_fn(|i| mirror_j.sign[i] * last[mirror_j.index[i]])
+            } else {
+                last
+            };
+            let mut st = RecoveryEnvState {
+                sim,
+                noise_seed: 0,
+                noise_step: 0,
+                rng: ChaCha8Rng::seed_from_u64(0),
+                last_action: la,
+                step: 0,
+                ret: 0.0,
+                term_sums: [0.0; 7],
+                pose_index: 0,
+            };
+            let layout = recovery_layout(&tc.task);
+            let mut obs = vec![0.0f32; layout.obs_dim()];
+            let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+            write_obs(&mut st, &tc.task, &world, &default_q, &mut obs, &mut critic);
+            (obs, critic, bodies)
+        };
+        let (oa, ca, ba) = make(false);
+        let (ob, cb, bb) = make(true);
+        (oa, ca, ob, cb, tc.task.clone(), [ba, bb], flat[1])
+    }
+
+    #[test]
+    fn the_mirror_maps_match_the_mirrored_robot() {
+        for seed in 0..4 {
+            let (oa, ca, ob, cb, cfg, [ba, bb], yc) = obs_pair(seed);
+            // The mirrored joint configuration is the robot's mirror image: each body of leg l sits
+            // where the reflection puts the same body of its partner leg.
+            const PARTNER: [usize; 4] = [1, 0, 3, 2];
+            for k in 0..17 {
+                let mk = if k == 0 {
+                    0
+                } else {
+                    1 + 4 * PARTNER[(k - 1) / 4] + (k - 1) % 4
+                };
+                let (a, b) = (ba[k], bb[mk]);
+                let reflected = [a[0], 2.0 * yc - a[1], a[2]];
+                for d in 0..3 {
+                    assert!(
+                        (reflected[d] - b[d]).abs() < 1e-9,
+                        "seed {seed} body {k}: {a:?} mirrored {reflected:?}, got {b:?}"
+                    );
+                }
+            }
+            let sym = recovery_symmetry(&cfg);
+            sym.validate(oa.len(), ca.len(), NUM_JOINTS).unwrap();
+            let mut m = vec![0.0f32; oa.len()];
+            sym.obs.apply_rows(&oa, &mut m);
+            for (i, (x, y)) in m.iter().zip(&ob).enumerate() {
+                assert!((x - y).abs() < 1e-4, "seed {seed} obs {i}: {x} vs {y}");
+            }
+            let mut mc = vec![0.0f32; ca.len()];
+            sym.critic_obs.apply_rows(&ca, &mut mc);
+            for (i, (x, y)) in mc.iter().zip(&cb).enumerate() {
+                assert!(
+                    (x - y).abs() < 1e-4,
+                    "seed {seed} critic obs {i}: {x} vs {y}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_height_scan_mirror_reverses_the_lateral_index() {
+        let cfg = RecoveryConfig::default();
+        let sym = recovery_symmetry(&cfg);
+        let proprio = sym.obs.dim();
+        let (nx, ny) = (cfg.height_scan.nx, cfg.height_scan.ny);
+        // a scan whose value is its lateral index: mirrored, ny - 1 - iy
+        let mut row = vec![0.0f32; sym.critic_obs.dim()];
+        for ix in 0..nx {
+            for iy in 0..ny {
+                row[proprio + ix * ny + iy] = iy as f32;
+            }
+        }
+        let mut out = vec![0.0f32; row.len()];
+        sym.critic_obs.apply_rows(&row, &mut out);
+        for ix in 0..nx {
+            for iy in 0..ny {
+                assert_eq!(out[proprio + ix * ny + iy], (ny - 1 - iy) as f32);
+            }
+        }
+    }
 
     #[test]
     fn difficulty_bins_split_success_and_time_by_tile_difficulty() {
