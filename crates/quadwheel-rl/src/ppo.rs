@@ -292,8 +292,11 @@ pub fn actor_loss(
         let u = -adv * ratio;
         let c = -adv * ratio.clamp(lo, hi);
         surr += u.max(c) as f64;
-        // dL/dlogp (0 when the clipped branch is active).
+        // dL/dlogp (0 when the clipped branch is active). A sample the policy now finds
+        // improbable (ratio ~ 0, common for the mirrored half of symmetry augmentation) would feed
+        // subnormal floats to the gemm backward, which then runs several times slower: flushed.
         let g = if u >= c { u * inv_n } else { 0.0 };
+        let g = if g.abs() < 1e-30 { 0.0 } else { g };
         let gm = &mut grad_mu[row];
         for j in 0..a_dim {
             let d = a[j] - m[j];

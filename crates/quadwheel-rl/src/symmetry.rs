@@ -4,6 +4,14 @@
 //! minibatch twice, as sampled and mirrored. The mirrored half reuses the sample's advantage, return
 //! and old log-probability (rsl_rl does the same); KL for the adaptive learning rate is taken over the
 //! sampled half only.
+//!
+//! Use it from the start of a run: the mirrored half teaches only while the policy is near-symmetric.
+//! Switched on at iteration 6575 of the recovery run (a policy grown asymmetric), the update ran ~5x
+//! slower than without (1.9 s vs 0.35 s): mirrored actions so improbable under the policy that their
+//! ratios underflowed, feeding subnormal gradients to the gemm backward (now flushed to 0), and such
+//! samples carry no gradient anyway. On random data the cost is what the doubled batch predicts
+//! (`cargo run --release -p quadwheel-rl --example sym_speed`: 0.38 s -> 0.84 s per update at the
+//! recovery task's size, 2 threads).
 
 use crate::RlError;
 
