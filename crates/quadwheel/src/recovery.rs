@@ -16,7 +16,7 @@ pub struct EvalArgs {
     pub policy: PathBuf,
     #[arg(long, default_value = "configs/recovery.toml")]
     pub config: PathBuf,
-    /// flat | slopes | stairs | discrete | all
+    /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves)
     #[arg(long, default_value = "all")]
     pub terrain: String,
     /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): about
@@ -88,11 +88,19 @@ pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>
     if name == "all" {
         return Ok(all.to_vec());
     }
+    // The two halves of the stairs row, apart (not in `all`).
+    let halves = [
+        ("stairs_up", vec![TerrainKind::StairsUp]),
+        ("stairs_down", vec![TerrainKind::StairsDown]),
+    ];
     all.iter()
+        .chain(halves.iter())
         .find(|(n, _)| *n == name)
         .map(|x| vec![x.clone()])
         .ok_or_else(|| {
-            anyhow::anyhow!("--terrain `{name}` is not one of flat, slopes, stairs, discrete, all")
+            anyhow::anyhow!(
+                "--terrain `{name}` is not one of flat, slopes, stairs, discrete, all (or stairs_up, stairs_down)"
+            )
         })
 }
 
