@@ -3,7 +3,7 @@
 use crate::env::PolicyLayout;
 use crate::files::Reader;
 use crate::mlp::{Activation, CpuMlp, MlpBackend, MlpSpec};
-use crate::trainer::{CheckpointState, CHECKPOINT_FORMAT, FORMAT_VERSION, POLICY_FORMAT};
+use crate::trainer::{read_checkpoint_actor, CHECKPOINT_FORMAT, FORMAT_VERSION, POLICY_FORMAT};
 use crate::RlError;
 use std::path::Path;
 
@@ -129,54 +129,26 @@ impl Policy {
         expected: &PolicyLayout,
         hidden: Option<&[usize]>,
     ) -> Result<Self, RlError> {
-        let ver = r.meta("format_version")?;
-        if ver != FORMAT_VERSION {
-            return Err(r.err(format!(
-                "checkpoint format version {ver}, this build reads {FORMAT_VERSION}"
-            )));
-        }
-        let cfg: crate::config::PpoConfig = r.meta_json("config")?;
-        let state: CheckpointState = r.meta_json("state")?;
-        let layout = state.layout;
-        if let Some(d) = expected.diff(&layout, false) {
+        let a = read_checkpoint_actor(r)?;
+        if let Some(d) = expected.diff(&a.layout, false) {
             return Err(r.err(format!(
                 "observation/action layout differs from the task: {d}"
             )));
         }
         if let Some(h) = hidden {
-            if cfg.actor_hidden != h {
+            if a.cfg.actor_hidden != h {
                 return Err(r.err(format!(
                     "network shape differs: file has hidden {:?}, expected {h:?}",
-                    cfg.actor_hidden
+                    a.cfg.actor_hidden
                 )));
             }
         }
-        let mut sizes = vec![layout.obs_dim()];
-        sizes.extend(&cfg.actor_hidden);
-        sizes.push(layout.action_dim());
-        let spec = MlpSpec {
-            sizes,
-            activation: cfg.activation,
-        };
-        let params = r.f32("actor", &[spec.num_params()])?;
-        let norm = if cfg.empirical_normalization {
-            let d = layout.obs_dim();
-            let nm = crate::normalizer::EmpiricalNormalizer::from_stats(
-                r.f64("obs_norm.mean", d)?,
-                r.f64("obs_norm.var", d)?,
-                state.obs_norm_count,
-                crate::normalizer::EmpiricalNormalizer::new(d).eps,
-            );
-            Some(nm.scale_offset())
-        } else {
-            None
-        };
         Ok(Self {
-            layout,
-            net: CpuMlp::from_params(spec, params),
-            norm,
+            layout: a.layout,
+            net: CpuMlp::from_params(a.spec, a.params),
+            norm: a.obs_norm,
             norm_buf: Vec::new(),
-            iteration: state.iteration,
+            iteration: a.iteration,
         })
     }
 

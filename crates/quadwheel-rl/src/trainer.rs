@@ -7,6 +7,7 @@
 use crate::config::PpoConfig;
 use crate::env::{EpisodeStats, PolicyLayout, StepResult, VecEnv};
 use crate::files::{write_safetensors, OwnedTensor, Reader};
+use crate::mlp::MlpSpec;
 use crate::normalizer::EmpiricalNormalizer;
 use crate::ppo::Ppo;
 use crate::RlError;
@@ -533,45 +534,143 @@ impl<E: VecEnv> Trainer<E> {
     /// version, layout, network sizes, config and iteration.
     pub fn save_policy(&self, path: &Path) -> Result<(), RlError> {
         let p = &self.ppo;
-        let spec = p.actor.spec();
-        let mut tensors = Vec::new();
-        for l in 0..spec.num_layers() {
-            let (wo, bo) = spec.layer_offsets(l);
-            let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
-            tensors.push(OwnedTensor::f32(
-                &format!("actor.{l}.weight"),
-                vec![fi, fo],
-                &p.actor.params()[wo..bo],
-            ));
-            tensors.push(OwnedTensor::f32(
-                &format!("actor.{l}.bias"),
-                vec![fo],
-                &p.actor.params()[bo..bo + fo],
-            ));
-        }
-        if let Some(nm) = &p.obs_norm {
-            let (mean, inv) = nm.scale_offset();
-            tensors.push(OwnedTensor::f32("obs_norm.mean", vec![mean.len()], &mean));
-            tensors.push(OwnedTensor::f32("obs_norm.inv_std", vec![inv.len()], &inv));
-        }
-        let mut meta = HashMap::new();
-        meta.insert("format".to_string(), POLICY_FORMAT.to_string());
-        meta.insert("format_version".to_string(), FORMAT_VERSION.to_string());
-        meta.insert("layout".to_string(), erased::Json::to_json(&self.layout));
-        meta.insert(
-            "actor_sizes".to_string(),
-            erased::Json::to_json(&spec.sizes),
-        );
-        meta.insert(
-            "activation".to_string(),
-            erased::Json::to_json(&spec.activation),
-        );
-        meta.insert("config".to_string(), erased::Json::to_json(&p.cfg));
-        meta.insert("iteration".to_string(), self.iteration.to_string());
-        write_safetensors(path, &tensors, meta)?;
-        tracing::info!(path = %path.display(), iteration = self.iteration, "policy written");
-        Ok(())
+        write_policy(
+            path,
+            &PolicyParts {
+                layout: &self.layout,
+                spec: p.actor.spec(),
+                params: p.actor.params(),
+                obs_norm: p.obs_norm.as_ref().map(|nm| nm.scale_offset()),
+                cfg: &p.cfg,
+                iteration: self.iteration,
+            },
+        )
     }
+}
+
+/// What a policy file holds.
+struct PolicyParts<'a> {
+    layout: &'a PolicyLayout,
+    spec: &'a MlpSpec,
+    params: &'a [f32],
+    obs_norm: Option<(Vec<f32>, Vec<f32>)>,
+    cfg: &'a PpoConfig,
+    iteration: usize,
+}
+
+/// Writes a policy file atomically (see [`Trainer::save_policy`] for the format).
+fn write_policy(path: &Path, parts: &PolicyParts<'_>) -> Result<(), RlError> {
+    let spec = parts.spec;
+    let mut tensors = Vec::new();
+    for l in 0..spec.num_layers() {
+        let (wo, bo) = spec.layer_offsets(l);
+        let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
+        tensors.push(OwnedTensor::f32(
+            &format!("actor.{l}.weight"),
+            vec![fi, fo],
+            &parts.params[wo..bo],
+        ));
+        tensors.push(OwnedTensor::f32(
+            &format!("actor.{l}.bias"),
+            vec![fo],
+            &parts.params[bo..bo + fo],
+        ));
+    }
+    if let Some((mean, inv)) = &parts.obs_norm {
+        tensors.push(OwnedTensor::f32("obs_norm.mean", vec![mean.len()], mean));
+        tensors.push(OwnedTensor::f32("obs_norm.inv_std", vec![inv.len()], inv));
+    }
+    let mut meta = HashMap::new();
+    meta.insert("format".to_string(), POLICY_FORMAT.to_string());
+    meta.insert("format_version".to_string(), FORMAT_VERSION.to_string());
+    meta.insert("layout".to_string(), erased::Json::to_json(parts.layout));
+    meta.insert(
+        "actor_sizes".to_string(),
+        erased::Json::to_json(&spec.sizes),
+    );
+    meta.insert(
+        "activation".to_string(),
+        erased::Json::to_json(&spec.activation),
+    );
+    meta.insert("config".to_string(), erased::Json::to_json(parts.cfg));
+    meta.insert("iteration".to_string(), parts.iteration.to_string());
+    write_safetensors(path, &tensors, meta)?;
+    tracing::info!(path = %path.display(), iteration = parts.iteration, "policy written");
+    Ok(())
+}
+
+/// The actor of a training checkpoint, as a policy file would hold it.
+pub(crate) struct CheckpointActor {
+    pub(crate) layout: PolicyLayout,
+    pub(crate) spec: MlpSpec,
+    pub(crate) params: Vec<f32>,
+    pub(crate) obs_norm: Option<(Vec<f32>, Vec<f32>)>,
+    pub(crate) cfg: PpoConfig,
+    pub(crate) iteration: usize,
+}
+
+/// Reads the actor out of an opened checkpoint (format and version checked).
+pub(crate) fn read_checkpoint_actor(r: &Reader<'_>) -> Result<CheckpointActor, RlError> {
+    let fmt = r.meta("format")?;
+    if fmt != CHECKPOINT_FORMAT {
+        return Err(r.err(format!("not a training checkpoint (format '{fmt}')")));
+    }
+    let ver = r.meta("format_version")?;
+    if ver != FORMAT_VERSION {
+        return Err(r.err(format!(
+            "checkpoint format version {ver}, this build reads {FORMAT_VERSION}"
+        )));
+    }
+    let cfg: PpoConfig = r.meta_json("config")?;
+    let state: CheckpointState = r.meta_json("state")?;
+    let layout = state.layout;
+    let spec = MlpSpec::new(
+        layout.obs_dim(),
+        &cfg.actor_hidden,
+        layout.action_dim(),
+        cfg.activation,
+    );
+    let params = r.f32("actor", &[spec.num_params()])?;
+    let obs_norm = if cfg.empirical_normalization {
+        let d = layout.obs_dim();
+        let nm = EmpiricalNormalizer::from_stats(
+            r.f64("obs_norm.mean", d)?,
+            r.f64("obs_norm.var", d)?,
+            state.obs_norm_count,
+            EmpiricalNormalizer::new(d).eps,
+        );
+        Some(nm.scale_offset())
+    } else {
+        None
+    };
+    Ok(CheckpointActor {
+        layout,
+        spec,
+        params,
+        obs_norm,
+        cfg,
+        iteration: state.iteration,
+    })
+}
+
+/// Writes the policy file of a training checkpoint (its actor, as [`Trainer::save_policy`] would
+/// have at that iteration) to `out`; returns the checkpoint's iteration.
+pub fn export_policy(checkpoint: &Path, out: &Path) -> Result<usize, RlError> {
+    let bytes =
+        std::fs::read(checkpoint).map_err(|e| RlError::Io(checkpoint.display().to_string(), e))?;
+    let a = read_checkpoint_actor(&Reader::new(checkpoint, &bytes)?)?;
+    write_policy(
+        out,
+        &PolicyParts {
+            layout: &a.layout,
+            spec: &a.spec,
+            params: &a.params,
+            obs_norm: a.obs_norm,
+            cfg: &a.cfg,
+            iteration: a.iteration,
+        },
+    )?;
+    Ok(a.iteration)
 }
 
 /// Keep the header and the rows of iterations `<= iteration` (a resumed run re-logs the later ones).

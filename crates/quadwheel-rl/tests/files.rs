@@ -131,12 +131,20 @@ fn same_actions_from_checkpoint_and_policy(dir: &std::path::Path, norm: bool) {
     let layout = t.env.layout();
     let mut from_policy = Policy::load(&dir.join("policy.safetensors"), &layout).unwrap();
     let mut from_ckpt = Policy::load(&dir.join("model_2.safetensors"), &layout).unwrap();
+    let exported = dir.join("exported.safetensors");
+    let it =
+        quadwheel_rl::trainer::export_policy(&dir.join("model_2.safetensors"), &exported).unwrap();
+    assert_eq!(it, 2);
+    let mut from_export = Policy::load(&exported, &layout).unwrap();
+    assert!(quadwheel_rl::trainer::export_policy(&exported, &dir.join("x.safetensors")).is_err());
     assert_eq!(from_ckpt.sizes(), from_policy.sizes());
     assert_eq!(from_ckpt.iteration(), 2);
     let obs = [0.3f32, -0.2, 0.1, 0.05, -1.0, 0.5, 0.0, 0.2];
-    let (mut a, mut b) = ([0.0f32; 4], [0.0f32; 4]);
+    let (mut a, mut b, mut c) = ([0.0f32; 4], [0.0f32; 4], [0.0f32; 4]);
     from_policy.act(&obs, &mut a);
     from_ckpt.act(&obs, &mut b);
+    from_export.act(&obs, &mut c);
+    assert_eq!(a, c, "exported policy file acts as the trainer's");
     for i in 0..4 {
         assert!(
             (a[i] - b[i]).abs() < 1e-6,

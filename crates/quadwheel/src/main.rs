@@ -56,6 +56,15 @@ enum Command {
         #[command(subcommand)]
         task: TrainTask,
     },
+    /// Write the deployable policy file of a training checkpoint (runs/<task>/model_<N>.safetensors).
+    ExportPolicy {
+        /// The checkpoint.
+        #[arg(long)]
+        checkpoint: std::path::PathBuf,
+        /// The policy file to write (atomically).
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// The paper's experiments.
     Eval {
         #[command(subcommand)]
@@ -135,6 +144,15 @@ fn main() -> Result<()> {
             TrainTask::Recovery(a) => recovery::train(a),
             TrainTask::Locomotion(a) => locomotion::train(a),
         },
+        Command::ExportPolicy { checkpoint, out } => {
+            let it = quadwheel_rl::trainer::export_policy(&checkpoint, &out)?;
+            println!(
+                "{}: policy of iteration {it} from {}",
+                out.display(),
+                checkpoint.display()
+            );
+            Ok(())
+        }
         Command::Eval { what } => match what {
             EvalWhat::Recovery(a) => recovery::eval(a),
             EvalWhat::Tracking(a) => locomotion::eval_tracking(a),
