@@ -156,3 +156,22 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn terrain_names_pick_the_paper_rows_or_the_stairs_halves() {
+        let all = terrain_kinds("all").unwrap();
+        let names: Vec<&str> = all.iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, ["stairs", "slopes", "discrete", "flat"]);
+        assert_eq!(
+            terrain_kinds("stairs_up").unwrap()[0].1,
+            vec![TerrainKind::StairsUp]
+        );
+        assert_eq!(terrain_kinds("stairs").unwrap()[0].1.len(), 2);
+        let e = terrain_kinds("stair").unwrap_err().to_string();
+        assert!(e.contains("`stair`") && e.contains("stairs_down"), "{e}");
+    }
+}
