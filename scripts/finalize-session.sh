@@ -4,16 +4,14 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 Q=${Q:-target/release/quadwheel}
-pkill -f "quadwheel train" && sleep 3
+pkill -f "train (recovery|locomotion)" && sleep 3  # also binaries copied elsewhere (/tmp/qw-train)
 mkdir -p out/final policies
 # TASKS="recovery" exports only that one (a policy shipped by hand stays as it is).
 for task in ${TASKS:-recovery locomotion}; do
   ck=$(ls runs/$task/model_*.safetensors 2>/dev/null | sort -V | tail -1)
   [ -n "$ck" ] || continue
   it=$(basename "$ck" .safetensors | cut -d_ -f2)
-  extra=""; [ $task = recovery ] && extra="--poses out/poses-train.qwposes"
-  RUST_BACKTRACE=0 $Q train $task $extra --resume "$ck" --iterations "$it" --out runs/$task-export >/dev/null 2>&1
-  cp runs/$task-export/policy.safetensors policies/$task.safetensors
+  $Q export-policy --checkpoint "$ck" --out policies/$task.safetensors >/dev/null 2>&1 || exit 1
   cp "$ck" policies/$task-checkpoint.safetensors
   cp runs/$task/learning_curve.png policies/$task-learning_curve.png 2>/dev/null
   cp runs/$task/train_log.csv policies/$task-train_log.csv 2>/dev/null
