@@ -99,6 +99,6 @@ fn shipped_recovery_policy_regression_guard() {
     );
 }
 
-/// Measured at shipping (iteration 9775): 99.5 % over these 196 settled drops of 200 (seed 11), mean 0.63 s;
+/// Measured at shipping (iteration 10900): 100 % over these 196 settled drops of 200 (seed 11), mean 0.61 s;
 /// the issue's own guard is 85 %.
 const RECOVERY_FLOOR: f64 = 0.85;
