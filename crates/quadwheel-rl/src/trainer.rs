@@ -425,16 +425,7 @@ impl<E: VecEnv> Trainer<E> {
         let bytes = std::fs::read(checkpoint)
             .map_err(|e| RlError::Io(checkpoint.display().to_string(), e))?;
         let r = Reader::new(checkpoint, &bytes)?;
-        let fmt = r.meta("format")?;
-        if fmt != CHECKPOINT_FORMAT {
-            return Err(r.err(format!("not a training checkpoint (format '{fmt}')")));
-        }
-        let ver = r.meta("format_version")?;
-        if ver != FORMAT_VERSION {
-            return Err(r.err(format!(
-                "checkpoint format version {ver}, this build reads {FORMAT_VERSION}"
-            )));
-        }
+        check_checkpoint_header(&r)?;
         let saved_cfg: PpoConfig = r.meta_json("config")?;
         let state: CheckpointState = r.meta_json("state")?;
         let cfg = match cfg {
@@ -609,8 +600,8 @@ pub(crate) struct CheckpointActor {
     pub(crate) iteration: usize,
 }
 
-/// Reads the actor out of an opened checkpoint (format and version checked).
-pub(crate) fn read_checkpoint_actor(r: &Reader<'_>) -> Result<CheckpointActor, RlError> {
+/// Refuses a file that is not a training checkpoint of this build's format version.
+fn check_checkpoint_header(r: &Reader<'_>) -> Result<(), RlError> {
     let fmt = r.meta("format")?;
     if fmt != CHECKPOINT_FORMAT {
         return Err(r.err(format!("not a training checkpoint (format '{fmt}')")));
@@ -621,6 +612,12 @@ pub(crate) fn read_checkpoint_actor(r: &Reader<'_>) -> Result<CheckpointActor, R
             "checkpoint format version {ver}, this build reads {FORMAT_VERSION}"
         )));
     }
+    Ok(())
+}
+
+/// Reads the actor out of an opened checkpoint (format and version checked).
+pub(crate) fn read_checkpoint_actor(r: &Reader<'_>) -> Result<CheckpointActor, RlError> {
+    check_checkpoint_header(r)?;
     let cfg: PpoConfig = r.meta_json("config")?;
     let state: CheckpointState = r.meta_json("state")?;
     let layout = state.layout;
