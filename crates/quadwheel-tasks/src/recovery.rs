@@ -90,7 +90,17 @@ pub struct RecoveryConfig {
     pub reset_weighting: f64,
     /// Per-episode smoothing of each tile's success rate for `reset_weighting` (EMA weight).
     pub reset_ema: f64,
+    /// Share of resets drawn per pose by its last outcome (prioritised start states, our curriculum,
+    /// after prioritised level replay): weight = regret^2 with regret 1 for a failure and
+    /// time to success / episode_s for a success; poses not yet tried weigh
+    /// [`UNSEEN_POSE_WEIGHT`]. Drawn before `reset_weighting`, which applies to the rest. It aims at
+    /// the slow successes too (mean time to success), which failure rates do not see.
+    pub pose_weighting: f64,
 }
+
+/// Weight of a pose not yet tried under [`RecoveryConfig::pose_weighting`] (that of a success at
+/// ~32 % of the episode, about 1.3 s of 4 s).
+pub const UNSEEN_POSE_WEIGHT: f64 = 0.1;
 
 impl Default for RecoveryConfig {
     fn default() -> Self {
@@ -107,6 +117,7 @@ impl Default for RecoveryConfig {
             bootstrap_on_success: true,
             reset_weighting: 0.0,
             reset_ema: 0.05,
+            pose_weighting: 0.0,
         }
     }
 }
@@ -122,6 +133,13 @@ pub struct ResetSampler {
     pub tile_success: Vec<f64>,
     /// Cumulative tile weights (failure rate, tiles without poses weigh 0).
     cdf: Vec<f64>,
+    pose_weighting: f64,
+    /// Per pose: regret of its last episode (NaN: not tried yet), see
+    /// [`RecoveryConfig::pose_weighting`].
+    pub pose_regret: Vec<f64>,
+    /// Cumulative pose weights; empty when `pose_weighting` is 0.
+    pose_cdf: Vec<f64>,
+    pose_dirty: bool,
 }
 
 impl ResetSampler {
@@ -137,9 +155,30 @@ impl ResetSampler {
             by_tile,
             tile_success: vec![0.5; num_tiles],
             cdf: Vec::new(),
+            pose_weighting: 0.0,
+            pose_regret: vec![f64::NAN; poses.poses.len()],
+            pose_cdf: Vec::new(),
+            pose_dirty: false,
         };
         s.update_cdf();
         s
+    }
+
+    /// Draws this share of the resets per pose by its last outcome
+    /// ([`RecoveryConfig::pose_weighting`]).
+    pub fn with_pose_weighting(mut self, share: f64) -> Self {
+        self.pose_weighting = share.clamp(0.0, 1.0);
+        self.pose_dirty = true;
+        self.update_cdf();
+        self
+    }
+
+    /// Weight of pose `i` under the per-pose share.
+    pub fn pose_weight(&self, i: usize) -> f64 {
+        match self.pose_regret.get(i) {
+            Some(r) if r.is_finite() => r * r,
+            _ => UNSEEN_POSE_WEIGHT,
+        }
     }
 
     /// A sampler with the given per-tile success rates (as restored from a checkpoint).
@@ -171,6 +210,16 @@ impl ResetSampler {
                 acc
             })
             .collect();
+        if self.pose_weighting > 0.0 && self.pose_dirty {
+            let mut acc = 0.0;
+            self.pose_cdf = (0..self.pose_regret.len())
+                .map(|i| {
+                    acc += self.pose_weight(i);
+                    acc
+                })
+                .collect();
+            self.pose_dirty = false;
+        }
     }
 
     /// Records an episode's end on `tile`.
@@ -180,8 +229,28 @@ impl ResetSampler {
         }
     }
 
+    /// Records the outcome of an episode started from pose `i`: `time_frac` is the time to success
+    /// over the episode length (ignored for a failure).
+    pub fn record_pose(&mut self, i: usize, success: bool, time_frac: f64) {
+        if let Some(r) = self.pose_regret.get_mut(i) {
+            *r = if success {
+                time_frac.clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            self.pose_dirty = true;
+        }
+    }
+
     /// Index of the next reset pose.
     pub fn sample(&self, rng: &mut ChaCha8Rng, n_poses: usize) -> usize {
+        if self.pose_weighting > 0.0 && rng.gen::<f64>() < self.pose_weighting {
+            let total = self.pose_cdf.last().copied().unwrap_or(0.0);
+            if total > 0.0 && self.pose_cdf.len() == n_poses {
+                let u = rng.gen::<f64>() * total;
+                return self.pose_cdf.partition_point(|&c| c <= u).min(n_poses - 1);
+            }
+        }
         if self.weighting <= 0.0 {
             return rng.gen_range(0..n_poses);
         }
@@ -288,8 +357,8 @@ struct StepScratch {
     done: bool,
     time_out: bool,
     episode: Option<EpisodeStats>,
-    /// (tile, success) of an episode that ended this step.
-    finished: Option<(usize, bool)>,
+    /// (tile, pose, success, time to success / episode length) of an episode that ended this step.
+    finished: Option<(usize, usize, bool, f64)>,
 }
 
 pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
@@ -335,7 +404,8 @@ impl RecoveryEnv {
             quadwheel_sim::Ground::Terrain(t) => t.tiles.len(),
             _ => 0,
         };
-        let sampler = ResetSampler::new(&poses, num_tiles, cfg.reset_weighting);
+        let sampler = ResetSampler::new(&poses, num_tiles, cfg.reset_weighting)
+            .with_pose_weighting(cfg.pose_weighting);
         let mut envs = Vec::with_capacity(num_envs);
         for i in 0..num_envs {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -580,6 +650,7 @@ impl VecEnv for RecoveryEnv {
             ]);
         }
         w.put_f64s(&self.sampler.tile_success);
+        w.put_f64s(&self.sampler.pose_regret);
         Some(w.bytes)
     }
 
@@ -608,6 +679,16 @@ impl VecEnv for RecoveryEnv {
             }
             self.sampler.tile_success = ts;
             self.sampler.update_cdf();
+        }
+        // Checkpoints from before the per-pose curriculum end here, and a run resumed on another pose
+        // dataset has other poses: in both the per-pose record starts afresh.
+        if !r.at_end() {
+            let pr = r.f64s()?;
+            if pr.len() == self.sampler.pose_regret.len() {
+                self.sampler.pose_regret = pr;
+                self.sampler.pose_dirty = true;
+                self.sampler.update_cdf();
+            }
         }
         Ok(())
     }
@@ -690,7 +771,12 @@ impl VecEnv for RecoveryEnv {
                     let mut episode = None;
                     let mut finished = None;
                     if done {
-                        finished = Some((poses.poses[e.pose_index].tile as usize, success));
+                        finished = Some((
+                            poses.poses[e.pose_index].tile as usize,
+                            e.pose_index,
+                            success,
+                            e.step as f64 / max_steps as f64,
+                        ));
                         let mut extras = e.term_sums.to_vec();
                         extras.push(if success {
                             e.step as f32 * dt as f32
@@ -723,11 +809,12 @@ impl VecEnv for RecoveryEnv {
                 out.episodes.push(ep);
             }
             // In env order after the parallel step: the same numbers for any thread count.
-            if let Some((tile, success)) = s.finished.take() {
+            if let Some((tile, pose, success, time_frac)) = s.finished.take() {
                 self.sampler.record(tile, success, self.cfg.reset_ema);
+                self.sampler.record_pose(pose, success, time_frac);
             }
         }
-        if self.cfg.reset_weighting > 0.0 {
+        if self.cfg.reset_weighting > 0.0 || self.cfg.pose_weighting > 0.0 {
             self.sampler.update_cdf();
         }
         self.unstable_resets = self.envs.iter().map(|e| e.sim.unstable_resets).sum();

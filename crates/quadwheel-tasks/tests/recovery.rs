@@ -169,3 +169,60 @@ fn reset_sampler_draws_failing_tiles_more_often_and_keeps_a_uniform_share() {
     let w = count_tile1(&weighted);
     assert!((w - 0.75).abs() < 0.03, "weighted share on tile 1: {w}");
 }
+
+#[test]
+fn pose_weighting_draws_failed_and_slow_poses_in_proportion_to_regret_squared() {
+    use quadwheel_tasks::poses::Pose;
+    use quadwheel_tasks::recovery::{ResetSampler, UNSEEN_POSE_WEIGHT};
+    use rand::SeedableRng;
+    let cfg = small_config();
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let poses = PoseDataset {
+        header: PoseDataset::new_header(&world, 0).unwrap(),
+        poses: (0..100)
+            .map(|_| Pose {
+                tile: 0,
+                qpos: vec![],
+                qvel: vec![],
+            })
+            .collect(),
+    };
+    // The whole share per pose: pose 0 failed, pose 1 succeeded at half the episode, pose 2 at a
+    // tenth; the other 97 were never tried.
+    let mut s = ResetSampler::new(&poses, 1, 0.0).with_pose_weighting(1.0);
+    s.record_pose(0, false, 0.3);
+    s.record_pose(1, true, 0.5);
+    s.record_pose(2, true, 0.1);
+    s.update_cdf();
+    let (w0, w1, w2) = (1.0, 0.25, 0.01);
+    assert_eq!((s.pose_weight(0), s.pose_weight(1)), (w0, w1));
+    assert!((s.pose_weight(2) - w2).abs() < 1e-12);
+    assert_eq!(s.pose_weight(50), UNSEEN_POSE_WEIGHT);
+    let total = w0 + w1 + w2 + 97.0 * UNSEEN_POSE_WEIGHT;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let n = 40_000;
+    let mut counts = [0usize; 3];
+    for _ in 0..n {
+        let i = s.sample(&mut rng, 100);
+        if i < 3 {
+            counts[i] += 1;
+        }
+    }
+    for (i, w) in [w0, w1, w2].iter().enumerate() {
+        let expect = w / total;
+        let got = counts[i] as f64 / n as f64;
+        assert!(
+            (got - expect).abs() < 0.15 * expect + 0.002,
+            "pose {i}: {got} vs {expect}"
+        );
+    }
+    // A share of 0 draws uniformly whatever the record.
+    let mut u = ResetSampler::new(&poses, 1, 0.0);
+    u.record_pose(0, false, 0.0);
+    u.update_cdf();
+    let zeros = (0..n).filter(|_| u.sample(&mut rng, 100) == 0).count() as f64 / n as f64;
+    assert!(
+        (zeros - 0.01).abs() < 0.003,
+        "uniform share of pose 0: {zeros}"
+    );
+}

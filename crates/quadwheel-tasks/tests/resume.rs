@@ -90,6 +90,11 @@ fn check<E: quadwheel_rl::VecEnv>(make: impl Fn() -> E, name: &str) {
 fn recovery_resume_is_bit_identical() {
     let mut cfg = RecoveryTrainConfig::default();
     cfg.terrain.rows = 2;
+    // Both reset curricula on: their records travel in the checkpoint too.
+    cfg.task.reset_weighting = 0.5;
+    cfg.task.pose_weighting = 0.5;
+    // Short episodes, so that some end (and are recorded) before the checkpoint.
+    cfg.task.episode_s = 0.2;
     let world = cfg.world(RobotConfig::default()).unwrap();
     let dir = tmp("poses");
     std::fs::create_dir_all(&dir).unwrap();
