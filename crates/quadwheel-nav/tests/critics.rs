@@ -2,7 +2,7 @@
 
 use quadwheel_map::DistanceMap2D;
 use quadwheel_nav::mppi::critics::{self, CriticData, GridView, LocalPath, Scratch, TrajBlock};
-use quadwheel_nav::mppi::{CriticKind, MppiConfig};
+use quadwheel_nav::mppi::{CriticKind, MppiConfig, SpeedLimits};
 
 const T: usize = 20;
 
@@ -105,6 +105,7 @@ fn data<'a>(
 ) -> CriticData<'a> {
     CriticData {
         cfg: &w.cfg,
+        limits: SpeedLimits::at(&w.cfg, f32::INFINITY),
         pose,
         goal,
         goal_dist,
@@ -354,4 +355,22 @@ fn commands_stay_within_limits_when_the_robot_overshoots() {
         cmd.vx <= vmax + 1e-6 && cmd.wz.abs() <= wmax + 1e-6,
         "command {cmd:?} beyond the limits"
     );
+}
+
+#[test]
+fn approach_scaling_shrinks_the_linear_limits_near_the_goal_down_to_the_floor() {
+    let cfg = MppiConfig::default();
+    let far = SpeedLimits::at(&cfg, 10.0);
+    assert_eq!(
+        (far.vx_min, far.vx_max, far.vy_max, far.wz_max),
+        (cfg.vx_min, cfg.vx_max, cfg.vy_max, cfg.wz_max)
+    );
+    let d = cfg.approach_velocity_scaling_dist;
+    let half = SpeedLimits::at(&cfg, 0.5 * d);
+    assert!((half.vx_max - 0.5 * cfg.vx_max).abs() < 1e-6);
+    assert!((half.vx_min - 0.5 * cfg.vx_min).abs() < 1e-6);
+    assert_eq!(half.wz_max, cfg.wz_max, "rotation is not scaled");
+    let at_goal = SpeedLimits::at(&cfg, 0.0);
+    assert!((at_goal.vx_max - cfg.min_approach_linear_velocity).abs() < 1e-6);
+    assert!(at_goal.vy_max >= cfg.min_approach_linear_velocity.min(cfg.vy_max) - 1e-6);
 }

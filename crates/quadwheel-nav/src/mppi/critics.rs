@@ -103,6 +103,8 @@ impl LocalPath {
 #[derive(Debug, Clone, Copy)]
 pub struct CriticData<'a> {
     pub cfg: &'a MppiConfig,
+    /// This cycle's speed limits (approach scaling applied).
+    pub limits: super::SpeedLimits,
     /// Robot pose (x, y, yaw).
     pub pose: [f32; 3],
     /// Goal pose (x, y, yaw).
@@ -252,9 +254,9 @@ pub fn score(
 /// ConstraintCritic: sum over steps of the signed speed's excess over the limits, times dt.
 pub fn constraint(d: &CriticData<'_>, tb: &TrajBlock<'_>, costs: &mut [f32], s: &mut Scratch) {
     let c = &d.cfg.constraint;
-    let cfg = d.cfg;
-    let vmax = (cfg.vx_max * cfg.vx_max + cfg.vy_max * cfg.vy_max).sqrt();
-    let vmin = cfg.vx_min;
+    let lim = d.limits;
+    let vmax = (lim.vx_max * lim.vx_max + lim.vy_max * lim.vy_max).sqrt();
+    let vmin = lim.vx_min;
     let n = tb.n;
     let (acc, _, _) = s.zeroed(n);
     for t in 0..tb.steps {

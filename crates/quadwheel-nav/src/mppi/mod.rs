@@ -67,10 +67,44 @@ pub struct MppiInputs<'a> {
     pub costmap: Option<&'a Costmap2D>,
 }
 
+/// The speed limits of one control cycle: the configured ones, shrunk near the goal by the approach
+/// scaling ([`MppiConfig::approach_velocity_scaling_dist`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpeedLimits {
+    pub vx_min: f32,
+    pub vx_max: f32,
+    pub vy_max: f32,
+    pub wz_max: f32,
+}
+
+impl SpeedLimits {
+    /// The limits at `goal_dist` from the goal (m).
+    pub fn at(cfg: &MppiConfig, goal_dist: f32) -> Self {
+        let mut l = SpeedLimits {
+            vx_min: cfg.vx_min,
+            vx_max: cfg.vx_max,
+            vy_max: cfg.vy_max,
+            wz_max: cfg.wz_max,
+        };
+        let d = cfg.approach_velocity_scaling_dist;
+        if d > 0.0 {
+            let min_v = cfg.min_approach_linear_velocity;
+            let floor = (min_v / cfg.vx_max).clamp(0.0, 1.0);
+            let scale = (goal_dist / d).clamp(floor, 1.0);
+            l.vx_max *= scale;
+            l.vx_min *= scale;
+            l.vy_max *= scale.max(min_v / cfg.vy_max).min(1.0);
+        }
+        l
+    }
+}
+
 /// The MPPI controller. Create once; call [`Mppi::compute`] every `model_dt`.
 #[derive(Debug, Clone)]
 pub struct Mppi {
     cfg: MppiConfig,
+    /// This cycle's speed limits.
+    limits: SpeedLimits,
     noise_gen: NormalGen,
     // Control sequence (time_steps).
     u_vx: Vec<f32>,
@@ -171,6 +205,7 @@ impl Mppi {
             sg_buf: vec![0.0; t + 8],
             status: MppiStatus::default(),
             seeded_noise: false,
+            limits: SpeedLimits::at(&cfg, f32::INFINITY),
             noise_gen,
             cfg,
         };
@@ -256,27 +291,6 @@ impl Mppi {
 
     /// One control cycle on general inputs. Returns the command.
     pub fn compute_with(&mut self, inp: &MppiInputs<'_>) -> Twist {
-        // Approach scaling: this cycle's linear speed limits shrink near the goal; the configured
-        // limits are put back afterwards (every part of the cycle reads the limits from `cfg`).
-        let (vx_max, vx_min, vy_max) = (self.cfg.vx_max, self.cfg.vx_min, self.cfg.vy_max);
-        let d = self.cfg.approach_velocity_scaling_dist;
-        if d > 0.0 {
-            let goal_dist = (inp.pose.x - inp.goal.x).hypot(inp.pose.y - inp.goal.y) as f32;
-            let floor = (self.cfg.min_approach_linear_velocity / vx_max).clamp(0.0, 1.0);
-            let scale = (goal_dist / d).clamp(floor, 1.0);
-            self.cfg.vx_max = vx_max * scale;
-            self.cfg.vx_min = vx_min * scale;
-            self.cfg.vy_max = vy_max
-                * scale
-                    .max(self.cfg.min_approach_linear_velocity / vy_max)
-                    .min(1.0);
-        }
-        let cmd = self.compute_cycle(inp);
-        (self.cfg.vx_max, self.cfg.vx_min, self.cfg.vy_max) = (vx_max, vx_min, vy_max);
-        cmd
-    }
-
-    fn compute_cycle(&mut self, inp: &MppiInputs<'_>) -> Twist {
         let cfg_t = self.cfg.time_steps;
         let dt = self.cfg.model_dt;
         let pose = [inp.pose.x as f32, inp.pose.y as f32, inp.pose.yaw as f32];
@@ -287,6 +301,9 @@ impl Mppi {
         ];
         let goal = [inp.goal.x as f32, inp.goal.y as f32, inp.goal.yaw as f32];
         let goal_dist = ((pose[0] - goal[0]).powi(2) + (pose[1] - goal[1]).powi(2)).sqrt();
+        // Approach scaling: this cycle's linear speed limits shrink near the goal.
+        let goal_dist_m = (inp.pose.x - inp.goal.x).hypot(inp.pose.y - inp.goal.y) as f32;
+        self.limits = SpeedLimits::at(&self.cfg, goal_dist_m);
         let esdf = inp.esdf.and_then(grid_view);
         self.prepare_path(inp.pose, inp.path, inp.goal, esdf.as_ref());
 
@@ -324,6 +341,7 @@ impl Mppi {
             self.rollout_block(base, n, pose, vel, start);
             let data = CriticData {
                 cfg: &self.cfg,
+                limits: self.limits,
                 pose,
                 goal,
                 goal_dist,
@@ -362,6 +380,7 @@ impl Mppi {
             furthest = critics::furthest_reached(&self.path, &self.x_end, &self.y_end);
             let data = CriticData {
                 cfg: &self.cfg,
+                limits: self.limits,
                 pose,
                 goal,
                 goal_dist,
@@ -540,11 +559,11 @@ impl Mppi {
         }
         // applyControlSequenceConstraints: velocity limits, then acceleration from the current
         // velocity along the sequence.
-        let cfg = &self.cfg;
+        let (cfg, lim) = (&self.cfg, self.limits);
         let dt = cfg.model_dt;
         let (mut pvx, mut pvy, mut pwz) = (vel[0], vel[1], vel[2]);
         for t in 0..t_steps {
-            let vx = self.u_vx[t].clamp(cfg.vx_min, cfg.vx_max);
+            let vx = self.u_vx[t].clamp(lim.vx_min, lim.vx_max);
             let (lo, hi) = if pvx > 0.0 {
                 (pvx + cfg.ax_min * dt, pvx + cfg.ax_max * dt)
             } else {
@@ -552,19 +571,19 @@ impl Mppi {
             };
             let vx = vx.max(lo).min(hi);
             let vy = self.u_vy[t]
-                .clamp(-cfg.vy_max, cfg.vy_max)
+                .clamp(-lim.vy_max, lim.vy_max)
                 .max(pvy - cfg.ay_max * dt)
                 .min(pvy + cfg.ay_max * dt);
             let wz = self.u_wz[t]
-                .clamp(-cfg.wz_max, cfg.wz_max)
+                .clamp(-lim.wz_max, lim.wz_max)
                 .max(pwz - cfg.az_max * dt)
                 .min(pwz + cfg.az_max * dt);
             // The velocity limits win over the acceleration window: when the measured velocity
             // is above a limit (a tracker overshooting the command), the window alone would keep
             // the command above it and the overshoot would feed on itself.
-            let vx = vx.clamp(cfg.vx_min, cfg.vx_max);
-            let vy = vy.clamp(-cfg.vy_max, cfg.vy_max);
-            let wz = wz.clamp(-cfg.wz_max, cfg.wz_max);
+            let vx = vx.clamp(lim.vx_min, lim.vx_max);
+            let vy = vy.clamp(-lim.vy_max, lim.vy_max);
+            let wz = wz.clamp(-lim.wz_max, lim.wz_max);
             self.u_vx[t] = vx;
             self.u_vy[t] = vy;
             self.u_wz[t] = wz;
