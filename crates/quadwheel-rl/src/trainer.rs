@@ -653,9 +653,54 @@ pub(crate) fn read_checkpoint_actor(r: &Reader<'_>) -> Result<CheckpointActor, R
 /// Writes the policy file of a training checkpoint (its actor, as [`Trainer::save_policy`] would
 /// have at that iteration) to `out`; returns the checkpoint's iteration.
 pub fn export_policy(checkpoint: &Path, out: &Path) -> Result<usize, RlError> {
-    let bytes =
-        std::fs::read(checkpoint).map_err(|e| RlError::Io(checkpoint.display().to_string(), e))?;
-    let a = read_checkpoint_actor(&Reader::new(checkpoint, &bytes)?)?;
+    export_policy_averaged(&[checkpoint.to_path_buf()], out)
+}
+
+/// Writes the policy whose actor weights are the mean of these checkpoints' actors (weight
+/// averaging of nearby iterations of one run, as stochastic weight averaging does); one checkpoint is
+/// [`export_policy`]. The checkpoints must share the network and observation layout and must not use
+/// empirical normalisation (their normalisers would differ). Returns the latest iteration among them.
+pub fn export_policy_averaged(
+    checkpoints: &[std::path::PathBuf],
+    out: &Path,
+) -> Result<usize, RlError> {
+    let Some(first) = checkpoints.first() else {
+        return Err(RlError::Config("export-policy: no checkpoint given".into()));
+    };
+    let read = |p: &Path| -> Result<CheckpointActor, RlError> {
+        let bytes = std::fs::read(p).map_err(|e| RlError::Io(p.display().to_string(), e))?;
+        read_checkpoint_actor(&Reader::new(p, &bytes)?)
+    };
+    let mut a = read(first)?;
+    if checkpoints.len() > 1 {
+        if a.obs_norm.is_some() {
+            return Err(RlError::BadFile {
+                path: first.display().to_string(),
+                msg: "uses empirical normalisation: its actor cannot be averaged with another's"
+                    .into(),
+            });
+        }
+        for p in &checkpoints[1..] {
+            let b = read(p)?;
+            if b.layout != a.layout || b.spec.sizes != a.spec.sizes || b.obs_norm.is_some() {
+                return Err(RlError::BadFile {
+                    path: p.display().to_string(),
+                    msg: format!(
+                        "another network or observation layout than {} (or empirical normalisation): cannot average",
+                        first.display()
+                    ),
+                });
+            }
+            for (x, y) in a.params.iter_mut().zip(&b.params) {
+                *x += y;
+            }
+            a.iteration = a.iteration.max(b.iteration);
+        }
+        let n = checkpoints.len() as f32;
+        for x in a.params.iter_mut() {
+            *x /= n;
+        }
+    }
     write_policy(
         out,
         &PolicyParts {

@@ -13,11 +13,20 @@ fn trained_with(
     hidden: Vec<usize>,
     empirical_normalization: bool,
 ) -> Trainer<PointMass> {
+    trained_with_seed(dir, hidden, empirical_normalization, 4)
+}
+
+fn trained_with_seed(
+    dir: &std::path::Path,
+    hidden: Vec<usize>,
+    empirical_normalization: bool,
+    seed: u64,
+) -> Trainer<PointMass> {
     let cfg = quadwheel_rl::PpoConfig {
         actor_hidden: hidden.clone(),
         critic_hidden: hidden,
         empirical_normalization,
-        ..small_config(4)
+        ..small_config(seed)
     };
     let mut t = Trainer::new(
         PointMass::new(8, 2),
@@ -137,6 +146,26 @@ fn same_actions_from_checkpoint_and_policy(dir: &std::path::Path, norm: bool) {
     assert_eq!(it, 2);
     let mut from_export = Policy::load(&exported, &layout).unwrap();
     assert!(quadwheel_rl::trainer::export_policy(&exported, &dir.join("x.safetensors")).is_err());
+    // Weight averaging: one checkpoint twice is that checkpoint ((x + x) / 2 == x exactly); with
+    // empirical normalisation it is refused, the normalisers of two checkpoints would differ.
+    let ck = dir.join("model_2.safetensors");
+    let twice = dir.join("twice.safetensors");
+    let averaged = quadwheel_rl::trainer::export_policy_averaged(&[ck.clone(), ck.clone()], &twice);
+    if norm {
+        let e = err_of(averaged);
+        assert!(e.contains("empirical normalisation"), "{e}");
+    } else {
+        assert_eq!(averaged.unwrap(), 2);
+        let mut from_twice = Policy::load(&twice, &layout).unwrap();
+        let obs = [0.3f32, -0.2, 0.1, 0.05, -1.0, 0.5, 0.0, 0.2];
+        let (mut x, mut y) = ([0.0f32; 4], [0.0f32; 4]);
+        from_twice.act(&obs, &mut x);
+        from_export.act(&obs, &mut y);
+        assert_eq!(
+            x, y,
+            "the mean of one checkpoint with itself is that checkpoint"
+        );
+    }
     assert_eq!(from_ckpt.sizes(), from_policy.sizes());
     assert_eq!(from_ckpt.iteration(), 2);
     let obs = [0.3f32, -0.2, 0.1, 0.05, -1.0, 0.5, 0.0, 0.2];
@@ -274,5 +303,49 @@ fn policy_file_carries_the_observation_normaliser() {
             mu[i]
         );
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn averaged_export_is_the_mean_of_the_actors_and_refuses_another_network() {
+    let dir = tmp_dir("policy-average");
+    let (a, b, c) = (dir.join("a"), dir.join("b"), dir.join("c"));
+    for d in [&a, &b, &c] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    trained_with_seed(&a, vec![32, 16], false, 4);
+    trained_with_seed(&b, vec![32, 16], false, 5);
+    trained_with_seed(&c, vec![16], false, 4);
+    let (ca, cb) = (a.join("model_2.safetensors"), b.join("model_2.safetensors"));
+    let avg = dir.join("avg.safetensors");
+    quadwheel_rl::trainer::export_policy_averaged(&[ca.clone(), cb.clone()], &avg).unwrap();
+    let (pa, pb) = (dir.join("pa.safetensors"), dir.join("pb.safetensors"));
+    quadwheel_rl::trainer::export_policy(&ca, &pa).unwrap();
+    quadwheel_rl::trainer::export_policy(&cb, &pb).unwrap();
+    let tensor = |p: &std::path::Path, name: &str| -> Vec<f32> {
+        let bytes = std::fs::read(p).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        st.tensor(name)
+            .unwrap()
+            .data()
+            .chunks_exact(4)
+            .map(|x| f32::from_le_bytes([x[0], x[1], x[2], x[3]]))
+            .collect()
+    };
+    for name in ["actor.0.weight", "actor.1.bias", "actor.2.weight"] {
+        let (x, y, m) = (tensor(&pa, name), tensor(&pb, name), tensor(&avg, name));
+        assert_ne!(x, y, "{name}: two seeds give two actors");
+        for i in 0..m.len() {
+            assert!((m[i] - 0.5 * (x[i] + y[i])).abs() < 1e-6, "{name}[{i}]");
+        }
+    }
+    let e = err_of(quadwheel_rl::trainer::export_policy_averaged(
+        &[ca, c.join("model_2.safetensors")],
+        &dir.join("bad.safetensors"),
+    ));
+    assert!(
+        e.contains("another network") && e.contains("c/model_2"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

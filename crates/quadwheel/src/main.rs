@@ -58,9 +58,10 @@ enum Command {
     },
     /// Write the deployable policy file of a training checkpoint (runs/<task>/model_<N>.safetensors).
     ExportPolicy {
-        /// The checkpoint.
-        #[arg(long)]
-        checkpoint: std::path::PathBuf,
+        /// The checkpoint; given more than once, the policy's weights are their mean (nearby
+        /// iterations of one run).
+        #[arg(long, required = true)]
+        checkpoint: Vec<std::path::PathBuf>,
         /// The policy file to write (atomically).
         #[arg(long)]
         out: std::path::PathBuf,
@@ -122,14 +123,38 @@ pub enum BenchWhat {
     Mppi(bench::SimpleArgs),
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .init();
-    let cli = Cli::parse();
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", error_report(&e));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// One line: the error and its causes, each cause left out when the message above already says it
+/// (our errors name the path and quote the OS error; anyhow's default report would say it twice,
+/// with a backtrace when RUST_BACKTRACE is set).
+fn error_report(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            msg.push_str(": ");
+            msg.push_str(&c);
+        }
+    }
+    msg
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::DropTest { out, seed } => poses::demo_drop(&out, seed),
@@ -145,12 +170,22 @@ fn main() -> Result<()> {
             TrainTask::Locomotion(a) => locomotion::train(a),
         },
         Command::ExportPolicy { checkpoint, out } => {
-            let it = quadwheel_rl::trainer::export_policy(&checkpoint, &out)?;
-            println!(
-                "{}: policy of iteration {it} from {}",
-                out.display(),
-                checkpoint.display()
-            );
+            let it = quadwheel_rl::trainer::export_policy_averaged(&checkpoint, &out)?;
+            let from: Vec<String> = checkpoint.iter().map(|p| p.display().to_string()).collect();
+            if from.len() == 1 {
+                println!(
+                    "{}: policy of iteration {it} from {}",
+                    out.display(),
+                    from[0]
+                );
+            } else {
+                println!(
+                    "{}: mean of {} checkpoints' actors (latest iteration {it}): {}",
+                    out.display(),
+                    from.len(),
+                    from.join(", ")
+                );
+            }
             Ok(())
         }
         Command::Eval { what } => match what {
@@ -183,4 +218,16 @@ pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     );
     pb.set_prefix(what.to_string());
     pb
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn error_report_says_each_cause_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(quadwheel_rl::RlError::Io("a/b.safetensors".into(), io));
+        assert_eq!(super::error_report(&e), "a/b.safetensors: no such file");
+        let e = anyhow::anyhow!("inner cause").context("loading the policy");
+        assert_eq!(super::error_report(&e), "loading the policy: inner cause");
+    }
 }
