@@ -30,6 +30,10 @@ pub struct TrainArgs {
     /// Keep only the newest N checkpoints.
     #[arg(long, default_value_t = 3)]
     pub keep: usize,
+    /// With --resume: multiply the policy's exploration noise (every action's std) by this factor
+    /// before going on, e.g. to sharpen a fine-tuning phase. The policy's mean is unchanged.
+    #[arg(long, requires = "resume")]
+    pub noise_std_scale: Option<f32>,
 }
 
 impl TrainArgs {
@@ -58,6 +62,21 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
             .with_context(|| format!("resuming from {}", ckpt.display()))?,
         None => Trainer::new(env, ppo, opts)?,
     };
+    if let Some(f) = a.noise_std_scale {
+        if !(f.is_finite() && f > 0.0) {
+            anyhow::bail!("--noise-std-scale must be a positive number, got {f}");
+        }
+        let before = trainer.ppo.mean_std();
+        for l in trainer.ppo.log_std.iter_mut() {
+            *l += f.ln();
+        }
+        tracing::info!(
+            factor = f,
+            before,
+            after = trainer.ppo.mean_std(),
+            "exploration noise std scaled"
+        );
+    }
     let pool = quadwheel_sim::vec::thread_pool(a.threads);
     let pb = crate::progress_bar(until as u64, &format!("train {name}"));
     pb.set_position(trainer.iteration() as u64);
