@@ -878,6 +878,10 @@ pub struct RecoveryEvalRow {
     pub success_rate: f64,
     /// Mean time to success over successful trials, s.
     pub mean_time_s: f64,
+    /// 95 % confidence interval of `success_rate` (Wilson score interval), to compare with the paper.
+    pub success_ci95: [f64; 2],
+    /// Median time to success, s: the mean is pulled up by a tail of slow successes.
+    pub median_time_s: f64,
     /// Trials whose drop did not settle (not counted).
     pub skipped: usize,
     /// The same trials split by the tile's difficulty, in five equal bins over [0, 1].
@@ -1044,15 +1048,64 @@ pub fn evaluate_recovery(
         } else {
             ok.iter().sum::<f64>() / ok.len() as f64
         },
+        success_ci95: wilson_ci95(ok.len(), valid.len()),
+        median_time_s: median(&ok),
         skipped: results.len() - valid.len(),
         by_difficulty: difficulty_bins(&valid),
     })
+}
+
+/// Wilson score interval (95 %) of a success rate of `k` in `n` trials; `[0, 1]` when `n` is 0.
+pub fn wilson_ci95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (z, n_f) = (1.959_964, n as f64);
+    let p = k as f64 / n_f;
+    let d = 1.0 + z * z / n_f;
+    let centre = (p + z * z / (2.0 * n_f)) / d;
+    let half = z / d * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt();
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// Median of `v` (NaN when empty).
+fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let m = s.len() / 2;
+    if s.len() % 2 == 1 {
+        s[m]
+    } else {
+        0.5 * (s[m - 1] + s[m])
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::Rng;
+
+    #[test]
+    fn wilson_interval_and_median_match_hand_values() {
+        // 90 of 100: centre (0.9 + z^2/200) / (1 + z^2/100), half-width z/(1 + z^2/100) * sqrt(0.0009 + z^2/40000).
+        let [lo, hi] = wilson_ci95(90, 100);
+        assert!(
+            (lo - 0.8256).abs() < 5e-4 && (hi - 0.9448).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        assert_eq!(wilson_ci95(0, 0), [0.0, 1.0]);
+        let [lo, hi] = wilson_ci95(10, 10);
+        assert!(
+            (hi - 1.0).abs() < 1e-12 && (lo - 0.7225).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(&[]).is_nan());
+    }
 
     /// Observations of a random state and of its mirror image (robot reflected in the x-z plane
     /// through the flat tile's centre), noise off.

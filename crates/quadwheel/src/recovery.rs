@@ -135,8 +135,8 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{:<10} {:>7} {:>14} {:>14}   by difficulty (5 bins): success % (avg time s)",
-            "terrain", "trials", "success (%)", "avg time (s)"
+            "{:<10} {:>7} {:>12} {:>13} {:>13} {:>10}   by difficulty (5 bins): success % (avg time s)",
+            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "median (s)"
         );
         for r in &rows {
             let bins: Vec<String> = r
@@ -144,12 +144,19 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                 .iter()
                 .map(|b| format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s))
                 .collect();
+            let ci = format!(
+                "{:.1}-{:.1}",
+                100.0 * r.success_ci95[0],
+                100.0 * r.success_ci95[1]
+            );
             println!(
-                "{:<10} {:>7} {:>14.1} {:>14.2}   {}",
+                "{:<10} {:>7} {:>12.1} {:>13} {:>13.2} {:>10.2}   {}",
                 r.terrain,
                 r.trials,
                 100.0 * r.success_rate,
+                ci,
                 r.mean_time_s,
+                r.median_time_s,
                 bins.join(" / ")
             );
         }
