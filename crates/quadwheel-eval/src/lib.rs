@@ -8,5 +8,7 @@ pub mod mapbuild;
 pub mod nav;
 pub mod nav_policy;
 pub mod nav_tracker;
+pub mod plot;
 pub mod recording;
+pub mod recovery;
 pub mod report;

@@ -1006,63 +1006,29 @@ pub fn eval_terrain_with(
 /// Ascent curves (the paper draws them orange).
 const ASCENT_ORANGE: RGBColor = RGBColor(230, 120, 20);
 
-const FONT_PATHS: [&str; 2] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
-static FONT: std::sync::Once = std::sync::Once::new();
+pub use crate::plot::ensure_plot_font;
 
-/// Registers DejaVu Sans as plotters' "sans-serif" once (the bitmap backend has no built-in font);
-/// without it labels may not render (a warning is logged).
-pub fn ensure_plot_font() {
-    FONT.call_once(|| {
-        for p in FONT_PATHS {
-            if let Ok(bytes) = std::fs::read(p) {
-                let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
-                    return;
-                }
-            }
+impl From<crate::plot::PlotError> for LocoEvalError {
+    fn from(e: crate::plot::PlotError) -> Self {
+        match e {
+            crate::plot::PlotError::Draw { path, msg } => LocoEvalError::Plot {
+                path: path.display().to_string(),
+                msg,
+            },
+            crate::plot::PlotError::Io { path, source } => LocoEvalError::Io {
+                path: path.display().to_string(),
+                source,
+            },
         }
-        tracing::warn!("no DejaVu Sans font found; plot labels may not render");
-    });
-}
-
-/// Temp path next to `path` that keeps the `.png` extension (the backend picks the format by it).
-fn tmp_png(path: &Path) -> PathBuf {
-    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
-    path.with_file_name(format!(".{stem}.tmp.png"))
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LocoEvalError + '_ {
-    move |source| LocoEvalError::Io {
-        path: path.display().to_string(),
-        source,
     }
 }
 
-/// Draws into a temp PNG and renames it onto `path`.
 fn draw_png(
     path: &Path,
     size: (u32, u32),
-    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
+    draw: impl FnOnce(&crate::plot::Area) -> Result<(), String>,
 ) -> Result<(), LocoEvalError> {
-    ensure_plot_font();
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    }
-    let tmp = tmp_png(path);
-    let plot_err = |msg: String| LocoEvalError::Plot {
-        path: path.display().to_string(),
-        msg,
-    };
-    {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| plot_err(e.to_string()))?;
-        draw(&root).map_err(plot_err)?;
-        root.present().map_err(|e| plot_err(e.to_string()))?;
-    }
-    std::fs::rename(&tmp, path).map_err(io_err(path))
+    Ok(crate::plot::draw_png(path, size, draw)?)
 }
 
 /// Writes `tracking_vx.png`, `tracking_vy.png`, `tracking_wz.png` into `dir` (created if needed):

@@ -14,7 +14,6 @@ use quadwheel_map::Costmap2D;
 use quadwheel_nav::Mode;
 use quadwheel_robot::World;
 
-use crate::locomotion::ensure_plot_font;
 use crate::mapbuild::EvalError;
 use crate::nav::NavTrial;
 
@@ -124,28 +123,21 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
     std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, e))
 }
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+use crate::plot::Area;
 
-/// Draws into a temp PNG (the backend picks the format by the `.png` extension) and renames it.
+/// Draws into a temp PNG and renames it onto `path` ([`crate::plot::draw_png`]).
 fn draw_png(
     path: &Path,
     size: (u32, u32),
     draw: impl FnOnce(&Area) -> Result<(), String>,
 ) -> Result<(), EvalError> {
-    ensure_plot_font();
-    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("plot");
-    let tmp = path.with_file_name(format!(".{stem}.tmp.png"));
-    let plot_err = |msg: String| EvalError::Output {
-        path: path.to_path_buf(),
-        msg: format!("report plot: {msg}"),
-    };
-    {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| plot_err(e.to_string()))?;
-        draw(&root).map_err(plot_err)?;
-        root.present().map_err(|e| plot_err(e.to_string()))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, e))
+    crate::plot::draw_png(path, size, draw).map_err(|e| match e {
+        crate::plot::PlotError::Io { path, source } => EvalError::Io { path, source },
+        crate::plot::PlotError::Draw { path, msg } => EvalError::Output {
+            path,
+            msg: format!("report plot: {msg}"),
+        },
+    })
 }
 
 fn s(e: &dyn std::fmt::Display) -> String {

@@ -884,6 +884,9 @@ pub struct RecoveryEvalRow {
     pub median_time_s: f64,
     /// Trials whose drop did not settle (not counted).
     pub skipped: usize,
+    /// Time to success of each successful trial, s, ascending (for plots; not in the JSON).
+    #[serde(skip)]
+    pub success_times_s: Vec<f64>,
     /// The same trials split by the tile's difficulty, in five equal bins over [0, 1].
     pub by_difficulty: Vec<DifficultyBin>,
 }
@@ -1051,6 +1054,11 @@ pub fn evaluate_recovery(
         success_ci95: wilson_ci95(ok.len(), valid.len()),
         median_time_s: median(&ok),
         skipped: results.len() - valid.len(),
+        success_times_s: {
+            let mut t = ok.clone();
+            t.sort_by(f64::total_cmp);
+            t
+        },
         by_difficulty: difficulty_bins(&valid),
     })
 }

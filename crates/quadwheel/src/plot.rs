@@ -3,27 +3,10 @@
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 use std::path::Path;
-use std::sync::Once;
-
-const FONT_PATHS: [&str; 2] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
-static FONT: Once = Once::new();
 
 /// Registers the sans-serif font once; plots without a font would fail to draw their labels.
 pub fn ensure_font() {
-    FONT.call_once(|| {
-        for p in FONT_PATHS {
-            if let Ok(bytes) = std::fs::read(p) {
-                let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
-                    return;
-                }
-            }
-        }
-        tracing::warn!("no DejaVu Sans font found; plot labels may not render");
-    });
+    quadwheel_eval::plot::ensure_plot_font();
 }
 
 /// Reads a CSV written by the trainer into (header, rows); empty cells become NaN.

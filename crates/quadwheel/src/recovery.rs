@@ -19,12 +19,15 @@ pub struct EvalArgs {
     /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves)
     #[arg(long, default_value = "all")]
     pub terrain: String,
-    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): about
-    /// 25 min on 2 cores (800 trials took 10.6 s); `--trials 200` gives the README's table in 11 s.
+    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 19 min
+    /// on 2 cores (4 x 1,000 take 48 s).
     #[arg(long, default_value_t = 25_000)]
     pub trials: usize,
     #[arg(long)]
     pub json: bool,
+    /// Also write a PNG: the share of each terrain's trials recovered by time t.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long, default_value_t = 2)]
@@ -127,6 +130,9 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         )?;
         pb.finish_and_clear();
         rows.push(row);
+    }
+    if let Some(png) = &a.plot {
+        quadwheel_eval::recovery::write_time_to_success_plot(&rows, cfg.task.episode_s, png)?;
     }
     if a.json {
         println!(
