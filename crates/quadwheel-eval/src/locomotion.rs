@@ -1006,8 +1006,6 @@ pub fn eval_terrain_with(
 /// Ascent curves (the paper draws them orange).
 const ASCENT_ORANGE: RGBColor = RGBColor(230, 120, 20);
 
-pub use crate::plot::ensure_plot_font;
-
 impl From<crate::plot::PlotError> for LocoEvalError {
     fn from(e: crate::plot::PlotError) -> Self {
         match e {

@@ -51,6 +51,9 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
     until: usize,
     name: &str,
 ) -> Result<()> {
+    if let Some(f) = a.noise_std_scale.filter(|f| !(f.is_finite() && *f > 0.0)) {
+        anyhow::bail!("--noise-std-scale must be a positive number, got {f}");
+    }
     std::fs::create_dir_all(a.out_dir())
         .with_context(|| format!("creating {}", a.out_dir().display()))?;
     quadwheel_tasks::write_atomic(&a.out_dir().join("config.toml"), config_toml.as_bytes())?;
@@ -63,9 +66,6 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
         None => Trainer::new(env, ppo, opts)?,
     };
     if let Some(f) = a.noise_std_scale {
-        if !(f.is_finite() && f > 0.0) {
-            anyhow::bail!("--noise-std-scale must be a positive number, got {f}");
-        }
         let before = trainer.ppo.mean_std();
         for l in trainer.ppo.log_std.iter_mut() {
             *l += f.ln();
