@@ -414,8 +414,9 @@ impl<E: VecEnv> Trainer<E> {
     /// Resume from a checkpoint written by [`save_checkpoint`](Trainer::save_checkpoint) (rows of later
     /// iterations in `out_dir/train_log.csv` are dropped, then new rows are appended). The config is the
     /// checkpoint's unless `cfg` is given, in which case its network shape must equal the checkpoint's (other
-    /// fields, e.g. `max_iterations`, may differ). The env must have the checkpoint's layout and env count;
-    /// its state is restored when the checkpoint has one (bit-identical continuation).
+    /// fields, e.g. `max_iterations`, may differ). The env must have the checkpoint's layout; with the
+    /// checkpoint's env count its state is restored when the checkpoint has one (bit-identical continuation),
+    /// with another count the envs start afresh.
     pub fn resume(
         mut env: E,
         checkpoint: &Path,
@@ -460,13 +461,14 @@ impl<E: VecEnv> Trainer<E> {
             )));
         }
         if state.num_envs != env.num_envs() {
-            return Err(r.err(format!(
-                "checkpoint was trained with {} envs, this env has {}",
+            // A bigger (or smaller) batch from here on: the networks, the optimiser and the learning
+            // rate carry over; the envs start afresh (their saved state is per env).
+            tracing::warn!(
+                "checkpoint was trained with {} envs, this run has {}: the envs start afresh, the resume is not bit-identical",
                 state.num_envs,
                 env.num_envs()
-            )));
-        }
-        if state.env_state {
+            );
+        } else if state.env_state {
             let s = r.u8("env_state")?;
             env.load_state(&s).map_err(RlError::Env)?;
         } else {

@@ -97,3 +97,29 @@ fn results_do_not_depend_on_thread_count() {
     };
     assert_eq!(run(1), run(2));
 }
+
+#[test]
+fn resume_with_another_env_count_keeps_the_networks_and_trains_on() {
+    // A bigger batch from a checkpoint: networks, optimiser and learning rate carry over, the envs
+    // start afresh.
+    let dir = tmp_dir("resume-envs");
+    let cfg = quadwheel_rl::PpoConfig {
+        save_interval: 5,
+        ..small_config(3)
+    };
+    let opts = TrainerOptions {
+        out_dir: Some(dir.clone()),
+    };
+    let mut a = Trainer::new(PointMass::new(16, 5), cfg.clone(), opts.clone()).unwrap();
+    a.run(5, |_| {}).unwrap();
+    let before = params(&a);
+    let ckpt = dir.join("model_5.safetensors");
+    let mut b = Trainer::resume(PointMass::new(64, 5), &ckpt, None, opts).unwrap();
+    assert_eq!(b.iteration(), 5);
+    assert_eq!(params(&b), before);
+    let mut steps = Vec::new();
+    b.run(7, |s| steps.push(s.iteration)).unwrap();
+    assert_eq!(steps, [6, 7]);
+    assert_ne!(params(&b), before, "no update after the resume");
+    let _ = std::fs::remove_dir_all(&dir);
+}

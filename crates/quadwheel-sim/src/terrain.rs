@@ -59,6 +59,9 @@ pub struct TerrainConfig {
     pub step_width: f64,
     /// Flat platform at the centre of stairs, m.
     pub platform: f64,
+    /// Flat ground around a stairs tile's flight, m (Isaac Lab's `border_width`): at the foot of a
+    /// pyramid, at the rim of a pit. 0 (the default) runs the steps to the tile's edge.
+    pub border: f64,
     pub min_block_height: f64,
     pub max_block_height: f64,
     pub blocks_per_tile: usize,
@@ -88,6 +91,7 @@ impl Default for TerrainConfig {
             max_step_height: 0.4,
             step_width: 0.3,
             platform: 1.0,
+            border: 0.0,
             min_block_height: 0.02,
             max_block_height: 0.2,
             blocks_per_tile: 30,
@@ -219,12 +223,37 @@ impl Terrain {
             TerrainKind::StairsUp | TerrainKind::StairsDown => {
                 let h = c.min_step_height + d * (c.max_step_height - c.min_step_height);
                 let up = kind == TerrainKind::StairsUp;
-                let n = (((t - c.platform) / 2.0) / c.step_width).floor() as usize;
+                // the flight fills the tile inside its border
+                let inner = (t - 2.0 * c.border).max(c.platform);
+                let n = (((inner - c.platform) / 2.0) / c.step_width).floor() as usize;
                 let mut boxes = Vec::new();
+                // A square frame around the centre: half extents [a, b], top at `top`.
+                let mut frame = |a: f64, b: f64, top: f64| {
+                    let w = (b - a) / 2.0;
+                    let m = a + w;
+                    let hz = top / 2.0;
+                    boxes.push(AaBox {
+                        center: [center[0] + m, center[1], hz],
+                        half: [w, b, hz],
+                    });
+                    boxes.push(AaBox {
+                        center: [center[0] - m, center[1], hz],
+                        half: [w, b, hz],
+                    });
+                    boxes.push(AaBox {
+                        center: [center[0], center[1] + m, hz],
+                        half: [a, w, hz],
+                    });
+                    boxes.push(AaBox {
+                        center: [center[0], center[1] - m, hz],
+                        half: [a, w, hz],
+                    });
+                };
                 if up {
-                    // Concentric boxes, each one step higher and one step width smaller.
+                    // Concentric boxes, each one step higher and one step width smaller (the border
+                    // is the tile's ground, 0).
                     for k in 1..=n {
-                        let half = t / 2.0 - (k - 1) as f64 * c.step_width;
+                        let half = inner / 2.0 - (k - 1) as f64 * c.step_width;
                         let top = k as f64 * h;
                         boxes.push(AaBox {
                             center: [center[0], center[1], top / 2.0],
@@ -232,30 +261,14 @@ impl Terrain {
                         });
                     }
                 } else {
-                    // Frames around the pit: ring k spans half extents [a_k, t/2], top k*h.
+                    // Frames around the pit: ring k spans half extents [a_k, inner / 2], top k*h; the
+                    // border is the rim, at the top step's height.
                     for k in 1..=n {
                         let a = c.platform / 2.0 + (k - 1) as f64 * c.step_width;
-                        let top = k as f64 * h;
-                        let b = t / 2.0;
-                        let w = (b - a) / 2.0;
-                        let m = a + w;
-                        let hz = top / 2.0;
-                        boxes.push(AaBox {
-                            center: [center[0] + m, center[1], hz],
-                            half: [w, b, hz],
-                        });
-                        boxes.push(AaBox {
-                            center: [center[0] - m, center[1], hz],
-                            half: [w, b, hz],
-                        });
-                        boxes.push(AaBox {
-                            center: [center[0], center[1] + m, hz],
-                            half: [a, w, hz],
-                        });
-                        boxes.push(AaBox {
-                            center: [center[0], center[1] - m, hz],
-                            half: [a, w, hz],
-                        });
+                        frame(a, inner / 2.0, k as f64 * h);
+                    }
+                    if inner < t && n > 0 {
+                        frame(inner / 2.0, t / 2.0, n as f64 * h);
                     }
                 }
                 TileShape::Stairs {
@@ -457,5 +470,42 @@ impl Terrain {
     /// Centre (x, y) and surface height of the tile at (row, col).
     pub fn tile(&self, row: usize, col: usize) -> Option<&Tile> {
         self.tiles.get(row * self.config.columns.len() + col)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stairs_border_is_flat_ground_at_the_foot_of_a_pyramid_and_the_rim_of_a_pit() {
+        // Isaac Lab's layout: 8 m tile, 3 m platform, 1 m border, 0.3 m treads: 5 steps.
+        let c = TerrainConfig {
+            tile_size: 8.0,
+            platform: 3.0,
+            border: 1.0,
+            ..TerrainConfig::default()
+        };
+        let h = c.min_step_height + 0.5 * (c.max_step_height - c.min_step_height);
+        let up = Terrain::single(&c, TerrainKind::StairsUp, 0.5);
+        assert_eq!(up.height_at(3.5, 0.0), 0.0, "border");
+        assert!((up.height_at(2.85, 0.0) - h).abs() < 1e-12, "first step");
+        assert!(
+            (up.height_at(2.55, 0.3) - 2.0 * h).abs() < 1e-12,
+            "second step"
+        );
+        assert!((up.height_at(0.0, 0.0) - 5.0 * h).abs() < 1e-12, "platform");
+        let down = Terrain::single(&c, TerrainKind::StairsDown, 0.5);
+        assert_eq!(down.height_at(0.0, 0.0), 0.0, "pit floor");
+        assert!((down.height_at(1.65, 0.0) - h).abs() < 1e-12, "first step");
+        assert!(
+            (down.height_at(0.2, 2.85) - 5.0 * h).abs() < 1e-12,
+            "top step"
+        );
+        assert!((down.height_at(-3.5, 3.5) - 5.0 * h).abs() < 1e-12, "rim");
+        // No border: the flight runs to the tile's edge, as before.
+        let d = TerrainConfig::default();
+        let up0 = Terrain::single(&d, TerrainKind::StairsUp, 0.5);
+        assert!((up0.height_at(1.95, 0.0) - h).abs() < 1e-12);
     }
 }

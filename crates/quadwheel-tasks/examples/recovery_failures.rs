@@ -56,6 +56,8 @@ fn main() -> anyhow::Result<()> {
     let steps = (cfg.task.episode_s / world.physics.control_dt()).round() as usize;
     let (mut ok_n, mut tot) = (0, 0);
     let mut times: Vec<(f64, f64)> = Vec::new();
+    // TRACE=i prints trial i every 5 control steps: base position, yaw, g_bz, feet in contact, clearance
+    let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
     for i in 0..n {
         let Some(pose) = drop_on(&mut st.sim, terrain, &cfg.drop, 1234, i, Some(&[kind])) else {
             continue;
@@ -91,6 +93,19 @@ fn main() -> anyhow::Result<()> {
             only_up += (f4 && !up && cl) as usize;
             only_clear += (f4 && up && !cl) as usize;
             last = (c.unwrap_or(f64::NAN), gz, f);
+            if trace == Some(i) && k % 5 == 0 {
+                let p = st.sim.base_pos();
+                let cs = &st.sim.contacts;
+                println!(
+                    "  t {:.2} base ({:+.2} {:+.2} {:.2}) yaw {:+.2} gz {:+.2} feet {:?} z {:?} trunk {} c {:+.3}",
+                    (k + 1) as f64 * world.physics.control_dt(),
+                    p[0], p[1], p[2], st.sim.yaw(), gz,
+                    cs.foot_contact.map(|b| b as u8),
+                    cs.foot_z.map(|z| (z * 100.0).round() / 100.0),
+                    cs.trunk_contact as u8,
+                    c.unwrap_or(f64::NAN)
+                );
+            }
             if gz <= -0.95 && t_upright.is_none() {
                 t_upright = Some(k + 1);
             }
@@ -115,7 +130,7 @@ fn main() -> anyhow::Result<()> {
             );
             times.push((tu, ts));
             println!(
-                "ok   d={diff:.2} upright at {tu:.2} s, success at {ts:.2} s; after upright, steps missing feet {miss_feet} clearance {miss_clear} upright {miss_up} of {after}"
+                "ok   i={i} d={diff:.2} upright at {tu:.2} s, success at {ts:.2} s; after upright, steps missing feet {miss_feet} clearance {miss_clear} upright {miss_up} of {after}"
             );
         } else {
             println!(

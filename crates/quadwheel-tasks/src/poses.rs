@@ -65,7 +65,13 @@ pub fn robot_hash(robot: &RobotConfig) -> u64 {
 }
 
 pub fn terrain_hash(terrain: &Terrain) -> u64 {
-    fnv1a(format!("{:?}", terrain.config).as_bytes())
+    // `border` came after the first datasets: without one (0) a config hashes as it did before, so
+    // those datasets still load.
+    let mut text = format!("{:?}", terrain.config);
+    if terrain.config.border == 0.0 {
+        text = text.replace(", border: 0.0", "");
+    }
+    fnv1a(text.as_bytes())
 }
 
 /// Drop parameters.

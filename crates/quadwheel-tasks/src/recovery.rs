@@ -853,10 +853,63 @@ impl RecoveryTrainConfig {
             path: origin.clone(),
             source,
         })?;
-        toml::from_str(&text).map_err(|e| TaskError::Config {
-            origin,
+        let cfg: Self = toml::from_str(&text).map_err(|e| TaskError::Config {
+            origin: origin.clone(),
             msg: e.to_string(),
-        })
+        })?;
+        cfg.validate()
+            .map_err(|msg| TaskError::Config { origin, msg })?;
+        Ok(cfg)
+    }
+
+    /// Checks the values a TOML file can get wrong, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let (t, d) = (&self.terrain, &self.drop);
+        let checks: [(bool, String); 8] = [
+            (self.num_envs > 0, "num_envs must be at least 1".into()),
+            (
+                t.tile_size > 0.0 && t.rows > 0 && !t.columns.is_empty(),
+                "terrain: tile_size must be > 0, rows and columns non-empty".into(),
+            ),
+            (
+                t.step_width > 0.0 && t.platform >= 0.0 && t.border >= 0.0,
+                "terrain: step_width must be > 0, platform and border >= 0".into(),
+            ),
+            (
+                t.platform + 2.0 * t.border < t.tile_size,
+                format!(
+                    "terrain: platform ({}) + 2 x border ({}) leaves no room for steps in a {} m tile",
+                    t.platform, t.border, t.tile_size
+                ),
+            ),
+            (
+                self.task.episode_s > 0.0,
+                format!("task.episode_s must be > 0, got {}", self.task.episode_s),
+            ),
+            (
+                d.min_height >= 0.0 && d.min_height <= d.max_height,
+                format!(
+                    "drop: need 0 <= min_height <= max_height, got {} and {}",
+                    d.min_height, d.max_height
+                ),
+            ),
+            (
+                d.spread >= 0.0 && d.spread <= t.tile_size / 2.0,
+                format!(
+                    "drop.spread ({}) must be in [0, tile_size / 2 = {}]: drops stay on their tile",
+                    d.spread,
+                    t.tile_size / 2.0
+                ),
+            ),
+            (
+                d.max_settle_s > 0.0 && d.settle_speed > 0.0,
+                "drop: max_settle_s and settle_speed must be > 0".into(),
+            ),
+        ];
+        match checks.into_iter().find(|(ok, _)| !ok) {
+            Some((_, msg)) => Err(msg),
+            None => Ok(()),
+        }
     }
 
     /// The terrain world the task runs on.
@@ -1095,6 +1148,31 @@ fn median(v: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use rand::Rng;
+
+    #[test]
+    fn every_shipped_recovery_config_loads_and_bad_values_are_named() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs");
+        let mut n = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().to_string();
+            if name.starts_with("recovery") && name.ends_with(".toml") {
+                RecoveryTrainConfig::from_file(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2, "found {n} recovery configs");
+        let bad = |f: &dyn Fn(&mut RecoveryTrainConfig)| {
+            let mut c = RecoveryTrainConfig::default();
+            f(&mut c);
+            c.validate().unwrap_err()
+        };
+        assert!(bad(&|c| c.drop.spread = 2.5).contains("drop.spread (2.5)"));
+        assert!(bad(&|c| c.terrain.border = 1.6).contains("border (1.6)"));
+        assert!(bad(&|c| c.drop.min_height = 3.0).contains("min_height"));
+        assert!(bad(&|c| c.num_envs = 0).contains("num_envs"));
+        assert!(RecoveryTrainConfig::default().validate().is_ok());
+    }
 
     #[test]
     fn wilson_interval_and_median_match_hand_values() {
