@@ -933,6 +933,8 @@ pub struct RecoveryEvalRow {
     pub mean_time_s: f64,
     /// 95 % confidence interval of `success_rate` (Wilson score interval), to compare with the paper.
     pub success_ci95: [f64; 2],
+    /// 95 % confidence interval of `mean_time_s` (normal approximation, 1.96 standard errors).
+    pub mean_time_ci95: [f64; 2],
     /// Median time to success, s: the mean is pulled up by a tail of slow successes.
     pub median_time_s: f64,
     /// Trials whose drop did not settle (not counted).
@@ -1105,6 +1107,7 @@ pub fn evaluate_recovery(
             ok.iter().sum::<f64>() / ok.len() as f64
         },
         success_ci95: wilson_ci95(ok.len(), valid.len()),
+        mean_time_ci95: mean_ci95(&ok),
         median_time_s: median(&ok),
         skipped: results.len() - valid.len(),
         success_times_s: {
@@ -1127,6 +1130,18 @@ pub fn wilson_ci95(k: usize, n: usize) -> [f64; 2] {
     let centre = (p + z * z / (2.0 * n_f)) / d;
     let half = z / d * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt();
     [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// 95 % confidence interval of the mean of `v` (normal approximation; NaN when fewer than 2 values).
+pub fn mean_ci95(v: &[f64]) -> [f64; 2] {
+    if v.len() < 2 {
+        return [f64::NAN; 2];
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let half = 1.959_964 * (var / n).sqrt();
+    [mean - half, mean + half]
 }
 
 /// Median of `v` (NaN when empty).
@@ -1188,6 +1203,12 @@ mod tests {
             (hi - 1.0).abs() < 1e-12 && (lo - 0.7225).abs() < 5e-4,
             "{lo} {hi}"
         );
+        // mean 2, sample sd 1, n 3: 2 -/+ 1.96 / sqrt(3)
+        let [lo, hi] = mean_ci95(&[1.0, 2.0, 3.0]);
+        assert!(
+            (lo - (2.0 - 1.959_964 / 3f64.sqrt())).abs() < 1e-12 && (hi + lo - 4.0).abs() < 1e-12
+        );
+        assert!(mean_ci95(&[1.0])[0].is_nan());
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
         assert!(median(&[]).is_nan());

@@ -141,8 +141,8 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{:<10} {:>7} {:>12} {:>13} {:>13} {:>10}   by difficulty (5 bins): success % (avg time s)",
-            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "median (s)"
+            "{:<10} {:>7} {:>12} {:>11} {:>13} {:>11} {:>10}   by difficulty (5 bins): success % (avg time s)",
+            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "95 % CI", "median (s)"
         );
         for r in &rows {
             let bins: Vec<String> = r
@@ -155,13 +155,15 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                 100.0 * r.success_ci95[0],
                 100.0 * r.success_ci95[1]
             );
+            let time_ci = format!("{:.2}-{:.2}", r.mean_time_ci95[0], r.mean_time_ci95[1]);
             println!(
-                "{:<10} {:>7} {:>12.1} {:>13} {:>13.2} {:>10.2}   {}",
+                "{:<10} {:>7} {:>12.1} {:>11} {:>13.2} {:>11} {:>10.2}   {}",
                 r.terrain,
                 r.trials,
                 100.0 * r.success_rate,
                 ci,
                 r.mean_time_s,
+                time_ci,
                 r.median_time_s,
                 bins.join(" / ")
             );
