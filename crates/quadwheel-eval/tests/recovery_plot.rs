@@ -8,6 +8,7 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         success_rate: times.len() as f64 / trials as f64,
         mean_time_s: times.iter().sum::<f64>() / times.len() as f64,
         success_ci95: quadwheel_tasks::recovery::wilson_ci95(times.len(), trials),
+        mean_time_ci95: quadwheel_tasks::recovery::mean_ci95(&times),
         median_time_s: times[times.len() / 2],
         skipped: 0,
         success_times_s: times,
