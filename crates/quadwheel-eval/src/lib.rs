@@ -9,6 +9,7 @@ pub mod nav;
 pub mod nav_policy;
 pub mod nav_tracker;
 pub mod plot;
+pub mod push_falls;
 pub mod recording;
 pub mod recovery;
 pub mod report;

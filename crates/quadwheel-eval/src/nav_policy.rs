@@ -12,6 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 /// Tracks velocity commands with a trained locomotion policy (mean action, observation noise on).
+#[derive(Clone)]
 pub struct PolicyTracker {
     policy: Policy,
     cfg: LocomotionConfig,
@@ -49,6 +50,14 @@ impl PolicyTracker {
             ranges,
             lateral: false,
         })
+    }
+}
+
+impl PolicyTracker {
+    /// Restart the observation-noise stream (per trial, so a trial's result does not depend on the
+    /// ones before it).
+    pub fn reseed(&mut self, seed: u64) {
+        self.noise = ChaCha8Rng::seed_from_u64(seed);
     }
 }
 

@@ -102,3 +102,73 @@ fn shipped_recovery_policy_regression_guard() {
 /// Measured at shipping (iteration 10900): 100 % over these 196 settled drops of 200 (seed 11), mean 0.61 s;
 /// the issue's own guard is 85 %.
 const RECOVERY_FLOOR: f64 = 0.85;
+
+/// Push-falls: the shipped locomotion policy walks, a push throws the robot over, and the state at the
+/// supervisor's fall test is kept (deterministic per attempt); the shipped recovery policy stands the
+/// robot up from those. Measured when written: 98.7 % of 1,000 such states (seed 99, 1.28 s mean);
+/// here 60 states of seed 5, floor 85 %.
+#[test]
+fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them() {
+    use quadwheel_eval::push_falls::{push_fall_once, PushFallConfig};
+    use quadwheel_tasks::recovery::{evaluate_recovery_from, EvalStarts};
+    let cfg = RecoveryTrainConfig::from_file(&repo("configs/recovery.toml")).unwrap();
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let loco = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
+    let mut walker = PolicyTracker::load(
+        &repo("policies/locomotion.safetensors"),
+        loco.task,
+        &world.robot,
+        5,
+    )
+    .unwrap();
+    let pcfg = PushFallConfig::default();
+    let mut sim = world.make_sim().unwrap();
+    let mut poses = Vec::new();
+    let mut attempts = 0;
+    while poses.len() < 60 && attempts < 120 {
+        if let Some(p) = push_fall_once(&mut sim, &world, &mut walker, &pcfg, 5, attempts) {
+            // the supervisor's fall test holds at the kept state
+            assert!(
+                sim.projected_gravity()[2] > pcfg.fall_gravity_z || sim.contacts.trunk_contact,
+                "attempt {attempts}: kept a state that is no fall"
+            );
+            poses.push(p);
+        }
+        attempts += 1;
+    }
+    assert!(
+        poses.len() >= 60,
+        "{} states from {attempts} pushes",
+        poses.len()
+    );
+    // the same attempt gives the same state, whatever ran before it
+    let again = push_fall_once(&mut sim, &world, &mut walker, &pcfg, 5, 0);
+    let first = push_fall_once(&mut sim, &world, &mut walker, &pcfg, 5, 0);
+    assert_eq!(again, first);
+    let policy = quadwheel_rl::policy::Policy::load(
+        &repo("policies/recovery.safetensors"),
+        &recovery_layout(&cfg.task),
+    )
+    .unwrap();
+    let row = evaluate_recovery_from(
+        &world,
+        &cfg.task,
+        EvalStarts::Poses(&poses),
+        &policy,
+        "push-falls",
+        poses.len(),
+        0,
+        2,
+        &|_| {},
+    )
+    .unwrap();
+    eprintln!(
+        "push-falls: {:.1}% of {}, mean {:.2} s, travel {:.2} m",
+        100.0 * row.success_rate,
+        row.trials,
+        row.mean_time_s,
+        row.mean_travel_m
+    );
+    assert_eq!(row.trials, poses.len());
+    assert!(row.success_rate >= 0.85, "{:.3}", row.success_rate);
+}

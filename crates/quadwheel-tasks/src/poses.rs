@@ -35,7 +35,19 @@ pub struct PoseHeader {
     /// Drop attempts used so far (attempt i draws from stream i of the seed): resuming continues here.
     pub attempts: u64,
     pub made_by: String,
+    /// How the states were made: `drops` (settled after a drop, the paper's dataset) or `push-falls`
+    /// (caught as a walking robot, pushed, starts to fall). Files without the field are drops.
+    #[serde(default = "drops_source")]
+    pub source: String,
 }
+
+fn drops_source() -> String {
+    "drops".into()
+}
+
+/// One attempt at a start state: `(sim, attempt index)` -> the state, or `None` when the attempt
+/// gave none (a drop that did not settle, a push that did not topple).
+pub type PoseSampler<'a> = Box<dyn FnMut(&mut RobotSim, u64) -> Option<Pose> + 'a>;
 
 /// One settled pose.
 #[derive(Debug, Clone, PartialEq)]
@@ -214,15 +226,16 @@ impl PoseDataset {
             count: 0,
             attempts: 0,
             made_by: format!("quadwheel {} collect-poses", env!("CARGO_PKG_VERSION")),
+            source: drops_source(),
         })
     }
 
-    /// Collects poses `have..target` in parallel chunks, calling `progress(done)` and saving to
+    /// Collects drop poses `have..target` in parallel chunks, calling `progress(done)` and saving to
     /// `out` after every chunk (so a kill loses at most one chunk).
     pub fn collect(
         world: &SimWorld,
         drop: &DropConfig,
-        mut dataset: PoseDataset,
+        dataset: PoseDataset,
         target: usize,
         out: &Path,
         threads: usize,
@@ -234,16 +247,35 @@ impl PoseDataset {
                 msg: "needs a terrain ground".into(),
             });
         };
+        let seed = dataset.header.seed;
+        Self::collect_with(world, dataset, target, out, threads, progress, &|| {
+            Ok(Box::new(move |sim: &mut RobotSim, i: u64| {
+                drop_once(sim, terrain, drop, seed, i)
+            }))
+        })
+    }
+
+    /// As [`collect`](Self::collect) with any sampler: `make_sampler` gives each worker its own
+    /// (a policy to run, say); attempt `i` must depend only on `i` and the dataset's seed, so the
+    /// result is the same whatever the thread count or resume point.
+    pub fn collect_with<'a>(
+        world: &SimWorld,
+        mut dataset: PoseDataset,
+        target: usize,
+        out: &Path,
+        threads: usize,
+        progress: &(dyn Fn(usize) + Sync),
+        make_sampler: &(dyn Fn() -> Result<PoseSampler<'a>, TaskError> + Sync),
+    ) -> Result<PoseDataset, TaskError> {
         let pool = quadwheel_sim::vec::thread_pool(threads);
         let chunk = 2000;
-        let seed = dataset.header.seed;
-        // Attempts are indexed so that the result is the same whatever the thread count or resume point.
         let mut next_attempt = dataset.header.attempts;
         while dataset.poses.len() < target {
             let want = (target - dataset.poses.len()).min(chunk);
-            // ~10% of drops do not settle in time; ask for a little more than needed.
-            let attempts: Vec<u64> =
-                (next_attempt..next_attempt + (want as u64) * 11 / 10 + 8).collect();
+            // Some attempts give nothing (~10% of drops do not settle in time); ask for a little more
+            // than needed (the loop goes on until `target`).
+            let n = (want as u64) * 11 / 10 + 8;
+            let attempts: Vec<u64> = (next_attempt..next_attempt + n).collect();
             next_attempt += attempts.len() as u64;
             dataset.header.attempts = next_attempt;
             let results: Vec<Option<Pose>> = pool.install(|| {
@@ -251,10 +283,8 @@ impl PoseDataset {
                     .par_chunks(64)
                     .map(|ixs| {
                         let mut sim = world.make_sim()?;
-                        Ok(ixs
-                            .iter()
-                            .map(|&i| drop_once(&mut sim, terrain, drop, seed, i))
-                            .collect::<Vec<_>>())
+                        let mut sample = make_sampler()?;
+                        Ok(ixs.iter().map(|&i| sample(&mut sim, i)).collect::<Vec<_>>())
                     })
                     .collect::<Result<Vec<Vec<_>>, TaskError>>()
                     .map(|v| v.into_iter().flatten().collect())

@@ -937,6 +937,9 @@ pub struct RecoveryEvalRow {
     pub mean_time_ci95: [f64; 2],
     /// Median time to success, s: the mean is pulled up by a tail of slow successes.
     pub median_time_s: f64,
+    /// Mean horizontal distance the base moved from release to success, m, over the successes
+    /// (how much room a recovery needs: a fall in a corridor has little).
+    pub mean_travel_m: f64,
     /// Trials whose drop did not settle (not counted).
     pub skipped: usize,
     /// Time to success of each successful trial, s, ascending (for plots; not in the JSON).
@@ -960,8 +963,9 @@ pub struct DifficultyBin {
 /// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
 pub const DIFFICULTY_BINS: usize = 5;
 
-/// One eval trial: (success, time to success, tile difficulty); `None` when the drop did not settle.
-type TrialOutcome = Option<(bool, f64, f64)>;
+/// One eval trial: (success, time to success, tile difficulty, horizontal travel of the base from
+/// release to the end, m); `None` when the drop did not settle.
+type TrialOutcome = Option<(bool, f64, f64, f64)>;
 
 fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
     (0..DIFFICULTY_BINS)
@@ -993,6 +997,17 @@ fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
         .collect()
 }
 
+/// Where an eval trial starts.
+pub enum EvalStarts<'a> {
+    /// Fresh held-out drops on tiles of these kinds (the paper's evaluation).
+    Drops {
+        drop: &'a crate::poses::DropConfig,
+        kinds: &'a [quadwheel_sim::TerrainKind],
+    },
+    /// The states of a pose file, in order (e.g. push-falls), cycled when `trials` exceeds them.
+    Poses(&'a [crate::poses::Pose]),
+}
+
 #[allow(clippy::too_many_arguments)]
 /// Evaluates a recovery policy: fresh held-out drops (seed stream disjoint from any dataset: the
 /// `seed` is offset) on tiles of `kind`, the policy run deterministically with observation noise on,
@@ -1009,6 +1024,32 @@ pub fn evaluate_recovery(
     threads: usize,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<RecoveryEvalRow, TaskError> {
+    evaluate_recovery_from(
+        world,
+        cfg,
+        EvalStarts::Drops { drop, kinds },
+        policy,
+        name,
+        trials,
+        seed,
+        threads,
+        progress,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+/// As [`evaluate_recovery`], from any [`EvalStarts`].
+pub fn evaluate_recovery_from(
+    world: &SimWorld,
+    cfg: &RecoveryConfig,
+    starts: EvalStarts<'_>,
+    policy: &quadwheel_rl::policy::Policy,
+    name: &str,
+    trials: usize,
+    seed: u64,
+    threads: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<RecoveryEvalRow, TaskError> {
     use rayon::prelude::*;
     let quadwheel_sim::Ground::Terrain(terrain) = world.ground.as_ref() else {
         return Err(TaskError::Config {
@@ -1016,6 +1057,14 @@ pub fn evaluate_recovery(
             msg: "needs a terrain world".into(),
         });
     };
+    if let EvalStarts::Poses(p) = &starts {
+        if p.is_empty() {
+            return Err(TaskError::Config {
+                origin: "eval recovery".into(),
+                msg: "the pose file holds no states".into(),
+            });
+        }
+    }
     let pool = quadwheel_sim::vec::thread_pool(threads);
     let h_star = world.robot.nominal_base_height();
     let default_q = world.robot.default_joint_pos();
@@ -1048,18 +1097,31 @@ pub fn evaluate_recovery(
                 let mut out = Vec::with_capacity(chunk.len());
                 for &t in chunk {
                     state.rng.set_stream(t as u64 + 1);
-                    let Some(pose) = crate::poses::drop_on(
-                        &mut state.sim,
-                        terrain,
-                        drop,
-                        eval_seed,
-                        t as u64,
-                        Some(kinds),
-                    ) else {
-                        out.push(None);
-                        continue;
+                    let tile = match &starts {
+                        EvalStarts::Drops { drop, kinds } => {
+                            match crate::poses::drop_on(
+                                &mut state.sim,
+                                terrain,
+                                drop,
+                                eval_seed,
+                                t as u64,
+                                Some(kinds),
+                            ) {
+                                Some(pose) => pose.tile,
+                                None => {
+                                    out.push(None);
+                                    continue;
+                                }
+                            }
+                        }
+                        EvalStarts::Poses(poses) => {
+                            let p = &poses[t % poses.len()];
+                            state.sim.set_state(&p.qpos, &p.qvel)?;
+                            p.tile
+                        }
                     };
                     state.last_action = [0.0; NUM_JOINTS];
+                    let start = state.sim.base_pos();
                     let mut result = (false, f64::NAN);
                     for step in 1..=max_steps {
                         state.noise_step += 1;
@@ -1082,8 +1144,13 @@ pub fn evaluate_recovery(
                             break;
                         }
                     }
-                    let difficulty = terrain.tiles[pose.tile as usize].difficulty;
-                    out.push(Some((result.0, result.1, difficulty)));
+                    let difficulty = terrain
+                        .tiles
+                        .get(tile as usize)
+                        .map_or(f64::NAN, |t| t.difficulty);
+                    let end = state.sim.base_pos();
+                    let travel = (end[0] - start[0]).hypot(end[1] - start[1]);
+                    out.push(Some((result.0, result.1, difficulty, travel)));
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 }
                 Ok(out)
@@ -1091,11 +1158,22 @@ pub fn evaluate_recovery(
             .collect::<Result<Vec<_>, TaskError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;
-    let valid: Vec<(bool, f64, f64)> = results.iter().flatten().copied().collect();
+    let valid: Vec<(bool, f64, f64)> = results.iter().flatten().map(|r| (r.0, r.1, r.2)).collect();
     let ok: Vec<f64> = valid.iter().filter(|r| r.0).map(|r| r.1).collect();
+    let ok_travel: Vec<f64> = results
+        .iter()
+        .flatten()
+        .filter(|r| r.0)
+        .map(|r| r.3)
+        .collect();
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
         trials: valid.len(),
+        mean_travel_m: if ok_travel.is_empty() {
+            f64::NAN
+        } else {
+            ok_travel.iter().sum::<f64>() / ok_travel.len() as f64
+        },
         success_rate: if valid.is_empty() {
             0.0
         } else {

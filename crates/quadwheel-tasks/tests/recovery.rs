@@ -122,6 +122,17 @@ fn pose_dataset_round_trips_resumes_and_refuses_foreign_files() {
     let w2 = cfg.world(other).unwrap();
     let e = PoseDataset::load(&path, &w2).unwrap_err().to_string();
     assert!(e.contains("robot"), "{e}");
+    // A header from before the `source` field reads as drops; a set source survives the round trip.
+    assert_eq!(loaded.header.source, "drops");
+    let mut json = serde_json::to_value(&loaded.header).unwrap();
+    json.as_object_mut().unwrap().remove("source");
+    let old: quadwheel_tasks::poses::PoseHeader = serde_json::from_value(json).unwrap();
+    assert_eq!(old.source, "drops");
+    let mut pf = a.clone();
+    pf.header.source = "push-falls".into();
+    pf.save(&dir.join("pf.qwposes")).unwrap();
+    let back = PoseDataset::load(&dir.join("pf.qwposes"), &world).unwrap();
+    assert_eq!(back.header.source, "push-falls");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -50,6 +50,14 @@ enum Command {
         /// Worker threads (0 = all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Instead of drops: falls of the walking robot pushed over, caught when the navigation
+        /// supervisor would call them (moving, half-fallen start states; mix them in with a second
+        /// `train recovery --poses`).
+        #[arg(long)]
+        push_falls: bool,
+        /// With --push-falls: the locomotion policy that walks the robot.
+        #[arg(long, default_value = "policies/locomotion.safetensors")]
+        locomotion_policy: PathBuf,
     },
     /// Train a policy with PPO.
     Train {
@@ -164,7 +172,22 @@ fn run(cli: Cli) -> Result<()> {
             config,
             seed,
             threads,
-        } => poses::collect(count, &out, &config, seed, threads),
+            push_falls,
+            locomotion_policy,
+        } => poses::collect(
+            count,
+            &out,
+            &config,
+            seed,
+            threads,
+            if push_falls {
+                poses::PoseSource::PushFalls {
+                    locomotion_policy: &locomotion_policy,
+                }
+            } else {
+                poses::PoseSource::Drops
+            },
+        ),
         Command::Train { task } => match task {
             TrainTask::Recovery(a) => recovery::train(a),
             TrainTask::Locomotion(a) => locomotion::train(a),

@@ -15,9 +15,27 @@ pub fn load_train_config(path: &Path) -> Result<RecoveryTrainConfig> {
     }
 }
 
-pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usize) -> Result<()> {
+/// Where `collect-poses` gets its states: the paper's drops, or falls of the walking robot pushed
+/// over (the locomotion policy file walks it).
+pub enum PoseSource<'a> {
+    Drops,
+    PushFalls { locomotion_policy: &'a Path },
+}
+
+pub fn collect(
+    count: usize,
+    out: &Path,
+    config: &Path,
+    seed: u64,
+    threads: usize,
+    source: PoseSource<'_>,
+) -> Result<()> {
     let cfg = load_train_config(config)?;
     let world = cfg.world(RobotConfig::default())?;
+    let source_name = match source {
+        PoseSource::Drops => "drops",
+        PoseSource::PushFalls { .. } => "push-falls",
+    };
     let dataset = if out.exists() {
         let d = PoseDataset::load(out, &world)
             .with_context(|| format!("resuming from {}", out.display()))?;
@@ -28,6 +46,13 @@ pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usiz
                 d.header.seed
             );
         }
+        if d.header.source != source_name {
+            anyhow::bail!(
+                "{} holds {}, not {source_name}: pick another --out",
+                out.display(),
+                d.header.source
+            );
+        }
         tracing::info!(
             "resuming: {} poses already in {}",
             d.poses.len(),
@@ -35,8 +60,10 @@ pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usiz
         );
         d
     } else {
+        let mut header = PoseDataset::new_header(&world, seed)?;
+        header.source = source_name.into();
         PoseDataset {
-            header: PoseDataset::new_header(&world, seed)?,
+            header,
             poses: Vec::new(),
         }
     };
@@ -44,9 +71,36 @@ pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usiz
     pb.set_position(dataset.poses.len() as u64);
     let t0 = std::time::Instant::now();
     let have = dataset.poses.len();
-    let d = PoseDataset::collect(&world, &cfg.drop, dataset, count, out, threads, &|n| {
-        pb.set_position(n as u64)
-    })?;
+    let progress = |n: usize| pb.set_position(n as u64);
+    let d = match source {
+        PoseSource::Drops => {
+            PoseDataset::collect(&world, &cfg.drop, dataset, count, out, threads, &progress)?
+        }
+        PoseSource::PushFalls { locomotion_policy } => {
+            let loco = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
+            let walker = quadwheel_eval::nav_policy::PolicyTracker::load(
+                locomotion_policy,
+                loco.task,
+                &world.robot,
+                seed,
+            )
+            .with_context(|| {
+                format!("loading locomotion policy {}", locomotion_policy.display())
+            })?;
+            let pcfg = quadwheel_eval::push_falls::PushFallConfig::default();
+            let (world, pcfg, walker) = (&world, &pcfg, &walker);
+            PoseDataset::collect_with(world, dataset, count, out, threads, &progress, &|| {
+                let mut w = walker.clone();
+                Ok(Box::new(
+                    move |sim: &mut quadwheel_sim::RobotSim, i: u64| {
+                        quadwheel_eval::push_falls::push_fall_once(
+                            sim, world, &mut w, pcfg, seed, i,
+                        )
+                    },
+                ))
+            })?
+        }
+    };
     pb.finish();
     let secs = t0.elapsed().as_secs_f64();
     let mut per_kind = std::collections::BTreeMap::new();
@@ -59,7 +113,7 @@ pub fn collect(count: usize, out: &Path, config: &Path, seed: u64, threads: usiz
             .or_insert(0usize) += 1;
     }
     println!(
-        "{} poses in {} ({:.1} s for {} new, {:.0} poses/s, {} drop attempts); per terrain: {:?}",
+        "{} poses in {} ({:.1} s for {} new, {:.0} poses/s, {} attempts); per terrain: {:?}",
         d.poses.len(),
         out.display(),
         secs,

@@ -6,7 +6,9 @@ use crate::train::{run_training, TrainArgs};
 use quadwheel_robot::RobotConfig;
 use quadwheel_sim::TerrainKind;
 use quadwheel_tasks::poses::PoseDataset;
-use quadwheel_tasks::recovery::{evaluate_recovery, recovery_layout, RecoveryEnv};
+use quadwheel_tasks::recovery::{
+    evaluate_recovery, evaluate_recovery_from, recovery_layout, EvalStarts, RecoveryEnv,
+};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -32,6 +34,10 @@ pub struct EvalArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Start the trials from the states of this pose file instead of fresh drops (e.g. one made by
+    /// `collect-poses --push-falls`; each state once, up to --trials); --terrain is then ignored.
+    #[arg(long)]
+    pub poses: Option<PathBuf>,
 }
 
 pub fn train(mut a: TrainArgs) -> Result<()> {
@@ -114,7 +120,25 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     let policy = quadwheel_rl::policy::Policy::load(&a.policy, &recovery_layout(&cfg.task))
         .with_context(|| format!("loading recovery policy {}", a.policy.display()))?;
     let mut rows = Vec::new();
-    for (name, ks) in kinds {
+    if let Some(path) = &a.poses {
+        let d = PoseDataset::load(path, &world)
+            .with_context(|| format!("loading start states {}", path.display()))?;
+        let n = a.trials.min(d.poses.len());
+        let pb = crate::progress_bar(n as u64, &format!("eval {}", d.header.source));
+        rows.push(evaluate_recovery_from(
+            &world,
+            &cfg.task,
+            EvalStarts::Poses(&d.poses[..n]),
+            &policy,
+            &d.header.source,
+            n,
+            a.seed,
+            a.threads,
+            &|n| pb.set_position(n as u64),
+        )?);
+        pb.finish_and_clear();
+    }
+    for (name, ks) in kinds.into_iter().filter(|_| a.poses.is_none()) {
         let pb = crate::progress_bar(a.trials as u64, &format!("eval {name}"));
         let row = evaluate_recovery(
             &world,
@@ -141,8 +165,8 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{:<10} {:>7} {:>12} {:>11} {:>13} {:>11} {:>10}   by difficulty (5 bins): success % (avg time s)",
-            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "95 % CI", "median (s)"
+            "{:<10} {:>7} {:>12} {:>11} {:>13} {:>11} {:>10} {:>10}   by difficulty (5 bins): success % (avg time s)",
+            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "95 % CI", "median (s)", "travel (m)"
         );
         for r in &rows {
             let bins: Vec<String> = r
@@ -157,7 +181,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             );
             let time_ci = format!("{:.2}-{:.2}", r.mean_time_ci95[0], r.mean_time_ci95[1]);
             println!(
-                "{:<10} {:>7} {:>12.1} {:>11} {:>13.2} {:>11} {:>10.2}   {}",
+                "{:<10} {:>7} {:>12.1} {:>11} {:>13.2} {:>11} {:>10.2} {:>10.2}   {}",
                 r.terrain,
                 r.trials,
                 100.0 * r.success_rate,
@@ -165,6 +189,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                 r.mean_time_s,
                 time_ci,
                 r.median_time_s,
+                r.mean_travel_m,
                 bins.join(" / ")
             );
         }
