@@ -32,6 +32,9 @@ pub struct PushFallConfig {
     /// Push speed, m/s (uniform; horizontal direction uniform), plus `push_up` m/s upward.
     pub push_speed: [f64; 2],
     pub push_up: f64,
+    /// Push square to the robot's heading, to its left or right (as `eval nav --push` does)
+    /// instead of in a uniformly random direction.
+    pub lateral: bool,
     /// The supervisor's fall test: `g_b.z > fall_gravity_z` or trunk contact.
     pub fall_gravity_z: f64,
     /// A push that has not toppled the robot within this long gives no state, s.
@@ -50,6 +53,7 @@ impl Default for PushFallConfig {
             wz: [-1.0, 1.0],
             push_speed: [2.0, 4.0],
             push_up: 0.5,
+            lateral: false,
             fall_gravity_z: -0.5,
             detect_s: 2.0,
         }
@@ -109,7 +113,10 @@ pub fn push_fall_once(
             return None;
         }
     }
-    let dir: f64 = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let mut dir: f64 = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+    if cfg.lateral {
+        dir = sim.yaw() + dir.signum() * std::f64::consts::FRAC_PI_2;
+    }
     let speed = rng.gen_range(cfg.push_speed[0]..=cfg.push_speed[1]);
     sim.push([speed * dir.cos(), speed * dir.sin(), cfg.push_up]);
     for _ in 0..(cfg.detect_s / dt).round() as usize {

@@ -55,6 +55,10 @@ enum Command {
         /// `train recovery --poses`).
         #[arg(long)]
         push_falls: bool,
+        /// With --push-falls: push square to the heading at this speed (m/s), as `eval nav --push`
+        /// does (3.0 there), instead of 2-4 m/s in any direction.
+        #[arg(long)]
+        lateral_push: Option<f64>,
         /// With --push-falls: the locomotion policy that walks the robot.
         #[arg(long, default_value = "policies/locomotion.safetensors")]
         locomotion_policy: PathBuf,
@@ -173,6 +177,7 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             threads,
             push_falls,
+            lateral_push,
             locomotion_policy,
         } => poses::collect(
             count,
@@ -183,6 +188,7 @@ fn run(cli: Cli) -> Result<()> {
             if push_falls {
                 poses::PoseSource::PushFalls {
                     locomotion_policy: &locomotion_policy,
+                    lateral_push,
                 }
             } else {
                 poses::PoseSource::Drops

@@ -19,7 +19,11 @@ pub fn load_train_config(path: &Path) -> Result<RecoveryTrainConfig> {
 /// over (the locomotion policy file walks it).
 pub enum PoseSource<'a> {
     Drops,
-    PushFalls { locomotion_policy: &'a Path },
+    PushFalls {
+        locomotion_policy: &'a Path,
+        /// Push square to the heading at this speed, m/s (else 2-4 m/s in any direction).
+        lateral_push: Option<f64>,
+    },
 }
 
 pub fn collect(
@@ -76,7 +80,10 @@ pub fn collect(
         PoseSource::Drops => {
             PoseDataset::collect(&world, &cfg.drop, dataset, count, out, threads, &progress)?
         }
-        PoseSource::PushFalls { locomotion_policy } => {
+        PoseSource::PushFalls {
+            locomotion_policy,
+            lateral_push,
+        } => {
             let loco = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
             let walker = quadwheel_eval::nav_policy::PolicyTracker::load(
                 locomotion_policy,
@@ -87,7 +94,14 @@ pub fn collect(
             .with_context(|| {
                 format!("loading locomotion policy {}", locomotion_policy.display())
             })?;
-            let pcfg = quadwheel_eval::push_falls::PushFallConfig::default();
+            let mut pcfg = quadwheel_eval::push_falls::PushFallConfig::default();
+            if let Some(v) = lateral_push {
+                if !(v.is_finite() && v > 0.0) {
+                    anyhow::bail!("--lateral-push must be a speed > 0 m/s, got {v}");
+                }
+                pcfg.lateral = true;
+                pcfg.push_speed = [v, v];
+            }
             let (world, pcfg, walker) = (&world, &pcfg, &walker);
             PoseDataset::collect_with(world, dataset, count, out, threads, &progress, &|| {
                 let mut w = walker.clone();
