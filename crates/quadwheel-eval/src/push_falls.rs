@@ -9,7 +9,7 @@
 use crate::nav_policy::PolicyTracker;
 use crate::nav_tracker::VelocityTracker;
 use quadwheel_sim::{Ground, RobotSim, SimWorld, TerrainKind};
-use quadwheel_tasks::poses::Pose;
+use quadwheel_tasks::poses::{random_tile_point, Pose};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -75,19 +75,9 @@ pub fn push_fall_once(
     };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index);
-    let candidates: Vec<usize> = (0..terrain.tiles.len())
-        .filter(|&i| {
-            let t = &terrain.tiles[i];
-            cfg.kinds.contains(&t.kind) && t.difficulty <= cfg.max_difficulty
-        })
-        .collect();
-    if candidates.is_empty() {
-        return None;
-    }
-    let tile_ix = candidates[rng.gen_range(0..candidates.len())];
-    let tile = &terrain.tiles[tile_ix];
-    let x = tile.center[0] + rng.gen_range(-cfg.spread..=cfg.spread);
-    let y = tile.center[1] + rng.gen_range(-cfg.spread..=cfg.spread);
+    let (tile_ix, x, y) = random_tile_point(terrain, &mut rng, cfg.spread, |t| {
+        cfg.kinds.contains(&t.kind) && t.difficulty <= cfg.max_difficulty
+    })?;
     let yaw: f64 = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
     let z = terrain.height_at(x, y) + world.robot.nominal_base_height() + 0.03;
     sim.set_pose(

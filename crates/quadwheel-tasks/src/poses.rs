@@ -137,6 +137,27 @@ pub fn drop_once(
     drop_on(sim, terrain, cfg, seed, index, None)
 }
 
+/// A uniformly drawn tile among those `accept` takes, and a point within `spread` of its centre
+/// (each axis): `(tile index, x, y)`, `None` when no tile is accepted.
+pub fn random_tile_point<R: Rng>(
+    terrain: &Terrain,
+    rng: &mut R,
+    spread: f64,
+    accept: impl Fn(&quadwheel_sim::terrain::Tile) -> bool,
+) -> Option<(usize, f64, f64)> {
+    let candidates: Vec<usize> = (0..terrain.tiles.len())
+        .filter(|&i| accept(&terrain.tiles[i]))
+        .collect();
+    if candidates.is_empty() {
+        return None;
+    }
+    let tile_ix = candidates[rng.gen_range(0..candidates.len())];
+    let c = terrain.tiles[tile_ix].center;
+    let x = c[0] + rng.gen_range(-spread..=spread);
+    let y = c[1] + rng.gen_range(-spread..=spread);
+    Some((tile_ix, x, y))
+}
+
 /// As [`drop_once`], restricted to tiles of the given kinds.
 pub fn drop_on(
     sim: &mut RobotSim,
@@ -148,16 +169,9 @@ pub fn drop_on(
 ) -> Option<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(index);
-    let candidates: Vec<usize> = (0..terrain.tiles.len())
-        .filter(|&i| kinds.is_none_or(|k| k.contains(&terrain.tiles[i].kind)))
-        .collect();
-    if candidates.is_empty() {
-        return None;
-    }
-    let tile_ix = candidates[rng.gen_range(0..candidates.len())];
-    let tile = &terrain.tiles[tile_ix];
-    let x = tile.center[0] + rng.gen_range(-cfg.spread..=cfg.spread);
-    let y = tile.center[1] + rng.gen_range(-cfg.spread..=cfg.spread);
+    let (tile_ix, x, y) = random_tile_point(terrain, &mut rng, cfg.spread, |t| {
+        kinds.is_none_or(|k| k.contains(&t.kind))
+    })?;
     let z = terrain.height_at(x, y) + rng.gen_range(cfg.min_height..=cfg.max_height);
     let limits = sim.robot.joint_limits();
     let q: [f64; NUM_JOINTS] = std::array::from_fn(|i| {
