@@ -16,6 +16,8 @@ use std::sync::Arc;
 pub struct EvalArgs {
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub policy: PathBuf,
+    /// Task config: its [terrain] and [drop] set where the trials run (e.g.
+    /// configs/recovery-eval-isaaclab.toml: Isaac Lab's stairs layout).
     #[arg(long, default_value = "configs/recovery.toml")]
     pub config: PathBuf,
     /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves)
@@ -55,17 +57,29 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
     }
     let until = a.iterations.unwrap_or(cfg.ppo.max_iterations);
     let world = cfg.world(RobotConfig::default())?;
-    let poses = PoseDataset::load(&a.poses, &world).with_context(|| {
-        format!(
-            "loading the pose dataset (make it with `quadwheel collect-poses --out {}`)",
-            a.poses.display()
-        )
-    })?;
-    tracing::info!(
-        "{} fallen poses from {}",
-        poses.poses.len(),
-        a.poses.display()
-    );
+    let mut poses: Option<PoseDataset> = None;
+    for path in &a.poses {
+        let d = PoseDataset::load(path, &world).with_context(|| {
+            format!(
+                "loading the pose dataset (make it with `quadwheel collect-poses --out {}`)",
+                path.display()
+            )
+        })?;
+        tracing::info!(
+            "{} start states ({}) from {}",
+            d.poses.len(),
+            d.header.source,
+            path.display()
+        );
+        match poses.as_mut() {
+            None => poses = Some(d),
+            Some(all) => {
+                all.poses.extend(d.poses);
+                all.header.count = all.poses.len();
+            }
+        }
+    }
+    let poses = poses.context("train recovery needs at least one --poses file")?;
     let env = RecoveryEnv::new(
         cfg.task.clone(),
         world,

@@ -21,8 +21,10 @@ pub struct TrainArgs {
     /// Continue from a checkpoint (model_<iter>.safetensors).
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Recovery: the start-state files (`collect-poses`); given more than once, their states are
+    /// pooled (e.g. drops and push-falls, in proportion to their counts).
     #[arg(long, default_value = "out/poses.qwposes")]
-    pub poses: PathBuf,
+    pub poses: Vec<PathBuf>,
     #[arg(long)]
     pub seed: Option<u64>,
     #[arg(long, default_value_t = 2)]
