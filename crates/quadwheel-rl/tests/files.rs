@@ -215,14 +215,8 @@ fn bad_checkpoints_are_refused_by_name() {
         e.contains("network shape differs") && e.contains("[64, 64]"),
         "{e}"
     );
-    // other env count
-    let e = err_of(Trainer::resume(
-        PointMass::new(4, 2),
-        &ckpt,
-        None,
-        TrainerOptions::default(),
-    ));
-    assert!(e.contains("8 envs"), "{e}");
+    // another env count is taken (the envs start afresh; see tests/resume.rs)
+    assert!(Trainer::resume(PointMass::new(4, 2), &ckpt, None, TrainerOptions::default()).is_ok());
     // other layout
     let e = err_of(Trainer::resume(
         Renamed(PointMass::new(8, 2)),
