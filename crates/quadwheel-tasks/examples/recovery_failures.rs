@@ -56,6 +56,9 @@ fn main() -> anyhow::Result<()> {
     let steps = (cfg.task.episode_s / world.physics.control_dt()).round() as usize;
     let (mut ok_n, mut tot) = (0, 0);
     let mut times: Vec<(f64, f64)> = Vec::new();
+    // successes slower than 2 s: how far the base came down (a tumble down the flight) and the share
+    // of their upright steps spent on three wheels
+    let mut slow: Vec<(f64, f64)> = Vec::new();
     // TRACE=i prints trial i every 5 control steps: base position, yaw, g_bz, feet in contact, clearance
     let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
     for i in 0..n {
@@ -65,6 +68,8 @@ fn main() -> anyhow::Result<()> {
         tot += 1;
         let diff = terrain.tiles[pose.tile as usize].difficulty;
         st.last_action = [0.0; 16];
+        let z0 = st.sim.base_pos()[2];
+        let (mut up3, mut up_steps) = (0usize, 0usize);
         let (mut feet4, mut upright, mut clear, mut ok) = (0, 0, 0, false);
         // steps that miss exactly one of the three conditions: only feet, only uprightness, only clearance
         let (mut only_feet, mut only_up, mut only_clear) = (0, 0, 0);
@@ -85,6 +90,10 @@ fn main() -> anyhow::Result<()> {
             let (c, pass) = clearance(&st.sim, h, 0.1);
             let gz = st.sim.projected_gravity()[2];
             let f = st.sim.contacts.feet_in_contact();
+            if gz <= -0.95 {
+                up_steps += 1;
+                up3 += (f == 3) as usize;
+            }
             let (f4, up, cl) = (f == 4, gz <= -0.95, c.is_some_and(|c| c.abs() < 0.1));
             feet4 += f4 as usize;
             upright += up as usize;
@@ -129,6 +138,12 @@ fn main() -> anyhow::Result<()> {
                 t_success.unwrap_or(0) as f64 * dt,
             );
             times.push((tu, ts));
+            if ts > 2.0 {
+                slow.push((
+                    z0 - st.sim.base_pos()[2],
+                    up3 as f64 / up_steps.max(1) as f64,
+                ));
+            }
             println!(
                 "ok   i={i} d={diff:.2} upright at {tu:.2} s, success at {ts:.2} s; after upright, steps missing feet {miss_feet} clearance {miss_clear} upright {miss_up} of {after}"
             );
@@ -145,6 +160,14 @@ fn main() -> anyhow::Result<()> {
         }
     }
     println!("{} / {} succeeded", ok_n, tot);
+    if !slow.is_empty() {
+        let tumbled = slow.iter().filter(|s| s.0 > 0.5).count();
+        let three = slow.iter().filter(|s| s.0 <= 0.5 && s.1 > 0.3).count();
+        println!(
+            "{} successes slower than 2 s: {tumbled} came down more than 0.5 m (tumbled down the flight), {three} others spent > 30 % of their upright steps on three wheels",
+            slow.len()
+        );
+    }
     if !times.is_empty() {
         let n = times.len() as f64;
         println!(
