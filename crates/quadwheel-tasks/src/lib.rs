@@ -4,8 +4,10 @@
 //!
 //! - [`poses`]: the fallen-pose dataset (drops from 1-2 m) that recovery episodes reset from;
 //! - [`recovery`]: the fall-recovery task of the paper's Sec. II-A and Table I;
-//! - [`obs`]: observation terms shared by the tasks.
+//! - [`obs`]: observation terms shared by the tasks;
+//! - [`config`]: layered TOML configs (`base = "other.toml"`).
 
+pub mod config;
 pub mod locomotion;
 pub mod obs;
 pub mod poses;

@@ -725,14 +725,6 @@ impl Default for LocomotionTrainConfig {
 
 impl LocomotionTrainConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self, TaskError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io {
-            path: origin.clone(),
-            source,
-        })?;
-        toml::from_str(&text).map_err(|e| TaskError::Config {
-            origin,
-            msg: e.to_string(),
-        })
+        crate::config::load_layered(path)
     }
 }

@@ -848,17 +848,11 @@ impl Default for RecoveryTrainConfig {
 
 impl RecoveryTrainConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self, TaskError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TaskError::Io {
-            path: origin.clone(),
-            source,
+        let cfg: Self = crate::config::load_layered(path)?;
+        cfg.validate().map_err(|msg| TaskError::Config {
+            origin: path.display().to_string(),
+            msg,
         })?;
-        let cfg: Self = toml::from_str(&text).map_err(|e| TaskError::Config {
-            origin: origin.clone(),
-            msg: e.to_string(),
-        })?;
-        cfg.validate()
-            .map_err(|msg| TaskError::Config { origin, msg })?;
         Ok(cfg)
     }
 
@@ -1241,6 +1235,27 @@ fn median(v: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use rand::Rng;
+
+    #[test]
+    fn variant_configs_are_their_base_with_only_their_own_changes() {
+        let load = |f: &str| {
+            let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../configs")
+                .join(f);
+            RecoveryTrainConfig::from_file(&p).unwrap_or_else(|e| panic!("{f}: {e}"))
+        };
+        let base = load("recovery.toml");
+        let mut want = base.clone();
+        want.ppo.desired_kl = 0.005;
+        want.ppo.min_lr = 1e-6;
+        assert_eq!(load("recovery-finetune.toml"), want);
+        want.ppo.entropy_coef = 0.0;
+        assert_eq!(load("recovery-sharpen.toml"), want);
+        let mut want = base.clone();
+        want.task.reset_weighting = 0.0;
+        want.ppo.symmetry_augmentation = true;
+        assert_eq!(load("recovery-symmetry.toml"), want);
+    }
 
     #[test]
     fn every_shipped_recovery_config_loads_and_bad_values_are_named() {
