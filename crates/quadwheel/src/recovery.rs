@@ -128,6 +128,7 @@ pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>
 }
 
 pub fn eval(a: EvalArgs) -> Result<()> {
+    anyhow::ensure!(a.trials > 0, "--trials must be at least 1, got 0");
     let cfg = crate::poses::load_train_config(&a.config)?;
     let kinds = terrain_kinds(&a.terrain)?;
     let world = cfg.world(RobotConfig::default())?;
