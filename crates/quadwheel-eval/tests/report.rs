@@ -200,7 +200,6 @@ fn hand_built_trial_report_has_all_files_and_a_self_contained_html() {
         &summary,
     )
     .expect("report rewrites");
-    assert!(t0.elapsed().as_secs_f64() < 20.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

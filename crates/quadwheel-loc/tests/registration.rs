@@ -153,15 +153,15 @@ fn floor_only_view_is_degenerate() {
 }
 
 #[test]
-fn bench_320x240_is_fast_enough() {
+fn registration_320x240_is_accurate_and_never_falsely_trusted() {
     let b = registration_bench(20, 320, 240, &RegistrationConfig::default(), 3);
     eprintln!("{b:?}");
     assert!(b.trusted_ratio >= 0.8, "{b:?}");
     assert_eq!(b.false_trusts, 0, "{b:?}");
     // Depth noise 3 mm at 1 m (~5 cm at 4 m) on 0.1 m thin walls: ~1-2 cm per frame from 10 cm / 5 deg.
     assert!(b.mean_translation_error_m < 0.025, "{b:?}");
-    // 15 ms is the target on one core in release; tests may run unoptimised-ish or on a loaded box.
-    assert!(b.mean_ms < 30.0, "{b:?}");
+    // Its speed (target 15 ms) is `quadwheel bench loc`'s, not a test's: wall time on a shared
+    // machine is noise (a loaded run here took 36 ms against 0.5-1.4 ms alone).
 }
 
 /// A floor and one long wall (along x): nothing fixes x. With degeneracy-aware solving the solver

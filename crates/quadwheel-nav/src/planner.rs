@@ -493,7 +493,6 @@ mod tests {
     use super::*;
     use crate::scene::{inflate, BoxObstacle, IndoorScene};
     use crate::types::Pose2D;
-    use std::time::Instant;
 
     #[test]
     fn nearest_point_index_picks_the_closest_and_the_first_of_equals() {
@@ -602,11 +601,10 @@ mod tests {
     }
 
     #[test]
-    fn goal_in_obstacle_and_unreachable_are_typed_and_fast() {
+    fn goal_in_obstacle_and_unreachable_are_typed_and_bounded() {
         let scene = IndoorScene::paper();
         let cm = inflate(&scene.distance_map(0.05), 0.3, 0.8, 3.0);
         let cfg = PlannerConfig::default();
-        let t0 = Instant::now();
         let e = plan(&cm, (0.0, 0.0), (3.5, 0.2), &cfg).unwrap_err();
         assert!(matches!(e, PlanError::GoalInObstacle { .. }), "{e}");
         let e = plan(&cm, (7.0, -0.6), (0.0, 0.0), &cfg).unwrap_err();
@@ -619,13 +617,19 @@ mod tests {
             .boxes
             .push(BoxObstacle::new([13.0, 0.0], [0.2, 6.4], 0.0));
         let cm2 = inflate(&walled.distance_map(0.05), 0.3, 0.8, 3.0);
-        let t1 = Instant::now();
         let e = plan(&cm2, (0.0, 0.0), (14.0, 0.0), &cfg).unwrap_err();
-        assert!(matches!(e, PlanError::Unreachable { .. }), "{e}");
+        let PlanError::Unreachable { expanded } = e else {
+            panic!("expected Unreachable, got {e}");
+        };
+        // The search gives up after expanding each reachable free cell at most once.
+        let free = cm2
+            .data
+            .iter()
+            .filter(|&&c| !matches!(c, UNKNOWN | LETHAL | INSCRIBED))
+            .count();
         assert!(
-            t1.elapsed().as_secs_f64() < 1.0,
-            "unreachable took {:?}",
-            t1.elapsed()
+            expanded > 0 && expanded <= free,
+            "{expanded} of {free} free cells"
         );
         let lim = PlannerConfig {
             max_expansions: 1000,
@@ -633,7 +637,6 @@ mod tests {
         };
         let e = plan(&cm2, (0.0, 0.0), (14.0, 0.0), &lim).unwrap_err();
         assert_eq!(e, PlanError::SearchLimit { limit: 1000 });
-        assert!(t0.elapsed().as_secs_f64() < 2.0);
     }
 
     #[test]

@@ -130,5 +130,4 @@ fn ppo_balances_a_mujoco_cartpole() {
         best >= 150.0,
         "PPO should balance the pole for most of the 200-step episode (best {best})"
     );
-    assert!(t0.elapsed().as_secs() < 120);
 }

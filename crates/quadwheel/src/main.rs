@@ -133,6 +133,8 @@ pub enum BenchWhat {
     Mapping(bench::SimpleArgs),
     /// MPPI control rate.
     Mppi(bench::SimpleArgs),
+    /// Localization: registration of a depth frame to the prior map, one thread.
+    Loc(bench::SimpleArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -232,6 +234,7 @@ fn run(cli: Cli) -> Result<()> {
             BenchWhat::Ppo(a) => bench::ppo(a),
             BenchWhat::Mapping(a) => bench::mapping(a),
             BenchWhat::Mppi(a) => bench::mppi(a),
+            BenchWhat::Loc(a) => bench::loc(a),
         },
     }
 }
