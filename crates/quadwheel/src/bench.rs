@@ -77,40 +77,43 @@ const REGISTRATION_TARGET_MS: f64 = 15.0;
 /// from a 10 cm / 5 deg initial error, one thread; `ratio_to_target` = mean / 15 ms.
 pub fn loc(a: SimpleArgs) -> Result<()> {
     let cfg = quadwheel_loc::RegistrationConfig::default();
-    let rows: Vec<_> = [(160, 120), (320, 240)]
+    let benches: Vec<_> = [(160, 120), (320, 240)]
         .into_iter()
-        .map(|(w, h)| {
-            let b = quadwheel_loc::registration_bench(100, w, h, &cfg, a.seed);
-            serde_json::json!({
-                "width": b.width,
-                "height": b.height,
-                "frames": b.frames,
-                "mean_ms": b.mean_ms,
-                "max_ms": b.max_ms,
-                "target_ms": REGISTRATION_TARGET_MS,
-                "ratio_to_target": b.mean_ms / REGISTRATION_TARGET_MS,
-                "mean_points": b.mean_points,
-                "mean_iterations": b.mean_iterations,
-                "trusted_ratio": b.trusted_ratio,
-                "mean_translation_error_m": b.mean_translation_error_m,
-                "false_trusts": b.false_trusts,
-            })
-        })
+        .map(|(w, h)| quadwheel_loc::registration_bench(100, w, h, &cfg, a.seed))
         .collect();
     if a.json {
+        let rows: Vec<_> = benches
+            .iter()
+            .map(|b| {
+                serde_json::json!({
+                    "width": b.width,
+                    "height": b.height,
+                    "frames": b.frames,
+                    "mean_ms": b.mean_ms,
+                    "max_ms": b.max_ms,
+                    "target_ms": REGISTRATION_TARGET_MS,
+                    "ratio_to_target": b.mean_ms / REGISTRATION_TARGET_MS,
+                    "mean_points": b.mean_points,
+                    "mean_iterations": b.mean_iterations,
+                    "trusted_ratio": b.trusted_ratio,
+                    "mean_translation_error_m": b.mean_translation_error_m,
+                    "false_trusts": b.false_trusts,
+                })
+            })
+            .collect();
         println!("{}", serde_json::json!({ "registration": rows }));
     } else {
-        for r in &rows {
+        for b in &benches {
             println!(
-                "registration {}x{}  {:>6.2} ms mean, {:>6.2} max  ({:.2}x the {} ms target); trusted {:.0} %, error {:.1} cm, false trusts {}",
-                r["width"], r["height"],
-                r["mean_ms"].as_f64().unwrap_or(f64::NAN),
-                r["max_ms"].as_f64().unwrap_or(f64::NAN),
-                r["ratio_to_target"].as_f64().unwrap_or(f64::NAN),
-                REGISTRATION_TARGET_MS,
-                100.0 * r["trusted_ratio"].as_f64().unwrap_or(f64::NAN),
-                100.0 * r["mean_translation_error_m"].as_f64().unwrap_or(f64::NAN),
-                r["false_trusts"],
+                "registration {}x{}  {:>6.2} ms mean, {:>6.2} max  ({:.2}x the {REGISTRATION_TARGET_MS} ms target); trusted {:.0} %, error {:.1} cm, false trusts {}",
+                b.width,
+                b.height,
+                b.mean_ms,
+                b.max_ms,
+                b.mean_ms / REGISTRATION_TARGET_MS,
+                100.0 * b.trusted_ratio,
+                100.0 * b.mean_translation_error_m,
+                b.false_trusts,
             );
         }
     }
