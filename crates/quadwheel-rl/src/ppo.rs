@@ -693,6 +693,7 @@ impl Ppo {
     /// grad-norm clipping, Adam.
     pub fn train_minibatch(&mut self, idx: &[usize]) -> MinibatchStats {
         let s = self.loss_and_grads(idx);
+        tracing::trace!(kl = s.kl, lr = self.lr, "minibatch");
         if self.cfg.schedule == LrSchedule::Adaptive {
             let kl = s.kl as f32;
             let d = self.cfg.desired_kl;

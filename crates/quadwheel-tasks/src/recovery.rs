@@ -690,6 +690,24 @@ impl VecEnv for RecoveryEnv {
                 self.sampler.update_cdf();
             }
         }
+        // Resumed on a smaller pose dataset (e.g. a 100,000-drop run continued on the first
+        // 16,220): an episode begun from a pose the new dataset does not hold starts afresh from
+        // one it does, so that its end is recorded against a pose that exists.
+        let (poses, sampler) = (&self.poses, &self.sampler);
+        let mut restarted = 0;
+        for e in self.envs.iter_mut() {
+            if e.pose_index >= poses.poses.len() {
+                reset_env(e, poses, sampler);
+                restarted += 1;
+            }
+        }
+        if restarted > 0 {
+            tracing::info!(
+                restarted,
+                poses = poses.poses.len(),
+                "resumed on a smaller pose dataset: episodes from poses it lacks start afresh"
+            );
+        }
         Ok(())
     }
 

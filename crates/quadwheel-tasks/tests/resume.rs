@@ -121,6 +121,65 @@ fn recovery_resume_is_bit_identical() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A run resumed on a smaller pose dataset than it was checkpointed on (session 9: a 100,000-drop
+/// run continued on the first 16,220 panicked with an index out of bounds when an episode begun from
+/// pose 30,977 ended): the episodes from poses the new dataset lacks start afresh, the rest go on.
+#[test]
+fn recovery_resumes_on_a_smaller_pose_dataset() {
+    use quadwheel_rl::{StepResult, VecEnv};
+    let mut cfg = RecoveryTrainConfig::default();
+    cfg.terrain.rows = 2;
+    cfg.task.episode_s = 0.2;
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let dir = tmp("smaller");
+    std::fs::create_dir_all(&dir).unwrap();
+    let empty = PoseDataset {
+        header: PoseDataset::new_header(&world, 1).unwrap(),
+        poses: vec![],
+    };
+    let full = PoseDataset::collect(
+        &world,
+        &DropConfig::default(),
+        empty,
+        12,
+        &dir.join("p.qwposes"),
+        2,
+        &|_| {},
+    )
+    .unwrap();
+    let mut small = full.clone();
+    small.poses.truncate(3);
+    small.header.count = 3;
+    let mut a = RecoveryEnv::new(cfg.task.clone(), world.clone(), Arc::new(full), 4, 2, 9).unwrap();
+    for (i, e) in a.envs.iter_mut().enumerate() {
+        e.pose_index = if i == 0 { 1 } else { 8 + i };
+    }
+    let state = a.save_state().unwrap();
+    let mut b = RecoveryEnv::new(cfg.task.clone(), world, Arc::new(small), 4, 2, 9).unwrap();
+    b.load_state(&state).unwrap();
+    assert_eq!(
+        b.envs[0].pose_index, 1,
+        "an episode from a pose both hold goes on"
+    );
+    assert_eq!(b.envs[0].step, a.envs[0].step);
+    assert!(
+        b.envs.iter().all(|e| e.pose_index < 3),
+        "{:?}",
+        b.envs.iter().map(|e| e.pose_index).collect::<Vec<_>>()
+    );
+    // Episodes end (0.2 s) and are recorded without an out-of-range pose.
+    let actions = vec![0.0; 4 * b.layout().action_dim()];
+    let mut out = StepResult::new(4);
+    let mut ended = 0;
+    for _ in 0..30 {
+        out.episodes.clear();
+        b.step(&actions, &mut out);
+        ended += out.episodes.len();
+    }
+    assert!(ended >= 4, "{ended} episodes ended");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn locomotion_resume_is_bit_identical() {
     let mut cfg = LocomotionTrainConfig::default();
