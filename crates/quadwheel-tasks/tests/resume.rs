@@ -86,6 +86,31 @@ fn check<E: quadwheel_rl::VecEnv>(make: impl Fn() -> E, name: &str) {
     let _ = (std::fs::remove_dir_all(&a), std::fs::remove_dir_all(&b));
 }
 
+/// `count` drops collected for `world` in a fresh temporary folder (returned, for removal).
+fn drops(
+    world: &quadwheel_sim::SimWorld,
+    count: usize,
+    name: &str,
+) -> (PoseDataset, std::path::PathBuf) {
+    let dir = tmp(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let empty = PoseDataset {
+        header: PoseDataset::new_header(world, 1).unwrap(),
+        poses: vec![],
+    };
+    let p = PoseDataset::collect(
+        world,
+        &DropConfig::default(),
+        empty,
+        count,
+        &dir.join("p.qwposes"),
+        2,
+        &|_| {},
+    )
+    .unwrap();
+    (p, dir)
+}
+
 #[test]
 fn recovery_resume_is_bit_identical() {
     let mut cfg = RecoveryTrainConfig::default();
@@ -96,24 +121,8 @@ fn recovery_resume_is_bit_identical() {
     // Short episodes, so that some end (and are recorded) before the checkpoint.
     cfg.task.episode_s = 0.2;
     let world = cfg.world(RobotConfig::default()).unwrap();
-    let dir = tmp("poses");
-    std::fs::create_dir_all(&dir).unwrap();
-    let empty = PoseDataset {
-        header: PoseDataset::new_header(&world, 1).unwrap(),
-        poses: vec![],
-    };
-    let poses = Arc::new(
-        PoseDataset::collect(
-            &world,
-            &DropConfig::default(),
-            empty,
-            16,
-            &dir.join("p.qwposes"),
-            2,
-            &|_| {},
-        )
-        .unwrap(),
-    );
+    let (poses, dir) = drops(&world, 16, "poses");
+    let poses = Arc::new(poses);
     check(
         || RecoveryEnv::new(cfg.task.clone(), world.clone(), poses.clone(), 6, 2, 9).unwrap(),
         "recovery",
@@ -131,22 +140,7 @@ fn recovery_resumes_on_a_smaller_pose_dataset() {
     cfg.terrain.rows = 2;
     cfg.task.episode_s = 0.2;
     let world = cfg.world(RobotConfig::default()).unwrap();
-    let dir = tmp("smaller");
-    std::fs::create_dir_all(&dir).unwrap();
-    let empty = PoseDataset {
-        header: PoseDataset::new_header(&world, 1).unwrap(),
-        poses: vec![],
-    };
-    let full = PoseDataset::collect(
-        &world,
-        &DropConfig::default(),
-        empty,
-        12,
-        &dir.join("p.qwposes"),
-        2,
-        &|_| {},
-    )
-    .unwrap();
+    let (full, dir) = drops(&world, 12, "smaller");
     let mut small = full.clone();
     small.poses.truncate(3);
     small.header.count = 3;
