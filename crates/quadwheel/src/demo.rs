@@ -21,8 +21,8 @@ pub struct DemoArgs {
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
     /// Recovery policy used after a fall. The default is the recovery run's iteration 1225: on
-    /// falls from a push while walking it does better than the later, drop-tuned
-    /// policies/recovery.safetensors (20 pushed A-to-B trials reach B: 20 with 1225, 14 with iteration 9775).
+    /// falls from a push while walking it does better than the drop-tuned ones (20 pushed A-to-B
+    /// trials reach B: 20 with 1225, 17 with the shipped policies/recovery.safetensors, 14 with 9775).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
     /// MPPI settings to change (TOML, the fields of `MppiConfig`); the rest keep the eval's values.
