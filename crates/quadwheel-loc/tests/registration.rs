@@ -161,7 +161,7 @@ fn registration_320x240_is_accurate_and_never_falsely_trusted() {
     // Depth noise 3 mm at 1 m (~5 cm at 4 m) on 0.1 m thin walls: ~1-2 cm per frame from 10 cm / 5 deg.
     assert!(b.mean_translation_error_m < 0.025, "{b:?}");
     // Its speed (target 15 ms) is `quadwheel bench loc`'s, not a test's: wall time on a shared
-    // machine is noise (a loaded run here took 36 ms against 0.5-1.4 ms alone).
+    // machine is noise (a loaded run here took 36 ms where `bench loc` measures 3-8 ms).
 }
 
 /// A floor and one long wall (along x): nothing fixes x. With degeneracy-aware solving the solver
