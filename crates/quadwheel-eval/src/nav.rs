@@ -540,6 +540,7 @@ fn run_trial<'p>(
         ret: 0.0,
         term_sums: [0.0; 7],
         pose_index: 0,
+        success_streak: 0,
     };
     // Start pose.
     let j = cfg.start_jitter;

@@ -14,6 +14,10 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         skipped: 0,
         success_times_s: times,
         by_difficulty: vec![],
+        success_hold_s: 0.02,
+        hold_s: 0.0,
+        held_rate: f64::NAN,
+        fell_after_rate: f64::NAN,
     }
 }
 

@@ -78,6 +78,7 @@ fn shipped_recovery_policy_regression_guard() {
         200,
         11,
         2,
+        0.0,
         &|_| {},
     )
     .unwrap();
@@ -159,6 +160,7 @@ fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them(
         poses.len(),
         0,
         2,
+        0.0,
         &|_| {},
     )
     .unwrap();

@@ -103,6 +103,10 @@ pub struct SupervisorConfig {
     /// Time limit of one behaviour (spin, back up).
     pub behaviour_timeout_s: f64,
     pub recover_timeout_s: f64,
+    /// RECOVER hands over only once the recovery success test has held this long without a
+    /// break (s; 0: on the first tick it passes). The recovery policy's episodes end at the test,
+    /// so it may pass mid-motion; a short hold lets the robot settle before locomotion takes it.
+    pub recover_settle_s: f64,
     pub relocalize_timeout_s: f64,
     /// Turn slowly after this long in RELOCALIZE.
     pub relocalize_spin_after_s: f64,
@@ -125,6 +129,7 @@ impl Default for SupervisorConfig {
             backup_speed: 0.15,
             behaviour_timeout_s: 10.0,
             recover_timeout_s: 10.0,
+            recover_settle_s: 0.0,
             relocalize_timeout_s: 15.0,
             relocalize_spin_after_s: 2.0,
             relocalize_spin_speed: 0.4,
@@ -190,6 +195,8 @@ pub struct Supervisor {
     last_time: Option<f64>,
     abort_cause: Option<AbortCause>,
     pending_replan: bool,
+    /// Since when the recovery success test has held without a break (RECOVER only).
+    success_since: Option<f64>,
     events: Vec<Transition>,
 }
 
@@ -211,6 +218,7 @@ impl Supervisor {
             last_time: None,
             abort_cause: None,
             pending_replan: true,
+            success_since: None,
             events: Vec::new(),
         }
     }
@@ -252,6 +260,9 @@ impl Supervisor {
         }
         if to == Mode::BackUp {
             self.backed_up = 0.0;
+        }
+        if to == Mode::Recover {
+            self.success_since = None;
         }
     }
 
@@ -322,7 +333,13 @@ impl Supervisor {
                 }
             }
             Mode::Recover => {
-                if inp.recovery_success {
+                if !inp.recovery_success {
+                    self.success_since = None;
+                }
+                let held = inp.recovery_success
+                    && t - *self.success_since.get_or_insert(t) >= self.cfg.recover_settle_s;
+                if held {
+                    self.success_since = None;
                     self.switch(t, Mode::Relocalize, "recovery success test passed".into());
                 } else if t - self.mode_since > self.cfg.recover_timeout_s {
                     self.abort_cause = Some(AbortCause::FallUnrecovered);
@@ -507,6 +524,38 @@ mod tests {
             ..input(t + dt)
         });
         assert_eq!(out.mode, Mode::Succeeded);
+    }
+
+    #[test]
+    fn recover_hands_over_only_after_the_success_test_held_for_the_settle_time() {
+        let cfg = SupervisorConfig {
+            recover_settle_s: 0.3,
+            ..SupervisorConfig::default()
+        };
+        let mut s = Supervisor::new(cfg);
+        let dt = 0.02;
+        let out = s.tick(&SupervisorInput {
+            gravity_b: [0.9, 0.0, -0.3],
+            ..input(0.0)
+        });
+        assert_eq!(out.mode, Mode::Recover);
+        // The test passes for 0.2 s, breaks once, then holds: the hold counts from the break.
+        let mut handed_over = None;
+        for k in 1..100 {
+            let t = k as f64 * dt;
+            let success = k != 11;
+            let out = s.tick(&SupervisorInput {
+                recovery_success: success,
+                ..input(t)
+            });
+            if out.mode != Mode::Recover {
+                handed_over = Some((k, out.mode));
+                break;
+            }
+            assert_eq!(out.policy, PolicyCommand::Recovery, "tick {k}");
+        }
+        // Held from tick 12 (0.24 s): 0.3 s later is tick 27 (0.54 s).
+        assert_eq!(handed_over, Some((27, Mode::Relocalize)));
     }
 
     #[test]

@@ -112,6 +112,25 @@ pub struct ContactState {
     pub leg_link_contacts: usize,
 }
 
+/// [`ContactState`] gathered over several physics substeps (see `RobotSim::accumulate_contacts`).
+#[derive(Debug, Clone, Copy, Default)]
+struct ContactAccumulator {
+    state: ContactState,
+    zsum: [f64; 4],
+    zn: [usize; 4],
+}
+
+impl ContactAccumulator {
+    fn finish(mut self) -> ContactState {
+        for w in 0..4 {
+            if self.zn[w] > 0 {
+                self.state.foot_z[w] = self.zsum[w] / self.zn[w] as f64;
+            }
+        }
+        self.state
+    }
+}
+
 impl ContactState {
     pub fn feet_in_contact(&self) -> usize {
         self.foot_contact.iter().filter(|&&c| c).count()
@@ -288,6 +307,7 @@ impl RobotSim {
         );
         let (leg_cap, wheel_cap) = (a.leg_torque_max, a.wheel_torque_max);
         let ix = self.index.clone();
+        let mut contacts = ContactAccumulator::default();
         for _ in 0..self.physics_cfg.decimation {
             {
                 let (qpos, qvel) = (self.physics.qpos(), self.physics.qvel());
@@ -312,8 +332,9 @@ impl RobotSim {
                 ctrl[ix.actuator[i]] = self.torques[i];
             }
             self.physics.step();
+            self.accumulate_contacts(&mut contacts);
         }
-        self.update_contacts();
+        self.contacts = contacts.finish();
         self.is_stable()
     }
 
@@ -327,11 +348,20 @@ impl RobotSim {
             && self.physics.instability_warnings() == 0
     }
 
+    /// The contacts of the current physics state only.
     fn update_contacts(&mut self) {
-        let ix = self.index.clone();
-        let mut c = ContactState::default();
-        let mut zsum = [0.0f64; 4];
-        let mut zn = [0usize; 4];
+        let mut acc = ContactAccumulator::default();
+        self.accumulate_contacts(&mut acc);
+        self.contacts = acc.finish();
+    }
+
+    /// Merges the contacts of the current physics state into `acc`: over a control step's
+    /// substeps a foot (or the trunk) counts as touching if it touched on any of them, as Isaac
+    /// Lab's contact sensor reads its force history over the decimation. A single substep's sample
+    /// flickers for a wheel that is resting on the ground (soft contacts at the 5 ms step).
+    fn accumulate_contacts(&self, acc: &mut ContactAccumulator) {
+        let ix = &self.index;
+        let mut leg_links = 0;
         for k in self.physics.contacts() {
             let (g1, g2) = (k.geom1, k.geom2);
             let robot_g = if ix.is_robot_geom[g1] && !ix.is_robot_geom[g2] {
@@ -345,21 +375,16 @@ impl RobotSim {
                 continue;
             }
             if let Some(w) = ix.wheel_geom.iter().position(|&g| g == robot_g) {
-                c.foot_contact[w] = true;
-                zsum[w] += k.pos[2];
-                zn[w] += 1;
+                acc.state.foot_contact[w] = true;
+                acc.zsum[w] += k.pos[2];
+                acc.zn[w] += 1;
             } else if robot_g == ix.trunk_geom {
-                c.trunk_contact = true;
+                acc.state.trunk_contact = true;
             } else if ix.is_leg_link_geom[robot_g] {
-                c.leg_link_contacts += 1;
+                leg_links += 1;
             }
         }
-        for w in 0..4 {
-            if zn[w] > 0 {
-                c.foot_z[w] = zsum[w] / zn[w] as f64;
-            }
-        }
-        self.contacts = c;
+        acc.state.leg_link_contacts = acc.state.leg_link_contacts.max(leg_links);
     }
 
     /// Base position (world).

@@ -49,6 +49,7 @@ fn main() -> anyhow::Result<()> {
         ret: 0.0,
         term_sums: [0.0; 7],
         pose_index: 0,
+        success_streak: 0,
     };
     let mut obs = vec![0.0f32; layout.obs_dim()];
     let mut critic = vec![0.0f32; layout.critic_obs_dim()];

@@ -96,6 +96,20 @@ pub struct RecoveryConfig {
     /// [`UNSEEN_POSE_WEIGHT`]. Drawn before `reset_weighting`, which applies to the rest. It aims at
     /// the slow successes too (mean time to success), which failure rates do not see.
     pub pose_weighting: f64,
+    /// A success must hold: the success test has to pass on consecutive control ticks for this
+    /// long (s) before the episode ends as a success; its time to success is the streak's first
+    /// tick. 0 is the paper's test, one tick. Ours: a policy trained on the one-tick test learns to
+    /// pass it mid-leap (base rising through the clearance band with four wheels still down, then
+    /// airborne), which counts as a success but is no stand. r_standing is paid once, at the
+    /// success (the hold's last tick).
+    pub success_hold_s: f64,
+}
+
+impl RecoveryConfig {
+    /// Consecutive control ticks the success test must pass (at least 1).
+    pub fn success_hold_ticks(&self, control_dt: f64) -> u32 {
+        ((self.success_hold_s / control_dt).round() as u32).max(1)
+    }
 }
 
 /// Weight of a pose not yet tried under [`RecoveryConfig::pose_weighting`] (that of a success at
@@ -118,6 +132,7 @@ impl Default for RecoveryConfig {
             reset_weighting: 0.0,
             reset_ema: 0.05,
             pose_weighting: 0.0,
+            success_hold_s: 0.0,
         }
     }
 }
@@ -299,6 +314,8 @@ pub struct RecoveryEnvState {
     pub ret: f32,
     pub term_sums: [f32; 7],
     pub pose_index: usize,
+    /// Consecutive control ticks the success test has passed (see `success_hold_s`).
+    pub success_streak: u32,
 }
 
 /// Reward terms of one step, unweighted (paper formulas).
@@ -420,6 +437,7 @@ impl RecoveryEnv {
                 ret: 0.0,
                 term_sums: [0.0; 7],
                 pose_index: 0,
+                success_streak: 0,
             });
         }
         let mut env = RecoveryEnv {
@@ -457,6 +475,7 @@ fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset, sampler: &ResetSampl
     e.step = 0;
     e.ret = 0.0;
     e.term_sums = [0.0; 7];
+    e.success_streak = 0;
 }
 
 /// The proprioceptive block (paper Table I, 57 values): base linear and angular velocity, projected
@@ -651,6 +670,8 @@ impl VecEnv for RecoveryEnv {
         }
         w.put_f64s(&self.sampler.tile_success);
         w.put_f64s(&self.sampler.pose_regret);
+        let streaks: Vec<f64> = self.envs.iter().map(|e| e.success_streak as f64).collect();
+        w.put_f64s(&streaks);
         Some(w.bytes)
     }
 
@@ -688,6 +709,16 @@ impl VecEnv for RecoveryEnv {
                 self.sampler.pose_regret = pr;
                 self.sampler.pose_dirty = true;
                 self.sampler.update_cdf();
+            }
+        }
+        // Checkpoints from before the success hold end here: their streaks start at 0.
+        if !r.at_end() {
+            let streaks = r.f64s()?;
+            if streaks.len() != self.envs.len() {
+                return Err("env state corrupt (success streaks)".into());
+            }
+            for (e, k) in self.envs.iter_mut().zip(streaks) {
+                e.success_streak = k as u32;
             }
         }
         // Resumed on a smaller pose dataset (e.g. a 100,000-drop run continued on the first
@@ -730,6 +761,7 @@ impl VecEnv for RecoveryEnv {
         let (h_star, dq, max_steps) = (self.h_star, self.default_q, self.max_steps);
         let limits = self.world.robot.joint_limits();
         let dt = self.world.physics.control_dt();
+        let hold = cfg.success_hold_ticks(dt);
         let poses = self.poses.clone();
         let sampler = &self.sampler;
         let w = &cfg.rewards;
@@ -774,7 +806,18 @@ impl VecEnv for RecoveryEnv {
                         reset_env(e, &poses, sampler);
                         return;
                     }
-                    let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
+                    let mut terms =
+                        reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
+                    // r_standing's test is the tick's; the bonus is paid once, at the success
+                    // (with a hold, its last tick: paid per passing tick, the bonus was farmed by
+                    // passing the test again and again without standing, seen at once from 4050).
+                    e.success_streak = if terms[6] > 0.0 {
+                        e.success_streak + 1
+                    } else {
+                        0
+                    };
+                    let success = e.success_streak >= hold;
+                    terms[6] = f64::from(u8::from(success));
                     let mut r = 0.0;
                     for k in 0..7 {
                         let v = weights[k] * terms[k] * scale;
@@ -782,7 +825,8 @@ impl VecEnv for RecoveryEnv {
                         r += v;
                     }
                     e.last_action.copy_from_slice(a);
-                    let (_, success) = clearance(&e.sim, h_star, cfg.epsilon);
+                    // Time to success: the first tick of the held streak.
+                    let success_step = e.step + 1 - e.success_streak.min(e.step);
                     let time_out = e.step >= max_steps;
                     let done = success || time_out;
                     e.ret += r as f32;
@@ -793,11 +837,11 @@ impl VecEnv for RecoveryEnv {
                             poses.poses[e.pose_index].tile as usize,
                             e.pose_index,
                             success,
-                            e.step as f64 / max_steps as f64,
+                            success_step as f64 / max_steps as f64,
                         ));
                         let mut extras = e.term_sums.to_vec();
                         extras.push(if success {
-                            e.step as f32 * dt as f32
+                            success_step as f32 * dt as f32
                         } else {
                             f32::NAN
                         });
@@ -959,7 +1003,23 @@ pub struct RecoveryEvalRow {
     pub success_times_s: Vec<f64>,
     /// The same trials split by the tile's difficulty, in five equal bins over [0, 1].
     pub by_difficulty: Vec<DifficultyBin>,
+    /// How long the success test had to hold for a success (s; one control tick is the paper's
+    /// test, see `RecoveryConfig::success_hold_s`).
+    pub success_hold_s: f64,
+    /// After a success the policy is kept in control this long (s; 0: the trial ends at the
+    /// success, as the paper's episodes do) to see whether the robot stays standing.
+    pub hold_s: f64,
+    /// Share of the successes whose success test then held on every control tick of `hold_s`
+    /// (NaN when `hold_s` is 0 or nothing succeeded): a stand, not a pass through the test.
+    pub held_rate: f64,
+    /// Share of the successes after which the robot fell within `hold_s` (projected gravity z
+    /// above -0.5 or trunk contact, the navigation supervisor's fall test; NaN as `held_rate`).
+    pub fell_after_rate: f64,
 }
+
+/// Projected gravity z above which a robot counts as fallen after a success (the navigation
+/// supervisor's default `fall_gravity_z`).
+pub const FALLEN_GRAVITY_Z: f64 = -0.5;
 
 /// Success over the trials whose tile difficulty falls in `[lo, hi)`.
 #[derive(Debug, Clone, Serialize)]
@@ -975,9 +1035,20 @@ pub struct DifficultyBin {
 /// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
 pub const DIFFICULTY_BINS: usize = 5;
 
-/// One eval trial: (success, time to success, tile difficulty, horizontal travel of the base from
-/// release to the end, m); `None` when the drop did not settle.
-type TrialOutcome = Option<(bool, f64, f64, f64)>;
+/// One eval trial; `None` when the drop did not settle.
+#[derive(Debug, Clone, Copy)]
+struct TrialOutcome {
+    success: bool,
+    /// Time to success, s (NaN for a failure).
+    time_s: f64,
+    difficulty: f64,
+    /// Horizontal travel of the base from release to the success (or the end), m.
+    travel_m: f64,
+    /// The success test held through the hold (success and a hold only).
+    held: bool,
+    /// The robot fell during the hold (success and a hold only).
+    fell_after: bool,
+}
 
 fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
     (0..DIFFICULTY_BINS)
@@ -1023,7 +1094,8 @@ pub enum EvalStarts<'a> {
 #[allow(clippy::too_many_arguments)]
 /// Evaluates a recovery policy: fresh held-out drops (seed stream disjoint from any dataset: the
 /// `seed` is offset) on tiles of `kind`, the policy run deterministically with observation noise on,
-/// until the paper's success test passes or the episode times out.
+/// until the paper's success test passes or the episode times out; with `hold_s` > 0 the policy
+/// then stays in control that long, to see whether the robot keeps standing.
 pub fn evaluate_recovery(
     world: &SimWorld,
     cfg: &RecoveryConfig,
@@ -1034,6 +1106,7 @@ pub fn evaluate_recovery(
     trials: usize,
     seed: u64,
     threads: usize,
+    hold_s: f64,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<RecoveryEvalRow, TaskError> {
     evaluate_recovery_from(
@@ -1045,6 +1118,7 @@ pub fn evaluate_recovery(
         trials,
         seed,
         threads,
+        hold_s,
         progress,
     )
 }
@@ -1060,6 +1134,7 @@ pub fn evaluate_recovery_from(
     trials: usize,
     seed: u64,
     threads: usize,
+    hold_s: f64,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<RecoveryEvalRow, TaskError> {
     use rayon::prelude::*;
@@ -1083,14 +1158,16 @@ pub fn evaluate_recovery_from(
     let limits = world.robot.joint_limits();
     let max_steps = (cfg.episode_s / world.physics.control_dt()).round() as u32;
     let dt = world.physics.control_dt();
+    let hold_steps = (hold_s.max(0.0) / dt).round() as u32;
+    let success_hold = cfg.success_hold_ticks(dt);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let layout = recovery_layout(cfg);
     let eval_seed = seed ^ 0x5eed_0000_e7a1_0000;
-    let results: Vec<TrialOutcome> = pool.install(|| {
+    let results: Vec<Option<TrialOutcome>> = pool.install(|| {
         (0..trials)
             .collect::<Vec<_>>()
             .par_chunks(32)
-            .map(|chunk| -> Result<Vec<TrialOutcome>, TaskError> {
+            .map(|chunk| -> Result<Vec<Option<TrialOutcome>>, TaskError> {
                 let mut pol = policy.clone();
                 let mut state = RecoveryEnvState {
                     sim: world.make_sim()?,
@@ -1102,6 +1179,7 @@ pub fn evaluate_recovery_from(
                     ret: 0.0,
                     term_sums: [0.0; 7],
                     pose_index: 0,
+                    success_streak: 0,
                 };
                 let mut obs = vec![0.0f32; layout.obs_dim()];
                 let mut critic = vec![0.0f32; layout.critic_obs_dim()];
@@ -1135,34 +1213,67 @@ pub fn evaluate_recovery_from(
                     state.last_action = [0.0; NUM_JOINTS];
                     let start = state.sim.base_pos();
                     let mut result = (false, f64::NAN);
+                    let mut stepped =
+                        |state: &mut RecoveryEnvState, pol: &mut quadwheel_rl::policy::Policy| {
+                            state.noise_step += 1;
+                            write_obs(state, cfg, world, &default_q, &mut obs, &mut critic);
+                            pol.act(&obs, &mut action);
+                            let targets = action_to_targets(
+                                &action,
+                                cfg.action_clip,
+                                cfg.leg_action_scale,
+                                cfg.wheel_action_scale,
+                                &default_q,
+                                &limits,
+                            );
+                            if !state.sim.control_step(&targets) {
+                                return false;
+                            }
+                            state.last_action.copy_from_slice(&action);
+                            true
+                        };
+                    let mut streak = 0;
                     for step in 1..=max_steps {
-                        state.noise_step += 1;
-                        write_obs(&mut state, cfg, world, &default_q, &mut obs, &mut critic);
-                        pol.act(&obs, &mut action);
-                        let targets = action_to_targets(
-                            &action,
-                            cfg.action_clip,
-                            cfg.leg_action_scale,
-                            cfg.wheel_action_scale,
-                            &default_q,
-                            &limits,
-                        );
-                        if !state.sim.control_step(&targets) {
+                        if !stepped(&mut state, &mut pol) {
                             break;
                         }
-                        state.last_action.copy_from_slice(&action);
-                        if clearance(&state.sim, h_star, cfg.epsilon).1 {
-                            result = (true, step as f64 * dt);
+                        streak = if clearance(&state.sim, h_star, cfg.epsilon).1 {
+                            streak + 1
+                        } else {
+                            0
+                        };
+                        if streak >= success_hold {
+                            // Time to success: the first tick of the held streak.
+                            result = (true, (step + 1 - streak) as f64 * dt);
                             break;
+                        }
+                    }
+                    let end = state.sim.base_pos();
+                    // The hold: the policy keeps control after its success.
+                    let (mut held, mut fell_after) = (result.0, false);
+                    if result.0 {
+                        for _ in 0..hold_steps {
+                            if !stepped(&mut state, &mut pol) {
+                                (held, fell_after) = (false, true);
+                                break;
+                            }
+                            held &= clearance(&state.sim, h_star, cfg.epsilon).1;
+                            fell_after |= state.sim.projected_gravity()[2] > FALLEN_GRAVITY_Z
+                                || state.sim.contacts.trunk_contact;
                         }
                     }
                     let difficulty = terrain
                         .tiles
                         .get(tile as usize)
                         .map_or(f64::NAN, |t| t.difficulty);
-                    let end = state.sim.base_pos();
-                    let travel = (end[0] - start[0]).hypot(end[1] - start[1]);
-                    out.push(Some((result.0, result.1, difficulty, travel)));
+                    out.push(Some(TrialOutcome {
+                        success: result.0,
+                        time_s: result.1,
+                        difficulty,
+                        travel_m: (end[0] - start[0]).hypot(end[1] - start[1]),
+                        held,
+                        fell_after,
+                    }));
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 }
                 Ok(out)
@@ -1170,14 +1281,21 @@ pub fn evaluate_recovery_from(
             .collect::<Result<Vec<_>, TaskError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;
-    let valid: Vec<(bool, f64, f64)> = results.iter().flatten().map(|r| (r.0, r.1, r.2)).collect();
-    let ok: Vec<f64> = valid.iter().filter(|r| r.0).map(|r| r.1).collect();
-    let ok_travel: Vec<f64> = results
+    let valid: Vec<(bool, f64, f64)> = results
         .iter()
         .flatten()
-        .filter(|r| r.0)
-        .map(|r| r.3)
+        .map(|r| (r.success, r.time_s, r.difficulty))
         .collect();
+    let ok: Vec<f64> = valid.iter().filter(|r| r.0).map(|r| r.1).collect();
+    let successes: Vec<&TrialOutcome> = results.iter().flatten().filter(|r| r.success).collect();
+    let share = |f: &dyn Fn(&TrialOutcome) -> bool| {
+        if hold_steps == 0 || successes.is_empty() {
+            f64::NAN
+        } else {
+            successes.iter().filter(|r| f(r)).count() as f64 / successes.len() as f64
+        }
+    };
+    let ok_travel: Vec<f64> = successes.iter().map(|r| r.travel_m).collect();
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
         trials: valid.len(),
@@ -1206,6 +1324,10 @@ pub fn evaluate_recovery_from(
             t
         },
         by_difficulty: difficulty_bins(&valid),
+        success_hold_s: success_hold as f64 * dt,
+        hold_s: hold_steps as f64 * dt,
+        held_rate: share(&|r| r.held),
+        fell_after_rate: share(&|r| r.fell_after),
     })
 }
 
@@ -1420,6 +1542,7 @@ mod tests {
                 ret: 0.0,
                 term_sums: [0.0; 7],
                 pose_index: 0,
+                success_streak: 0,
             };
             let layout = recovery_layout(&tc.task);
             let mut obs = vec![0.0f32; layout.obs_dim()];

@@ -237,3 +237,86 @@ fn pose_weighting_draws_failed_and_slow_poses_in_proportion_to_regret_squared() 
         "uniform share of pose 0: {zeros}"
     );
 }
+
+/// `success_hold_s`: the episode of a robot standing from its first tick ends as a success on the
+/// hold's last tick, not the first; its time to success is the first tick's, and r_standing is paid
+/// once. With no hold (the paper's test) it ends on the first tick.
+#[test]
+fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
+    use quadwheel_rl::{StepResult, VecEnv};
+    use quadwheel_tasks::poses::Pose;
+    use quadwheel_tasks::recovery::RecoveryEnv;
+    use std::sync::Arc;
+    let mut cfg = small_config();
+    cfg.task.episode_s = 1.0;
+    cfg.task.noise.enabled = false;
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let dt = world.physics.control_dt();
+    // A settled stand in the default pose on the first (flat) tile.
+    let mut sim = world.make_sim().unwrap();
+    let (h, q) = (
+        world.robot.nominal_base_height(),
+        world.robot.default_joint_pos(),
+    );
+    let quadwheel_sim::Ground::Terrain(terrain) = world.ground.as_ref() else {
+        panic!("terrain world")
+    };
+    let c = terrain.tiles[0].center;
+    sim.set_pose([c[0], c[1], h + 0.01], [1.0, 0.0, 0.0, 0.0], &q);
+    let hold = quadwheel_sim::JointTargets {
+        leg_pos: std::array::from_fn(|i| q[i]),
+        wheel_vel: [0.0; 4],
+        wheel_hold: None,
+    };
+    for _ in 0..50 {
+        sim.control_step(&hold);
+    }
+    assert!(clearance(&sim, h, 0.1).1, "the start state stands");
+    let (qpos, qvel) = sim.state();
+    let poses = Arc::new(PoseDataset {
+        header: PoseDataset::new_header(&world, 1).unwrap(),
+        poses: vec![Pose {
+            tile: 0,
+            qpos,
+            qvel,
+        }],
+    });
+    let standing_bonus = cfg.task.rewards.standing
+        * if cfg.task.rewards.scale_by_dt {
+            dt
+        } else {
+            1.0
+        };
+    for (hold_s, ticks) in [(0.0, 1u32), (5.0 * dt, 5)] {
+        let mut task = cfg.task.clone();
+        task.success_hold_s = hold_s;
+        let mut env = RecoveryEnv::new(task, world.clone(), poses.clone(), 1, 1, 3).unwrap();
+        let actions = vec![0.0; env.layout().action_dim()];
+        let mut out = StepResult::new(1);
+        let mut ended = None;
+        for _ in 0..20 {
+            out.episodes.clear();
+            env.step(&actions, &mut out);
+            if let Some(ep) = out.episodes.first() {
+                ended = Some(ep.clone());
+                break;
+            }
+        }
+        let ep = ended.expect("the episode ends");
+        assert_eq!(ep.success, Some(true), "hold {hold_s}");
+        assert_eq!(
+            ep.length, ticks,
+            "hold {hold_s}: ends on the hold's last tick"
+        );
+        let time = *ep.extras.last().unwrap() as f64;
+        assert!(
+            (time - dt).abs() < 1e-6,
+            "hold {hold_s}: time {time}, the first tick's"
+        );
+        let bonus = ep.extras[6] as f64;
+        assert!(
+            (bonus - standing_bonus).abs() < 1e-4,
+            "hold {hold_s}: r_standing {bonus}, paid once ({standing_bonus})"
+        );
+    }
+}

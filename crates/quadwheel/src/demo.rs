@@ -1,8 +1,8 @@
 //! `quadwheel demo`: the full stack on the default world, with a report.
 
-use crate::nav::{load_world, make_tracker, prior_map, NavArgs};
+use crate::nav::{load_world, make_tracker, prior_map, StackArgs};
 use anyhow::{Context, Result};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
@@ -15,56 +15,23 @@ pub struct DemoArgs {
     /// Knock the robot over once mid-route (it must recover with the recovery policy): 0 = no, 1 = yes.
     #[arg(long, default_value_t = 1)]
     pub push: u8,
-    /// What tracks MPPI's velocity commands: `policy` (learned locomotion) or `wheels`.
-    #[arg(long, default_value = "policy")]
-    pub tracker: String,
-    #[arg(long, default_value = "policies/locomotion.safetensors")]
-    pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall. The default is the recovery run's iteration 1225: on
-    /// falls from a push while walking it does better than the drop-tuned ones (20 pushed A-to-B
-    /// trials reach B: 20 with 1225, 17 with the shipped policies/recovery.safetensors, 14 with 9775).
-    #[arg(long, default_value = "policies/recovery-nav.safetensors")]
-    pub recovery_policy: PathBuf,
-    /// MPPI settings to change (TOML, the fields of `MppiConfig`); the rest keep the eval's values.
-    #[arg(long)]
-    pub mppi_config: Option<PathBuf>,
+    #[command(flatten)]
+    pub stack: StackArgs,
 }
 
 pub fn run(a: DemoArgs) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
-    let nav = NavArgs {
-        world: a.world.clone(),
-        map: None,
-        trials: 1,
-        push: a.push != 0,
-        tracker: a.tracker.clone(),
-        locomotion_policy: a.locomotion_policy.clone(),
-        recovery_policy: a.recovery_policy.clone(),
-        mppi_config: a.mppi_config.clone(),
-        json: false,
-        seed: a.seed,
-    };
     let t0 = std::time::Instant::now();
     let map = prior_map(
         &world,
         &PathBuf::from(format!("out/maps/{}.qwmap", world.name)),
     )?;
-    let mut tracker = make_tracker(&nav)?;
-    let mut rc = if a.recovery_policy.exists() {
-        Some(quadwheel_eval::nav::RecoveryController::load(
-            &a.recovery_policy,
-            crate::poses::load_train_config(Path::new("configs/recovery.toml"))?.task,
-        )?)
-    } else {
-        None
-    };
+    let mut tracker = make_tracker(&a.stack, a.seed)?;
+    let mut rc = a.stack.recovery_controller(a.push != 0)?;
     let recovery = rc
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
-    let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
-    if let Some(p) = &a.mppi_config {
-        cfg.mppi = crate::nav::mppi_with_overrides(&cfg.mppi, p)?;
-    }
+    let mut cfg = a.stack.nav_config()?;
     // Live progress line: mode, distance to goal, sim time, real-time factor.
     let pb = indicatif::ProgressBar::new_spinner();
     let started = std::time::Instant::now();
@@ -84,7 +51,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
     )));
     eprintln!(
         "demo: world `{}`, A ({:.1}, {:.1}) -> B ({:.1}, {:.1}), tracker {}, push {}",
-        world.name, world.start.x, world.start.y, world.goal.x, world.goal.y, a.tracker, a.push
+        world.name,
+        world.start.x,
+        world.start.y,
+        world.goal.x,
+        world.goal.y,
+        a.stack.tracker,
+        a.push
     );
     let e = quadwheel_eval::nav::eval_nav(
         &world,

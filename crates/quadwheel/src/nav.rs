@@ -32,6 +32,17 @@ pub struct NavArgs {
     /// Push the robot over once mid-route (eval nav).
     #[arg(long)]
     pub push: bool,
+    #[command(flatten)]
+    pub stack: StackArgs,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// What `eval nav`, `eval localization` and `demo` share: the policies and the navigation settings.
+#[derive(clap::Args, Clone, Debug)]
+pub struct StackArgs {
     /// What tracks the velocity commands: `policy` (the learned locomotion policy) or `wheels`
     /// (legs locked, skid-steer wheels: a baseline that needs no trained policy).
     #[arg(long, default_value = "policy")]
@@ -47,10 +58,46 @@ pub struct NavArgs {
     /// `[path_follow]` tables); the fields not named keep the eval's values.
     #[arg(long)]
     pub mppi_config: Option<PathBuf>,
+    /// Supervisor settings to change (TOML, the fields of `SupervisorConfig`, e.g.
+    /// `recover_settle_s = 0.3`); the fields not named keep the eval's values.
     #[arg(long)]
-    pub json: bool,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    pub supervisor_config: Option<PathBuf>,
+}
+
+impl StackArgs {
+    /// The navigation eval's settings with the `--mppi-config` and `--supervisor-config` overlays.
+    pub fn nav_config(&self) -> Result<quadwheel_eval::nav::NavEvalConfig> {
+        let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
+        if let Some(p) = &self.mppi_config {
+            cfg.mppi = mppi_with_overrides(&cfg.mppi, p)?;
+        }
+        if let Some(p) = &self.supervisor_config {
+            cfg.supervisor = with_overrides(&cfg.supervisor, p, "supervisor config")?;
+        }
+        Ok(cfg)
+    }
+
+    /// The recovery policy RECOVER runs, or `None` (with a warning when falls are expected) when
+    /// its file is absent: a fall then ends the trial.
+    pub fn recovery_controller(
+        &self,
+        falls_expected: bool,
+    ) -> Result<Option<quadwheel_eval::nav::RecoveryController>> {
+        if !self.recovery_policy.exists() {
+            if falls_expected {
+                tracing::warn!(
+                    "no recovery policy at {}: a fall ends the trial",
+                    self.recovery_policy.display()
+                );
+            }
+            return Ok(None);
+        }
+        let task = crate::poses::load_train_config(Path::new("configs/recovery.toml"))?.task;
+        Ok(Some(quadwheel_eval::nav::RecoveryController::load(
+            &self.recovery_policy,
+            task,
+        )?))
+    }
 }
 
 /// Overlays the TOML file at `path` on `base`: tables merge key by key, other values replace.
@@ -70,20 +117,28 @@ fn merge_toml(base: &mut toml::Value, over: toml::Value) {
     }
 }
 
-/// `cfg` with the settings of the TOML file at `path` laid over it (unknown fields refused).
+/// `cfg` with the settings of the TOML file at `path` laid over it (unknown fields refused);
+/// `what` names the file in errors.
+fn with_overrides<T>(cfg: &T, path: &Path, what: &str) -> Result<T>
+where
+    T: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading {what} {}", path.display()))?;
+    let over: toml::Value =
+        toml::from_str(&text).with_context(|| format!("parsing {what} {}", path.display()))?;
+    let mut base = toml::Value::try_from(cfg)?;
+    merge_toml(&mut base, over);
+    base.try_into()
+        .with_context(|| format!("{what} {}", path.display()))
+}
+
+/// `cfg` with the MPPI settings of the TOML file at `path` laid over it, validated.
 pub fn mppi_with_overrides(
     cfg: &quadwheel_nav::mppi::MppiConfig,
     path: &Path,
 ) -> Result<quadwheel_nav::mppi::MppiConfig> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading MPPI config {}", path.display()))?;
-    let over: toml::Value =
-        toml::from_str(&text).with_context(|| format!("parsing MPPI config {}", path.display()))?;
-    let mut base = toml::Value::try_from(cfg)?;
-    merge_toml(&mut base, over);
-    let out: quadwheel_nav::mppi::MppiConfig = base
-        .try_into()
-        .with_context(|| format!("MPPI config {}", path.display()))?;
+    let out = with_overrides(cfg, path, "MPPI config")?;
     out.validate()
         .map_err(|e| anyhow::anyhow!("MPPI config {}: {e}", path.display()))?;
     Ok(out)
@@ -159,7 +214,7 @@ pub fn map_build(a: MapBuildArgs) -> Result<()> {
 }
 
 /// The velocity tracker the arguments ask for.
-pub fn make_tracker(a: &NavArgs) -> Result<Box<dyn VelocityTracker>> {
+pub fn make_tracker(a: &StackArgs, seed: u64) -> Result<Box<dyn VelocityTracker>> {
     match a.tracker.as_str() {
         "wheels" => Ok(Box::new(WheelTracker::new(&RobotConfig::default()))),
         "policy" => {
@@ -168,7 +223,7 @@ pub fn make_tracker(a: &NavArgs) -> Result<Box<dyn VelocityTracker>> {
                 &a.locomotion_policy,
                 cfg.task,
                 &RobotConfig::default(),
-                a.seed,
+                seed,
             )
             .with_context(|| {
                 format!(
@@ -188,7 +243,7 @@ pub fn eval_localization(a: NavArgs) -> Result<()> {
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = make_tracker(&a)?;
+    let mut tracker = make_tracker(&a.stack, a.seed)?;
     let cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
     let e = quadwheel_eval::localization::eval_localization(
         &world,
@@ -218,11 +273,8 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = make_tracker(&a)?;
-    let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
-    if let Some(p) = &a.mppi_config {
-        cfg.mppi = mppi_with_overrides(&cfg.mppi, p)?;
-    }
+    let mut tracker = make_tracker(&a.stack, a.seed)?;
+    let mut cfg = a.stack.nav_config()?;
     let pb = crate::progress_bar(a.trials as u64, "eval nav");
     let bar = pb.clone();
     cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
@@ -234,20 +286,7 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
             ));
         },
     )));
-    let mut rc = if a.recovery_policy.exists() {
-        Some(quadwheel_eval::nav::RecoveryController::load(
-            &a.recovery_policy,
-            crate::poses::load_train_config(Path::new("configs/recovery.toml"))?.task,
-        )?)
-    } else {
-        if a.push {
-            tracing::warn!(
-                "no recovery policy at {}: a fall ends the trial",
-                a.recovery_policy.display()
-            );
-        }
-        None
-    };
+    let mut rc = a.stack.recovery_controller(a.push)?;
     let recovery = rc
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
@@ -324,6 +363,21 @@ mod tests {
         let invalid = write("invalid", "batch_size = 0\n");
         assert!(mppi_with_overrides(&base, &invalid).is_err());
         for p in [p, bad, invalid] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+
+    #[test]
+    fn supervisor_overrides_change_only_the_named_fields_and_refuse_unknown_ones() {
+        let base = quadwheel_eval::nav::NavEvalConfig::default().supervisor;
+        let p = write("sup-ok", "recover_settle_s = 0.3\n");
+        let cfg = with_overrides(&base, &p, "supervisor config").expect("valid overrides");
+        assert_eq!(cfg.recover_settle_s, 0.3);
+        assert_eq!(cfg.recover_timeout_s, base.recover_timeout_s);
+        let bad = write("sup-bad", "recover_setle_s = 0.3\n");
+        let e = with_overrides(&base, &bad, "supervisor config").expect_err("unknown field");
+        assert!(format!("{e:#}").contains("recover_setle_s"), "{e:#}");
+        for p in [p, bad] {
             let _ = std::fs::remove_file(p);
         }
     }

@@ -40,6 +40,11 @@ pub struct EvalArgs {
     /// `collect-poses --push-falls`; each state once, up to --trials); --terrain is then ignored.
     #[arg(long)]
     pub poses: Option<PathBuf>,
+    /// Keep the policy in control this long after each success (s) and report how many of the
+    /// successes then held the success test throughout (`held_rate`) and how many fell
+    /// (`fell_after_rate`). 0, the default, ends each trial at its success, as the paper's episodes.
+    #[arg(long, default_value_t = 0.0)]
+    pub hold: f64,
 }
 
 pub fn train(mut a: TrainArgs) -> Result<()> {
@@ -129,6 +134,11 @@ pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>
 
 pub fn eval(a: EvalArgs) -> Result<()> {
     anyhow::ensure!(a.trials > 0, "--trials must be at least 1, got 0");
+    anyhow::ensure!(
+        a.hold.is_finite() && a.hold >= 0.0,
+        "--hold must be a duration >= 0 s, got {}",
+        a.hold
+    );
     let cfg = crate::poses::load_train_config(&a.config)?;
     let kinds = terrain_kinds(&a.terrain)?;
     let world = cfg.world(RobotConfig::default())?;
@@ -149,6 +159,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             n,
             a.seed,
             a.threads,
+            a.hold,
             &|n| pb.set_position(n as u64),
         )?);
         pb.finish_and_clear();
@@ -165,6 +176,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             a.trials,
             a.seed,
             a.threads,
+            a.hold,
             &|n| pb.set_position(n as u64),
         )?;
         pb.finish_and_clear();
@@ -207,6 +219,15 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                 r.mean_travel_m,
                 bins.join(" / ")
             );
+            if r.hold_s > 0.0 {
+                println!(
+                    "{:<10} after a {:.2} s hold: success test held {:.1} %, fell {:.1} % (of the successes)",
+                    "",
+                    r.hold_s,
+                    100.0 * r.held_rate,
+                    100.0 * r.fell_after_rate
+                );
+            }
         }
     }
     Ok(())
