@@ -103,7 +103,18 @@ pub struct RecoveryConfig {
     /// airborne), which counts as a success but is no stand. r_standing is paid once, at the
     /// success (the hold's last tick).
     pub success_hold_s: f64,
+    /// Curriculum on the hold (0: off, the hold is `success_hold_s` from the first iteration).
+    /// Otherwise training starts at a one-tick hold and lengthens it by one tick whenever the
+    /// training success rate (EMA over ~100 episodes) is above this share, at most every
+    /// [`HOLD_CURRICULUM_MIN_EPISODES`] episodes, up to `success_hold_s`. Evaluation always
+    /// holds the full `success_hold_s`.
+    pub success_hold_curriculum: f64,
 }
+
+/// Episodes between two steps of [`RecoveryConfig::success_hold_curriculum`] at least.
+pub const HOLD_CURRICULUM_MIN_EPISODES: u64 = 500;
+/// EMA weight of one episode in the hold curriculum's success rate.
+const HOLD_CURRICULUM_EMA: f64 = 0.01;
 
 impl RecoveryConfig {
     /// Consecutive control ticks the success test must pass (at least 1).
@@ -133,6 +144,7 @@ impl Default for RecoveryConfig {
             reset_ema: 0.05,
             pose_weighting: 0.0,
             success_hold_s: 0.0,
+            success_hold_curriculum: 0.0,
         }
     }
 }
@@ -366,6 +378,11 @@ pub struct RecoveryEnv {
     scratch: Vec<StepScratch>,
     pub unstable_resets: u64,
     pub sampler: ResetSampler,
+    /// Consecutive ticks a success must hold now (the curriculum's current step).
+    pub hold_ticks: u32,
+    /// The hold curriculum's success-rate EMA and the episodes since its last step.
+    hold_ema: f64,
+    episodes_since_hold: u64,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -400,6 +417,37 @@ pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
 }
 
 impl RecoveryEnv {
+    /// The hold a run starts at: one tick under the hold curriculum, else the full hold.
+    fn initial_hold_ticks(&self) -> u32 {
+        if self.cfg.success_hold_curriculum > 0.0 {
+            1
+        } else {
+            self.cfg.success_hold_ticks(self.world.physics.control_dt())
+        }
+    }
+
+    /// The hold curriculum's step after an episode's end (in env order: deterministic).
+    fn record_hold(&mut self, success: bool) {
+        let threshold = self.cfg.success_hold_curriculum;
+        let target = self.cfg.success_hold_ticks(self.world.physics.control_dt());
+        if threshold <= 0.0 || self.hold_ticks >= target {
+            return;
+        }
+        let x = f64::from(u8::from(success));
+        self.hold_ema += HOLD_CURRICULUM_EMA * (x - self.hold_ema);
+        self.episodes_since_hold += 1;
+        if self.hold_ema > threshold && self.episodes_since_hold >= HOLD_CURRICULUM_MIN_EPISODES {
+            self.hold_ticks += 1;
+            self.episodes_since_hold = 0;
+            tracing::info!(
+                hold_ticks = self.hold_ticks,
+                hold_s = f64::from(self.hold_ticks) * self.world.physics.control_dt(),
+                success_ema = self.hold_ema,
+                "success hold lengthened"
+            );
+        }
+    }
+
     pub fn new(
         cfg: RecoveryConfig,
         world: SimWorld,
@@ -452,7 +500,11 @@ impl RecoveryEnv {
             scratch: vec![StepScratch::default(); num_envs],
             unstable_resets: 0,
             sampler,
+            hold_ticks: 1,
+            hold_ema: 0.0,
+            episodes_since_hold: 0,
         };
+        env.hold_ticks = env.initial_hold_ticks();
         let poses = env.poses.clone();
         for e in env.envs.iter_mut() {
             reset_env(e, &poses, &env.sampler);
@@ -672,6 +724,11 @@ impl VecEnv for RecoveryEnv {
         w.put_f64s(&self.sampler.pose_regret);
         let streaks: Vec<f64> = self.envs.iter().map(|e| e.success_streak as f64).collect();
         w.put_f64s(&streaks);
+        w.put_f64s(&[
+            f64::from(self.hold_ticks),
+            self.hold_ema,
+            self.episodes_since_hold as f64,
+        ]);
         Some(w.bytes)
     }
 
@@ -721,6 +778,19 @@ impl VecEnv for RecoveryEnv {
                 e.success_streak = k as u32;
             }
         }
+        // The hold curriculum's state; a run resumed under another hold setting takes that one's.
+        self.hold_ticks = self.initial_hold_ticks();
+        if !r.at_end() {
+            let h = r.f64s()?;
+            if h.len() != 3 {
+                return Err("env state corrupt (success hold)".into());
+            }
+            if self.cfg.success_hold_curriculum > 0.0 {
+                let target = self.cfg.success_hold_ticks(self.world.physics.control_dt());
+                self.hold_ticks = (h[0] as u32).clamp(1, target);
+                (self.hold_ema, self.episodes_since_hold) = (h[1], h[2] as u64);
+            }
+        }
         // Resumed on a smaller pose dataset (e.g. a 100,000-drop run continued on the first
         // 16,220): an episode begun from a pose the new dataset does not hold starts afresh from
         // one it does, so that its end is recorded against a pose that exists.
@@ -761,7 +831,7 @@ impl VecEnv for RecoveryEnv {
         let (h_star, dq, max_steps) = (self.h_star, self.default_q, self.max_steps);
         let limits = self.world.robot.joint_limits();
         let dt = self.world.physics.control_dt();
-        let hold = cfg.success_hold_ticks(dt);
+        let hold = self.hold_ticks;
         let poses = self.poses.clone();
         let sampler = &self.sampler;
         let w = &cfg.rewards;
@@ -863,6 +933,7 @@ impl VecEnv for RecoveryEnv {
                 });
         });
         out.episodes.clear();
+        let mut finished_successes = Vec::new();
         for (i, s) in self.scratch.iter_mut().enumerate() {
             out.rewards[i] = s.reward;
             out.dones[i] = s.done;
@@ -874,7 +945,11 @@ impl VecEnv for RecoveryEnv {
             if let Some((tile, pose, success, time_frac)) = s.finished.take() {
                 self.sampler.record(tile, success, self.cfg.reset_ema);
                 self.sampler.record_pose(pose, success, time_frac);
+                finished_successes.push(success);
             }
+        }
+        for success in finished_successes {
+            self.record_hold(success);
         }
         if self.cfg.reset_weighting > 0.0 || self.cfg.pose_weighting > 0.0 {
             self.sampler.update_cdf();
@@ -921,8 +996,22 @@ impl RecoveryTrainConfig {
     /// Checks the values a TOML file can get wrong, naming the field.
     pub fn validate(&self) -> Result<(), String> {
         let (t, d) = (&self.terrain, &self.drop);
-        let checks: [(bool, String); 8] = [
+        let checks: [(bool, String); 10] = [
             (self.num_envs > 0, "num_envs must be at least 1".into()),
+            (
+                (0.0..self.task.episode_s).contains(&self.task.success_hold_s),
+                format!(
+                    "task.success_hold_s must be in [0, episode_s), got {}",
+                    self.task.success_hold_s
+                ),
+            ),
+            (
+                (0.0..1.0).contains(&self.task.success_hold_curriculum),
+                format!(
+                    "task.success_hold_curriculum must be a success share in [0, 1), got {}",
+                    self.task.success_hold_curriculum
+                ),
+            ),
             (
                 t.tile_size > 0.0 && t.rows > 0 && !t.columns.is_empty(),
                 "terrain: tile_size must be > 0, rows and columns non-empty".into(),
@@ -1419,6 +1508,8 @@ mod tests {
         assert!(bad(&|c| c.terrain.border = 1.6).contains("border (1.6)"));
         assert!(bad(&|c| c.drop.min_height = 3.0).contains("min_height"));
         assert!(bad(&|c| c.num_envs = 0).contains("num_envs"));
+        assert!(bad(&|c| c.task.success_hold_s = -0.1).contains("success_hold_s"));
+        assert!(bad(&|c| c.task.success_hold_curriculum = 1.5).contains("success_hold_curriculum"));
         assert!(RecoveryTrainConfig::default().validate().is_ok());
     }
 

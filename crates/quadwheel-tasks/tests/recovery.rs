@@ -238,21 +238,18 @@ fn pose_weighting_draws_failed_and_slow_poses_in_proportion_to_regret_squared() 
     );
 }
 
-/// `success_hold_s`: the episode of a robot standing from its first tick ends as a success on the
-/// hold's last tick, not the first; its time to success is the first tick's, and r_standing is paid
-/// once. With no hold (the paper's test) it ends on the first tick.
-#[test]
-fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
-    use quadwheel_rl::{StepResult, VecEnv};
+/// A config with 1 s episodes and no observation noise, its world, and a one-pose dataset: a
+/// settled stand in the default pose on the first (flat) tile.
+fn standing_start() -> (
+    RecoveryTrainConfig,
+    quadwheel_sim::SimWorld,
+    std::sync::Arc<PoseDataset>,
+) {
     use quadwheel_tasks::poses::Pose;
-    use quadwheel_tasks::recovery::RecoveryEnv;
-    use std::sync::Arc;
     let mut cfg = small_config();
     cfg.task.episode_s = 1.0;
     cfg.task.noise.enabled = false;
     let world = cfg.world(RobotConfig::default()).unwrap();
-    let dt = world.physics.control_dt();
-    // A settled stand in the default pose on the first (flat) tile.
     let mut sim = world.make_sim().unwrap();
     let (h, q) = (
         world.robot.nominal_base_height(),
@@ -273,7 +270,7 @@ fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
     }
     assert!(clearance(&sim, h, 0.1).1, "the start state stands");
     let (qpos, qvel) = sim.state();
-    let poses = Arc::new(PoseDataset {
+    let poses = std::sync::Arc::new(PoseDataset {
         header: PoseDataset::new_header(&world, 1).unwrap(),
         poses: vec![Pose {
             tile: 0,
@@ -281,6 +278,18 @@ fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
             qvel,
         }],
     });
+    (cfg, world, poses)
+}
+
+/// `success_hold_s`: the episode of a robot standing from its first tick ends as a success on the
+/// hold's last tick, not the first; its time to success is the first tick's, and r_standing is paid
+/// once. With no hold (the paper's test) it ends on the first tick.
+#[test]
+fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
+    use quadwheel_rl::{StepResult, VecEnv};
+    use quadwheel_tasks::recovery::RecoveryEnv;
+    let (cfg, world, poses) = standing_start();
+    let dt = world.physics.control_dt();
     let standing_bonus = cfg.task.rewards.standing
         * if cfg.task.rewards.scale_by_dt {
             dt
@@ -319,4 +328,53 @@ fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
             "hold {hold_s}: r_standing {bonus}, paid once ({standing_bonus})"
         );
     }
+}
+
+/// `success_hold_curriculum`: the hold starts at one tick and grows a tick at a time, at most every
+/// `HOLD_CURRICULUM_MIN_EPISODES` episodes, while the success rate is above the share, to the full hold.
+#[test]
+fn the_hold_curriculum_lengthens_the_hold_a_tick_at_a_time() {
+    use quadwheel_rl::{StepResult, VecEnv};
+    use quadwheel_tasks::recovery::{RecoveryEnv, HOLD_CURRICULUM_MIN_EPISODES};
+    let (mut cfg, world, poses) = standing_start();
+    let dt = world.physics.control_dt();
+    cfg.task.success_hold_s = 4.0 * dt;
+    cfg.task.success_hold_curriculum = 0.5;
+    let n = 16;
+    let mut env = RecoveryEnv::new(cfg.task.clone(), world, poses, n, 2, 3).unwrap();
+    assert_eq!(env.hold_ticks, 1);
+    let actions = vec![0.0; n * env.layout().action_dim()];
+    let mut out = StepResult::new(n);
+    let (mut episodes, mut steps_at) = (0u64, vec![(1u32, 0u64)]);
+    for _ in 0..2000 {
+        env.step(&actions, &mut out);
+        for ep in &out.episodes {
+            assert_eq!(ep.success, Some(true), "a stand succeeds at every hold");
+        }
+        episodes += out.episodes.len() as u64;
+        if env.hold_ticks != steps_at.last().unwrap().0 {
+            steps_at.push((env.hold_ticks, episodes));
+        }
+        if env.hold_ticks == 4 {
+            break;
+        }
+    }
+    let ticks: Vec<u32> = steps_at.iter().map(|s| s.0).collect();
+    assert_eq!(ticks, [1, 2, 3, 4], "{steps_at:?}");
+    // (counted per step of all envs: up to n episodes end in the step of a change)
+    for w in steps_at.windows(2) {
+        assert!(
+            w[1].1 - w[0].1 + n as u64 >= HOLD_CURRICULUM_MIN_EPISODES,
+            "{steps_at:?}"
+        );
+    }
+    // A checkpoint carries the curriculum's step.
+    let state = env.save_state().unwrap();
+    let (cfg2, world2, poses2) = standing_start();
+    let mut task = cfg2.task.clone();
+    task.success_hold_s = cfg.task.success_hold_s;
+    task.success_hold_curriculum = 0.5;
+    let mut again = RecoveryEnv::new(task, world2, poses2, n, 2, 3).unwrap();
+    again.load_state(&state).unwrap();
+    assert_eq!(again.hold_ticks, 4);
 }
