@@ -100,8 +100,8 @@ pub struct RecoveryConfig {
     /// long (s) before the episode ends as a success; its time to success is the streak's first
     /// tick. 0 is the paper's test, one tick. Ours: a policy trained on the one-tick test learns to
     /// pass it mid-leap (base rising through the clearance band with four wheels still down, then
-    /// airborne), which counts as a success but is no stand. r_standing is paid once, at the
-    /// success (the hold's last tick).
+    /// airborne), which counts as a success but is no stand. r_standing is paid on each tick the
+    /// test passes, so a stand earns it through the hold and a leap for a tick or two.
     pub success_hold_s: f64,
     /// Curriculum on the hold (0: off, the hold is `success_hold_s` from the first iteration).
     /// Otherwise training starts at a one-tick hold and lengthens it by one tick whenever the
@@ -876,18 +876,18 @@ impl VecEnv for RecoveryEnv {
                         reset_env(e, &poses, sampler);
                         return;
                     }
-                    let mut terms =
-                        reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
-                    // r_standing's test is the tick's; the bonus is paid once, at the success
-                    // (with a hold, its last tick: paid per passing tick, the bonus was farmed by
-                    // passing the test again and again without standing, seen at once from 4050).
+                    let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
+                    // r_standing is the tick's test (the reward table's indicator), paid on every
+                    // tick it passes until the held success ends the episode: a hold cut short
+                    // still earns its ticks. (Paid once, at the held success, a 4050 resumed under
+                    // a five-tick hold lost every success within 100 iterations and its get-up with
+                    // them: nothing it did earned the bonus any more.)
                     e.success_streak = if terms[6] > 0.0 {
                         e.success_streak + 1
                     } else {
                         0
                     };
                     let success = e.success_streak >= hold;
-                    terms[6] = f64::from(u8::from(success));
                     let mut r = 0.0;
                     for k in 0..7 {
                         let v = weights[k] * terms[k] * scale;

@@ -283,9 +283,9 @@ fn standing_start() -> (
 
 /// `success_hold_s`: the episode of a robot standing from its first tick ends as a success on the
 /// hold's last tick, not the first; its time to success is the first tick's, and r_standing is paid
-/// once. With no hold (the paper's test) it ends on the first tick.
+/// on each of the hold's ticks. With no hold (the paper's test) it ends on the first tick.
 #[test]
-fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
+fn a_held_success_ends_after_the_hold_and_pays_r_standing_each_tick() {
     use quadwheel_rl::{StepResult, VecEnv};
     use quadwheel_tasks::recovery::RecoveryEnv;
     let (cfg, world, poses) = standing_start();
@@ -323,9 +323,10 @@ fn a_held_success_ends_after_the_hold_with_one_standing_bonus() {
             "hold {hold_s}: time {time}, the first tick's"
         );
         let bonus = ep.extras[6] as f64;
+        let paid = standing_bonus * ticks as f64;
         assert!(
-            (bonus - standing_bonus).abs() < 1e-4,
-            "hold {hold_s}: r_standing {bonus}, paid once ({standing_bonus})"
+            (bonus - paid).abs() < 1e-4,
+            "hold {hold_s}: r_standing {bonus}, paid on each of {ticks} ticks ({paid})"
         );
     }
 }
