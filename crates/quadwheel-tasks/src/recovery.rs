@@ -100,8 +100,9 @@ pub struct RecoveryConfig {
     /// long (s) before the episode ends as a success; its time to success is the streak's first
     /// tick. 0 is the paper's test, one tick. Ours: a policy trained on the one-tick test learns to
     /// pass it mid-leap (base rising through the clearance band with four wheels still down, then
-    /// airborne), which counts as a success but is no stand. r_standing is paid on each tick the
-    /// test passes, so a stand earns it through the hold and a leap for a tick or two.
+    /// airborne), which counts as a success but is no stand. In training the episode ends at the
+    /// first streak: a success if it lasts the hold, a failure if it breaks; r_standing is paid on
+    /// each of its ticks. In evaluation any streak that lasts the hold is a success.
     pub success_hold_s: f64,
     /// Curriculum on the hold (0: off, the hold is `success_hold_s` from the first iteration).
     /// Otherwise training starts at a one-tick hold and lengthens it by one tick whenever the
@@ -877,11 +878,15 @@ impl VecEnv for RecoveryEnv {
                         return;
                     }
                     let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
-                    // r_standing is the tick's test (the reward table's indicator), paid on every
-                    // tick it passes until the held success ends the episode: a hold cut short
-                    // still earns its ticks. (Paid once, at the held success, a 4050 resumed under
-                    // a five-tick hold lost every success within 100 iterations and its get-up with
-                    // them: nothing it did earned the bonus any more.)
+                    // r_standing is the tick's test (the reward table's indicator), paid on each
+                    // tick it passes. With a hold the episode ends at the first streak: a success
+                    // if it lasts the hold, else a failure (terminal) on the tick it breaks, so a
+                    // stand cut short still earns its ticks but a leap cannot pass the test again
+                    // and again. (Paid once at the held success, a 4050 resumed under a five-tick
+                    // hold lost every success within 100 iterations, and its get-up with them;
+                    // paid per tick with the episode going on, it learned to hop through the test
+                    // ~20 times an episode, success 2-10 %.)
+                    let broken = e.success_streak > 0 && terms[6] == 0.0;
                     e.success_streak = if terms[6] > 0.0 {
                         e.success_streak + 1
                     } else {
@@ -897,8 +902,8 @@ impl VecEnv for RecoveryEnv {
                     e.last_action.copy_from_slice(a);
                     // Time to success: the first tick of the held streak.
                     let success_step = e.step + 1 - e.success_streak.min(e.step);
-                    let time_out = e.step >= max_steps;
-                    let done = success || time_out;
+                    let time_out = e.step >= max_steps && !broken;
+                    let done = success || broken || time_out;
                     e.ret += r as f32;
                     let mut episode = None;
                     let mut finished = None;

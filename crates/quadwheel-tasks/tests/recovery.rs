@@ -379,3 +379,51 @@ fn the_hold_curriculum_lengthens_the_hold_a_tick_at_a_time() {
     again.load_state(&state).unwrap();
     assert_eq!(again.hold_ticks, 4);
 }
+
+/// With a hold, a training episode ends at its first streak: a robot thrown upwards from a stand
+/// passes the test on its first tick and is airborne on the next, and that ends the episode as a
+/// failure (terminal, not a time-out) with one tick of r_standing.
+#[test]
+fn a_streak_that_breaks_ends_the_training_episode_as_a_failure() {
+    use quadwheel_rl::{StepResult, VecEnv};
+    use quadwheel_tasks::recovery::RecoveryEnv;
+    let (mut cfg, world, poses) = standing_start();
+    let dt = world.physics.control_dt();
+    cfg.task.success_hold_s = 5.0 * dt;
+    let mut thrown = (*poses).clone();
+    thrown.poses[0].qvel[2] = 1.5; // the free joint's vertical velocity, m/s
+    let mut env = RecoveryEnv::new(
+        cfg.task.clone(),
+        world,
+        std::sync::Arc::new(thrown),
+        1,
+        1,
+        3,
+    )
+    .unwrap();
+    let actions = vec![0.0; env.layout().action_dim()];
+    let mut out = StepResult::new(1);
+    for tick in 1..=20u32 {
+        env.step(&actions, &mut out);
+        if let Some(ep) = out.episodes.first() {
+            assert_eq!(ep.success, Some(false));
+            assert!(out.dones[0] && !out.time_outs[0], "a terminal failure");
+            assert!(
+                tick < 5,
+                "ended on tick {tick}, before the hold could complete"
+            );
+            let standing = cfg.task.rewards.standing
+                * if cfg.task.rewards.scale_by_dt {
+                    dt
+                } else {
+                    1.0
+                };
+            assert!(
+                ep.extras[6] as f64 > 0.5 * standing,
+                "the streak's ticks were paid"
+            );
+            return;
+        }
+    }
+    panic!("the episode did not end on a broken streak");
+}
