@@ -56,12 +56,14 @@ fn shipped_locomotion_policy_follows_half_a_metre_per_second() {
     );
 }
 
-/// The shipped recovery policy on fresh flat-ground drops (fixed seed). The floor is the success
-/// measured when it was shipped, minus a margin for run-to-run noise: a regression guard, not the
-/// paper's target (see the recovery issue for that).
+/// The shipped recovery policy on fresh flat-ground drops (fixed seed), with the success test held
+/// 0.2 s (configs/recovery-held-eval.toml): it must stand, not pass the paper's one-tick test on the
+/// way up (the drop-tuned 4050 passed that on 100 % of flat drops and held 0.2 s on none). A
+/// regression guard, not the paper's target (see the recovery issue for that).
 #[test]
 fn shipped_recovery_policy_regression_guard() {
-    let cfg = RecoveryTrainConfig::from_file(&repo("configs/recovery.toml")).unwrap();
+    let cfg = RecoveryTrainConfig::from_file(&repo("configs/recovery-held-eval.toml")).unwrap();
+    assert!(cfg.task.success_hold_s >= 0.2);
     let world = cfg.world(RobotConfig::default()).unwrap();
     let policy = quadwheel_rl::policy::Policy::load(
         &repo("policies/recovery.safetensors"),
@@ -100,8 +102,8 @@ fn shipped_recovery_policy_regression_guard() {
     );
 }
 
-/// Measured at shipping (iteration 10900): 100 % over these 196 settled drops of 200 (seed 11), mean 0.61 s;
-/// the issue's own guard is 85 %.
+/// The issue's own guard is 85 % (on the one-tick test); the shipped 1225, held 0.2 s: 99.5 % of these 196
+/// settled drops of 200 (seed 11), mean 1.10 s.
 const RECOVERY_FLOOR: f64 = 0.85;
 
 /// Push-falls: the shipped locomotion policy walks, a push throws the robot over, and the state at the

@@ -49,10 +49,9 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall. The default is the recovery run's iteration 1225: on
-    /// falls from a push while walking it does better than the drop-tuned ones (20 pushed A-to-B
-    /// trials reach B: 20 with 1225, 17 with the shipped policies/recovery.safetensors, 14 with 9775).
-    #[arg(long, default_value = "policies/recovery-nav.safetensors")]
+    /// Recovery policy used after a fall: the shipped one (iteration 1225, the only one of ours that
+    /// stands rather than passing the success test mid-leap; 20 of 20 pushed A-to-B trials reach B).
+    #[arg(long, default_value = "policies/recovery.safetensors")]
     pub recovery_policy: PathBuf,
     /// MPPI settings to change (TOML, the fields of `MppiConfig`, e.g. `vx_std = 0.15` or
     /// `[path_follow]` tables); the fields not named keep the eval's values.
