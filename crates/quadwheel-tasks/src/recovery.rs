@@ -122,6 +122,15 @@ impl RecoveryConfig {
     pub fn success_hold_ticks(&self, control_dt: f64) -> u32 {
         ((self.success_hold_s / control_dt).round() as u32).max(1)
     }
+
+    /// The hold a run starts at: one tick under the hold curriculum, else the full hold.
+    pub fn initial_hold_ticks(&self, control_dt: f64) -> u32 {
+        if self.success_hold_curriculum > 0.0 {
+            1
+        } else {
+            self.success_hold_ticks(control_dt)
+        }
+    }
 }
 
 /// Weight of a pose not yet tried under [`RecoveryConfig::pose_weighting`] (that of a success at
@@ -418,15 +427,6 @@ pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
 }
 
 impl RecoveryEnv {
-    /// The hold a run starts at: one tick under the hold curriculum, else the full hold.
-    fn initial_hold_ticks(&self) -> u32 {
-        if self.cfg.success_hold_curriculum > 0.0 {
-            1
-        } else {
-            self.cfg.success_hold_ticks(self.world.physics.control_dt())
-        }
-    }
-
     /// The hold curriculum's step after an episode's end (in env order: deterministic).
     fn record_hold(&mut self, success: bool) {
         let threshold = self.cfg.success_hold_curriculum;
@@ -466,6 +466,7 @@ impl RecoveryEnv {
         let h_star = world.robot.nominal_base_height();
         let default_q = world.robot.default_joint_pos();
         let max_steps = (cfg.episode_s / world.physics.control_dt()).round() as u32;
+        let hold_ticks = cfg.initial_hold_ticks(world.physics.control_dt());
         let num_tiles = match world.ground.as_ref() {
             quadwheel_sim::Ground::Terrain(t) => t.tiles.len(),
             _ => 0,
@@ -501,11 +502,10 @@ impl RecoveryEnv {
             scratch: vec![StepScratch::default(); num_envs],
             unstable_resets: 0,
             sampler,
-            hold_ticks: 1,
+            hold_ticks,
             hold_ema: 0.0,
             episodes_since_hold: 0,
         };
-        env.hold_ticks = env.initial_hold_ticks();
         let poses = env.poses.clone();
         for e in env.envs.iter_mut() {
             reset_env(e, &poses, &env.sampler);
@@ -780,7 +780,7 @@ impl VecEnv for RecoveryEnv {
             }
         }
         // The hold curriculum's state; a run resumed under another hold setting takes that one's.
-        self.hold_ticks = self.initial_hold_ticks();
+        self.hold_ticks = self.cfg.initial_hold_ticks(self.world.physics.control_dt());
         if !r.at_end() {
             let h = r.f64s()?;
             if h.len() != 3 {
