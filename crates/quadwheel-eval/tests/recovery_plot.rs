@@ -15,6 +15,8 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         success_times_s: times,
         by_difficulty: vec![],
         success_hold_s: 0.02,
+        success_max_lin_vel: 0.0,
+        success_max_ang_vel: 0.0,
         hold_s: 0.0,
         held_rate: f64::NAN,
         fell_after_rate: f64::NAN,

@@ -110,6 +110,13 @@ pub struct RecoveryConfig {
     /// [`HOLD_CURRICULUM_MIN_EPISODES`] episodes, up to `success_hold_s`. Evaluation always
     /// holds the full `success_hold_s`.
     pub success_hold_curriculum: f64,
+    /// Ours (0: off, the paper's test): the success test also needs the base to be nearly still,
+    /// its linear speed (m/s, world frame) below this. A leap through the clearance band (base
+    /// rising at > 1 m/s with four wheels still down) fails it; a stand passes. One tick is
+    /// still enough, so the sparse r_standing stays as dense as the paper's.
+    pub success_max_lin_vel: f64,
+    /// Ours (0: off): likewise the base's angular speed (rad/s).
+    pub success_max_ang_vel: f64,
 }
 
 /// Episodes between two steps of [`RecoveryConfig::success_hold_curriculum`] at least.
@@ -121,6 +128,18 @@ impl RecoveryConfig {
     /// Consecutive control ticks the success test must pass (at least 1).
     pub fn success_hold_ticks(&self, control_dt: f64) -> u32 {
         ((self.success_hold_s / control_dt).round() as u32).max(1)
+    }
+
+    /// The task's success test on one tick: the paper's [`clearance`] test and, where set, the
+    /// base speed gates (`success_max_lin_vel`, `success_max_ang_vel`). Returns (c, success).
+    pub fn success_test(&self, sim: &RobotSim, h_star: f64) -> (Option<f64>, bool) {
+        let (c, ok) = clearance(sim, h_star, self.epsilon);
+        let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let lin_ok = self.success_max_lin_vel <= 0.0
+            || norm(sim.base_lin_vel_world()) < self.success_max_lin_vel;
+        let ang_ok =
+            self.success_max_ang_vel <= 0.0 || norm(sim.base_ang_vel()) < self.success_max_ang_vel;
+        (c, ok && lin_ok && ang_ok)
     }
 
     /// The hold a run starts at: one tick under the hold curriculum, else the full hold.
@@ -155,6 +174,8 @@ impl Default for RecoveryConfig {
             pose_weighting: 0.0,
             success_hold_s: 0.0,
             success_hold_curriculum: 0.0,
+            success_max_lin_vel: 0.0,
+            success_max_ang_vel: 0.0,
         }
     }
 }
@@ -346,7 +367,7 @@ pub fn reward_terms(
     action: &[f32],
     last: &[f32],
     h_star: f64,
-    eps: f64,
+    cfg: &RecoveryConfig,
     default_q: &[f64; NUM_JOINTS],
 ) -> [f64; 7] {
     let tau2: f64 = sim.torques.iter().map(|t| t * t).sum();
@@ -370,7 +391,7 @@ pub fn reward_terms(
     // is paid once, at the success that ends the episode. With the looser gate a policy can hover
     // tilted between the two thresholds and collect +50 every step without ever succeeding (seen
     // here after ~300 iterations).
-    let standing = clearance(sim, h_star, eps).1 as u8 as f64;
+    let standing = cfg.success_test(sim, h_star).1 as u8 as f64;
     [tau2, acc2, rate, wheel, orientation, joint_track, standing]
 }
 
@@ -877,7 +898,7 @@ impl VecEnv for RecoveryEnv {
                         reset_env(e, &poses, sampler);
                         return;
                     }
-                    let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg.epsilon, &dq);
+                    let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg, &dq);
                     // r_standing is the tick's test (the reward table's indicator), paid on each
                     // tick it passes. With a hold the episode ends at the first streak: a success
                     // if it lasts the hold, else a failure (terminal) on the tick it breaks, so a
@@ -1001,8 +1022,15 @@ impl RecoveryTrainConfig {
     /// Checks the values a TOML file can get wrong, naming the field.
     pub fn validate(&self) -> Result<(), String> {
         let (t, d) = (&self.terrain, &self.drop);
-        let checks: [(bool, String); 10] = [
+        let checks: [(bool, String); 11] = [
             (self.num_envs > 0, "num_envs must be at least 1".into()),
+            (
+                self.task.success_max_lin_vel >= 0.0 && self.task.success_max_ang_vel >= 0.0,
+                format!(
+                    "task.success_max_lin_vel and success_max_ang_vel must be >= 0 (0: off), got {} and {}",
+                    self.task.success_max_lin_vel, self.task.success_max_ang_vel
+                ),
+            ),
             (
                 (0.0..self.task.episode_s).contains(&self.task.success_hold_s),
                 format!(
@@ -1100,6 +1128,10 @@ pub struct RecoveryEvalRow {
     /// How long the success test had to hold for a success (s; one control tick is the paper's
     /// test, see `RecoveryConfig::success_hold_s`).
     pub success_hold_s: f64,
+    /// The success test's base speed gates (m/s, rad/s; 0: off, the paper's test; see
+    /// `RecoveryConfig::success_max_lin_vel`).
+    pub success_max_lin_vel: f64,
+    pub success_max_ang_vel: f64,
     /// After a success the policy is kept in control this long (s; 0: the trial ends at the
     /// success, as the paper's episodes do) to see whether the robot stays standing.
     pub hold_s: f64,
@@ -1331,7 +1363,7 @@ pub fn evaluate_recovery_from(
                         if !stepped(&mut state, &mut pol) {
                             break;
                         }
-                        streak = if clearance(&state.sim, h_star, cfg.epsilon).1 {
+                        streak = if cfg.success_test(&state.sim, h_star).1 {
                             streak + 1
                         } else {
                             0
@@ -1351,7 +1383,7 @@ pub fn evaluate_recovery_from(
                                 (held, fell_after) = (false, true);
                                 break;
                             }
-                            held &= clearance(&state.sim, h_star, cfg.epsilon).1;
+                            held &= cfg.success_test(&state.sim, h_star).1;
                             fell_after |= state.sim.projected_gravity()[2] > FALLEN_GRAVITY_Z
                                 || state.sim.contacts.trunk_contact;
                         }
@@ -1419,6 +1451,8 @@ pub fn evaluate_recovery_from(
         },
         by_difficulty: difficulty_bins(&valid),
         success_hold_s: success_hold as f64 * dt,
+        success_max_lin_vel: cfg.success_max_lin_vel,
+        success_max_ang_vel: cfg.success_max_ang_vel,
         hold_s: hold_steps as f64 * dt,
         held_rate: share(&|r| r.held),
         fell_after_rate: share(&|r| r.fell_after),
@@ -1489,6 +1523,9 @@ mod tests {
         want.task.reset_weighting = 0.0;
         want.ppo.symmetry_augmentation = true;
         assert_eq!(load("recovery-symmetry.toml"), want);
+        want.task.success_max_lin_vel = 0.5;
+        want.task.success_max_ang_vel = 1.0;
+        assert_eq!(load("recovery-settled.toml"), want);
     }
 
     #[test]
@@ -1515,6 +1552,7 @@ mod tests {
         assert!(bad(&|c| c.num_envs = 0).contains("num_envs"));
         assert!(bad(&|c| c.task.success_hold_s = -0.1).contains("success_hold_s"));
         assert!(bad(&|c| c.task.success_hold_curriculum = 1.5).contains("success_hold_curriculum"));
+        assert!(bad(&|c| c.task.success_max_lin_vel = -1.0).contains("success_max_lin_vel"));
         assert!(RecoveryTrainConfig::default().validate().is_ok());
     }
 

@@ -3,12 +3,62 @@
 
 use quadwheel_robot::RobotConfig;
 use quadwheel_tasks::poses::{DropConfig, PoseDataset};
-use quadwheel_tasks::recovery::{clearance, reward_terms, RecoveryTrainConfig};
+use quadwheel_tasks::recovery::{clearance, reward_terms, RecoveryConfig, RecoveryTrainConfig};
 
 fn small_config() -> RecoveryTrainConfig {
     let mut c = RecoveryTrainConfig::default();
     c.terrain.rows = 2;
     c
+}
+
+/// `success_max_lin_vel` / `success_max_ang_vel`: a still stand passes the gated test; the same pose
+/// with the base moving up at 1 m/s (a leap through the clearance band) or spinning at 2 rad/s passes
+/// the paper's test but not the gated one; off (0), the gate changes nothing.
+#[test]
+fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
+    let cfg = small_config();
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let mut sim = world.make_sim().unwrap();
+    let h = world.robot.nominal_base_height();
+    let q = world.robot.default_joint_pos();
+    let quadwheel_sim::Ground::Terrain(t) = world.ground.as_ref() else {
+        panic!()
+    };
+    let c = t.tiles[0].center;
+    sim.set_pose([c[0], c[1], h + 0.01], [1.0, 0.0, 0.0, 0.0], &q);
+    let targets = quadwheel_sim::JointTargets {
+        leg_pos: std::array::from_fn(|i| q[i]),
+        wheel_vel: [0.0; 4],
+        wheel_hold: Some([0.0; 4]),
+    };
+    for _ in 0..50 {
+        sim.control_step(&targets);
+    }
+    let mut gated = RecoveryConfig::default();
+    gated.success_max_lin_vel = 0.5;
+    gated.success_max_ang_vel = 1.0;
+    let paper = RecoveryConfig::default();
+    assert!(paper.success_test(&sim, h).1 && clearance(&sim, h, 0.1).1);
+    assert!(
+        gated.success_test(&sim, h).1,
+        "a still stand passes the gate"
+    );
+    let (qpos, qvel) = sim.state();
+    for (index, speed) in [(2, 1.0), (5, 2.0)] {
+        let mut v = qvel.clone();
+        v[index] = speed;
+        sim.set_state(&qpos, &v).unwrap();
+        assert!(
+            paper.success_test(&sim, h).1,
+            "the paper's test ignores speed (qvel[{index}] = {speed})"
+        );
+        assert!(
+            !gated.success_test(&sim, h).1,
+            "the gate fails a moving base (qvel[{index}] = {speed})"
+        );
+        let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &gated, &q);
+        assert_eq!(terms[6], 0.0, "no r_standing for a pass through the test");
+    }
 }
 
 #[test]
@@ -44,7 +94,14 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
         "standing robot: c = {c:?}, feet {}",
         sim.contacts.feet_in_contact()
     );
-    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, 0.1, &q);
+    let terms = reward_terms(
+        &sim,
+        &[0.0; 16],
+        &[0.0; 16],
+        h,
+        &RecoveryConfig::default(),
+        &q,
+    );
     assert_eq!(terms[6], 1.0, "r_standing fires when standing");
     assert!(
         (terms[4] - 1.0).abs() < 0.01,
@@ -67,7 +124,14 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
     }
     let (_, ok) = clearance(&sim, h, 0.1);
     assert!(!ok);
-    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, 0.1, &q);
+    let terms = reward_terms(
+        &sim,
+        &[0.0; 16],
+        &[0.0; 16],
+        h,
+        &RecoveryConfig::default(),
+        &q,
+    );
     assert_eq!(terms[6], 0.0);
     assert!((terms[4] - (-2.0f64).exp()).abs() < 0.02, "{}", terms[4]);
     assert_eq!(terms[5], 0.0, "joint tracking is gated on g_bz < -3/4");
