@@ -5,7 +5,9 @@ use quadwheel_eval::nav_tracker::VelocityTracker;
 use quadwheel_robot::RobotConfig;
 use quadwheel_sim::{Ground, PhysicsConfig, SimWorld, Terrain, TerrainConfig, TerrainKind};
 use quadwheel_tasks::locomotion::LocomotionTrainConfig;
-use quadwheel_tasks::recovery::{evaluate_recovery, recovery_layout, RecoveryTrainConfig};
+use quadwheel_tasks::recovery::{
+    evaluate_recovery, recovery_layout, RecoveryEvalOptions, RecoveryTrainConfig,
+};
 use std::path::Path;
 
 fn repo(p: &str) -> std::path::PathBuf {
@@ -74,13 +76,15 @@ fn shipped_recovery_policy_regression_guard() {
         &world,
         &cfg.task,
         &cfg.drop,
-        &policy,
-        "flat",
         &[TerrainKind::Flat],
-        200,
-        11,
-        2,
-        0.0,
+        &policy,
+        RecoveryEvalOptions {
+            name: "flat",
+            trials: 200,
+            seed: 11,
+            threads: 2,
+            hold_s: 0.0,
+        },
         &|_| {},
     )
     .unwrap();
@@ -158,11 +162,13 @@ fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them(
         &cfg.task,
         EvalStarts::Poses(&poses),
         &policy,
-        "push-falls",
-        poses.len(),
-        0,
-        2,
-        0.0,
+        RecoveryEvalOptions {
+            name: "push-falls",
+            trials: poses.len(),
+            seed: 0,
+            threads: 2,
+            hold_s: 0.0,
+        },
         &|_| {},
     )
     .unwrap();

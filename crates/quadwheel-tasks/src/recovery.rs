@@ -1217,22 +1217,30 @@ pub enum EvalStarts<'a> {
     Poses(&'a [crate::poses::Pose]),
 }
 
-#[allow(clippy::too_many_arguments)]
+/// How a recovery evaluation runs (the row's name, its size, seed and threads, the watch after a
+/// success), apart from what it runs on.
+#[derive(Debug, Clone, Copy)]
+pub struct RecoveryEvalOptions<'a> {
+    /// The row's name (a terrain kind, or the pose file's source).
+    pub name: &'a str,
+    pub trials: usize,
+    pub seed: u64,
+    pub threads: usize,
+    /// After a success the policy stays in control this long (s; 0: the trial ends there).
+    pub hold_s: f64,
+}
+
 /// Evaluates a recovery policy: fresh held-out drops (seed stream disjoint from any dataset: the
-/// `seed` is offset) on tiles of `kind`, the policy run deterministically with observation noise on,
-/// until the paper's success test passes or the episode times out; with `hold_s` > 0 the policy
-/// then stays in control that long, to see whether the robot keeps standing.
+/// `seed` is offset) on tiles of `kinds`, the policy run deterministically with observation noise on,
+/// until the task's success test passes (held `success_hold_s`) or the episode times out; with
+/// `opts.hold_s` > 0 the policy then stays in control that long, to see whether the robot keeps standing.
 pub fn evaluate_recovery(
     world: &SimWorld,
     cfg: &RecoveryConfig,
     drop: &crate::poses::DropConfig,
-    policy: &quadwheel_rl::policy::Policy,
-    name: &str,
     kinds: &[quadwheel_sim::TerrainKind],
-    trials: usize,
-    seed: u64,
-    threads: usize,
-    hold_s: f64,
+    policy: &quadwheel_rl::policy::Policy,
+    opts: RecoveryEvalOptions<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<RecoveryEvalRow, TaskError> {
     evaluate_recovery_from(
@@ -1240,29 +1248,27 @@ pub fn evaluate_recovery(
         cfg,
         EvalStarts::Drops { drop, kinds },
         policy,
-        name,
-        trials,
-        seed,
-        threads,
-        hold_s,
+        opts,
         progress,
     )
 }
 
-#[allow(clippy::too_many_arguments)]
 /// As [`evaluate_recovery`], from any [`EvalStarts`].
 pub fn evaluate_recovery_from(
     world: &SimWorld,
     cfg: &RecoveryConfig,
     starts: EvalStarts<'_>,
     policy: &quadwheel_rl::policy::Policy,
-    name: &str,
-    trials: usize,
-    seed: u64,
-    threads: usize,
-    hold_s: f64,
+    opts: RecoveryEvalOptions<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<RecoveryEvalRow, TaskError> {
+    let RecoveryEvalOptions {
+        name,
+        trials,
+        seed,
+        threads,
+        hold_s,
+    } = opts;
     use rayon::prelude::*;
     let quadwheel_sim::Ground::Terrain(terrain) = world.ground.as_ref() else {
         return Err(TaskError::Config {

@@ -8,6 +8,7 @@ use quadwheel_sim::TerrainKind;
 use quadwheel_tasks::poses::PoseDataset;
 use quadwheel_tasks::recovery::{
     evaluate_recovery, evaluate_recovery_from, recovery_layout, EvalStarts, RecoveryEnv,
+    RecoveryEvalOptions,
 };
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -155,11 +156,13 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             &cfg.task,
             EvalStarts::Poses(&d.poses[..n]),
             &policy,
-            &d.header.source,
-            n,
-            a.seed,
-            a.threads,
-            a.hold,
+            RecoveryEvalOptions {
+                name: &d.header.source,
+                trials: n,
+                seed: a.seed,
+                threads: a.threads,
+                hold_s: a.hold,
+            },
             &|n| pb.set_position(n as u64),
         )?);
         pb.finish_and_clear();
@@ -170,13 +173,15 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             &world,
             &cfg.task,
             &cfg.drop,
-            &policy,
-            name,
             &ks,
-            a.trials,
-            a.seed,
-            a.threads,
-            a.hold,
+            &policy,
+            RecoveryEvalOptions {
+                name,
+                trials: a.trials,
+                seed: a.seed,
+                threads: a.threads,
+                hold_s: a.hold,
+            },
             &|n| pb.set_position(n as u64),
         )?;
         pb.finish_and_clear();
