@@ -1532,6 +1532,8 @@ mod tests {
         want.task.success_max_lin_vel = 0.5;
         want.task.success_max_ang_vel = 1.0;
         assert_eq!(load("recovery-settled.toml"), want);
+        want.task.reset_weighting = 0.5;
+        assert_eq!(load("recovery-settled-stage2.toml"), want);
     }
 
     #[test]
