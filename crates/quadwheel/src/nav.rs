@@ -49,9 +49,10 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall: the shipped one (iteration 1225, the only one of ours that
-    /// stands rather than passing the success test mid-leap; 20 of 20 pushed A-to-B trials reach B).
-    #[arg(long, default_value = "policies/recovery.safetensors")]
+    /// Recovery policy used after a fall: iteration 1225 of the first run (20 of 20 pushed A-to-B
+    /// trials reach B; with the shipped settled-success policy 19 of 20, the localizer losing track
+    /// after the hand-over 21 times to 1225's 3, session 11).
+    #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
     /// MPPI settings to change (TOML, the fields of `MppiConfig`, e.g. `vx_std = 0.15` or
     /// `[path_follow]` tables); the fields not named keep the eval's values.
