@@ -11,11 +11,15 @@ fn small_config() -> RecoveryTrainConfig {
     c
 }
 
-/// `success_max_lin_vel` / `success_max_ang_vel`: a still stand passes the gated test; the same pose
-/// with the base moving up at 1 m/s (a leap through the clearance band) or spinning at 2 rad/s passes
-/// the paper's test but not the gated one; off (0), the gate changes nothing.
-#[test]
-fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
+/// The robot set down in its default pose on the first (flat) tile and held there for 50 control
+/// steps: (sim, h*, default joint positions, the holding targets, the tile's centre).
+fn stood_on_the_first_tile() -> (
+    quadwheel_sim::RobotSim,
+    f64,
+    [f64; 16],
+    quadwheel_sim::JointTargets,
+    [f64; 2],
+) {
     let cfg = small_config();
     let world = cfg.world(RobotConfig::default()).unwrap();
     let mut sim = world.make_sim().unwrap();
@@ -34,6 +38,15 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
     for _ in 0..50 {
         sim.control_step(&targets);
     }
+    (sim, h, q, targets, c)
+}
+
+/// `success_max_lin_vel` / `success_max_ang_vel`: a still stand passes the gated test; the same pose
+/// with the base moving up at 1 m/s (a leap through the clearance band) or spinning at 2 rad/s passes
+/// the paper's test but not the gated one; off (0), the gate changes nothing.
+#[test]
+fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
+    let (mut sim, h, q, _, _) = stood_on_the_first_tile();
     let mut gated = RecoveryConfig::default();
     gated.success_max_lin_vel = 0.5;
     gated.success_max_ang_vel = 1.0;
@@ -63,31 +76,7 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
 
 #[test]
 fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
-    let cfg = small_config();
-    let world = cfg.world(RobotConfig::default()).unwrap();
-    let mut sim = world.make_sim().unwrap();
-    let h = world.robot.nominal_base_height();
-    let q = world.robot.default_joint_pos();
-    let tile = &{
-        let quadwheel_sim::Ground::Terrain(t) = world.ground.as_ref() else {
-            panic!()
-        };
-        t.clone()
-    }
-    .tiles[0];
-    sim.set_pose(
-        [tile.center[0], tile.center[1], h + 0.01],
-        [1.0, 0.0, 0.0, 0.0],
-        &q,
-    );
-    let t = quadwheel_sim::JointTargets {
-        leg_pos: std::array::from_fn(|i| q[i]),
-        wheel_vel: [0.0; 4],
-        wheel_hold: Some([0.0; 4]),
-    };
-    for _ in 0..50 {
-        sim.control_step(&t);
-    }
+    let (mut sim, h, q, t, centre) = stood_on_the_first_tile();
     let (c, ok) = clearance(&sim, h, 0.1);
     assert!(
         ok,
@@ -114,11 +103,7 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
         terms[5]
     );
     // Upside down: no success, no standing bonus, orientation term exp(-2).
-    sim.set_pose(
-        [tile.center[0], tile.center[1], 0.3],
-        [0.0, 1.0, 0.0, 0.0],
-        &q,
-    );
+    sim.set_pose([centre[0], centre[1], 0.3], [0.0, 1.0, 0.0, 0.0], &q);
     for _ in 0..50 {
         sim.control_step(&t);
     }
