@@ -77,20 +77,14 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
 #[test]
 fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
     let (mut sim, h, q, t, centre) = stood_on_the_first_tile();
+    let paper = RecoveryConfig::default();
     let (c, ok) = clearance(&sim, h, 0.1);
     assert!(
         ok,
         "standing robot: c = {c:?}, feet {}",
         sim.contacts.feet_in_contact()
     );
-    let terms = reward_terms(
-        &sim,
-        &[0.0; 16],
-        &[0.0; 16],
-        h,
-        &RecoveryConfig::default(),
-        &q,
-    );
+    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &paper, &q);
     assert_eq!(terms[6], 1.0, "r_standing fires when standing");
     assert!(
         (terms[4] - 1.0).abs() < 0.01,
@@ -109,14 +103,7 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
     }
     let (_, ok) = clearance(&sim, h, 0.1);
     assert!(!ok);
-    let terms = reward_terms(
-        &sim,
-        &[0.0; 16],
-        &[0.0; 16],
-        h,
-        &RecoveryConfig::default(),
-        &q,
-    );
+    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &paper, &q);
     assert_eq!(terms[6], 0.0);
     assert!((terms[4] - (-2.0f64).exp()).abs() < 0.02, "{}", terms[4]);
     assert_eq!(terms[5], 0.0, "joint tracking is gated on g_bz < -3/4");
