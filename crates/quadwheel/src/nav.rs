@@ -50,8 +50,8 @@ pub struct StackArgs {
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
     /// Recovery policy used after a fall: iteration 1225 of the first run (20 of 20 pushed A-to-B
-    /// trials reach B; with the settled run's 2500 19 of 20, the localizer losing track
-    /// after the hand-over 21 times to 1225's 3, session 11).
+    /// trials reach B; session 11, with the settled run's 2500: 19 of 20, the localizer losing track
+    /// after the hand-over 21 times to 1225's 3; with its 3000, the shipped recovery policy: 17 of 20).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
     /// MPPI settings to change (TOML, the fields of `MppiConfig`, e.g. `vx_std = 0.15` or
