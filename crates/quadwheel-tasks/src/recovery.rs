@@ -131,15 +131,15 @@ impl RecoveryConfig {
     }
 
     /// The task's success test on one tick: the paper's [`clearance`] test and, where set, the
-    /// base speed gates (`success_max_lin_vel`, `success_max_ang_vel`). Returns (c, success).
-    pub fn success_test(&self, sim: &RobotSim, h_star: f64) -> (Option<f64>, bool) {
-        let (c, ok) = clearance(sim, h_star, self.epsilon);
+    /// base speed gates (`success_max_lin_vel`, `success_max_ang_vel`).
+    pub fn success_test(&self, sim: &RobotSim, h_star: f64) -> bool {
+        let ok = clearance(sim, h_star, self.epsilon).1;
         let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         let lin_ok = self.success_max_lin_vel <= 0.0
             || norm(sim.base_lin_vel_world()) < self.success_max_lin_vel;
         let ang_ok =
             self.success_max_ang_vel <= 0.0 || norm(sim.base_ang_vel()) < self.success_max_ang_vel;
-        (c, ok && lin_ok && ang_ok)
+        ok && lin_ok && ang_ok
     }
 
     /// The hold a run starts at: one tick under the hold curriculum, else the full hold.
@@ -391,7 +391,7 @@ pub fn reward_terms(
     // is paid once, at the success that ends the episode. With the looser gate a policy can hover
     // tilted between the two thresholds and collect +50 every step without ever succeeding (seen
     // here after ~300 iterations).
-    let standing = cfg.success_test(sim, h_star).1 as u8 as f64;
+    let standing = cfg.success_test(sim, h_star) as u8 as f64;
     [tau2, acc2, rate, wheel, orientation, joint_track, standing]
 }
 
@@ -1369,7 +1369,7 @@ pub fn evaluate_recovery_from(
                         if !stepped(&mut state, &mut pol) {
                             break;
                         }
-                        streak = if cfg.success_test(&state.sim, h_star).1 {
+                        streak = if cfg.success_test(&state.sim, h_star) {
                             streak + 1
                         } else {
                             0
@@ -1389,7 +1389,7 @@ pub fn evaluate_recovery_from(
                                 (held, fell_after) = (false, true);
                                 break;
                             }
-                            held &= cfg.success_test(&state.sim, h_star).1;
+                            held &= cfg.success_test(&state.sim, h_star);
                             fell_after |= state.sim.projected_gravity()[2] > FALLEN_GRAVITY_Z
                                 || state.sim.contacts.trunk_contact;
                         }

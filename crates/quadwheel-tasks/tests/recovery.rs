@@ -51,22 +51,19 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
     gated.success_max_lin_vel = 0.5;
     gated.success_max_ang_vel = 1.0;
     let paper = RecoveryConfig::default();
-    assert!(paper.success_test(&sim, h).1 && clearance(&sim, h, 0.1).1);
-    assert!(
-        gated.success_test(&sim, h).1,
-        "a still stand passes the gate"
-    );
+    assert!(paper.success_test(&sim, h) && clearance(&sim, h, 0.1).1);
+    assert!(gated.success_test(&sim, h), "a still stand passes the gate");
     let (qpos, qvel) = sim.state();
     for (index, speed) in [(2, 1.0), (5, 2.0)] {
         let mut v = qvel.clone();
         v[index] = speed;
         sim.set_state(&qpos, &v).unwrap();
         assert!(
-            paper.success_test(&sim, h).1,
+            paper.success_test(&sim, h),
             "the paper's test ignores speed (qvel[{index}] = {speed})"
         );
         assert!(
-            !gated.success_test(&sim, h).1,
+            !gated.success_test(&sim, h),
             "the gate fails a moving base (qvel[{index}] = {speed})"
         );
         let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &gated, &q);
