@@ -40,7 +40,7 @@ use quadwheel_nav::{
 use quadwheel_rl::policy::Policy;
 use quadwheel_robot::{World, NUM_JOINTS};
 use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
-use quadwheel_sim::{JointTargets, SimWorld};
+use quadwheel_sim::{JointTargets, RobotSim, SimWorld};
 use quadwheel_tasks::recovery::{
     action_to_targets, clearance, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState,
 };
@@ -69,9 +69,11 @@ pub trait RecoveryPolicy {
     /// Joint targets for this tick. `st` holds the sim and the observation state (last action,
     /// noise counters); `world` is the sim's world (for observation terms such as the height scan).
     fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets;
-    /// Tolerance epsilon of the clearance success test.
-    fn epsilon(&self) -> f64 {
-        0.1
+    /// The success test that ends RECOVER, on this tick: by default the paper's clearance test
+    /// with epsilon 0.1; a trained policy uses its task's test (`RecoveryConfig::success_test`,
+    /// its epsilon and speed gates), so RECOVER ends on the test the policy was trained on.
+    fn success(&self, sim: &RobotSim, h_star: f64) -> bool {
+        clearance(sim, h_star, 0.1).1
     }
 }
 
@@ -141,8 +143,8 @@ impl RecoveryPolicy for RecoveryController {
             &world.robot.joint_limits(),
         )
     }
-    fn epsilon(&self) -> f64 {
-        self.config.epsilon
+    fn success(&self, sim: &RobotSim, h_star: f64) -> bool {
+        self.config.success_test(sim, h_star)
     }
 }
 
@@ -743,12 +745,10 @@ fn run_trial<'p>(
         }
         let in_recover = sup.mode() == Mode::Recover;
         let recovery_success = in_recover
-            && clearance(
-                &st.sim,
-                h_star,
-                recovery.as_ref().map_or(0.1, |r| r.epsilon()),
-            )
-            .1;
+            && match recovery.as_ref() {
+                Some(r) => r.success(&st.sim, h_star),
+                None => clearance(&st.sim, h_star, 0.1).1,
+            };
         let out = sup.tick(&SupervisorInput {
             time_s: t,
             gravity_b: st.sim.projected_gravity(),

@@ -54,6 +54,11 @@ pub struct StackArgs {
     /// after the hand-over 21 times to 1225's 3; with its 3000, the shipped recovery policy: 17 of 20).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
+    /// The recovery task config the policy was trained with (its observation scales and the
+    /// success test that ends RECOVER: epsilon and, for the settled run's policies, the speed
+    /// gate of `configs/recovery-settled.toml`).
+    #[arg(long, default_value = "configs/recovery.toml")]
+    pub recovery_config: PathBuf,
     /// MPPI settings to change (TOML, the fields of `MppiConfig`, e.g. `vx_std = 0.15` or
     /// `[path_follow]` tables); the fields not named keep the eval's values.
     #[arg(long)]
@@ -92,7 +97,7 @@ impl StackArgs {
             }
             return Ok(None);
         }
-        let task = crate::poses::load_train_config(Path::new("configs/recovery.toml"))?.task;
+        let task = crate::poses::load_train_config(&self.recovery_config)?.task;
         Ok(Some(quadwheel_eval::nav::RecoveryController::load(
             &self.recovery_policy,
             task,
