@@ -181,6 +181,30 @@ fn pose_update<const N: usize>(
     (Some(k * y), d2)
 }
 
+/// Kalman update with a measured world-frame velocity `v_meas` (isotropic std `std`) of an error
+/// state whose velocity error sits at 3..6. Returns the error-state correction (None when singular).
+fn velocity_update<const N: usize>(
+    cov: &mut SMatrix<f64, N, N>,
+    y: &Vector3<f64>,
+    std: f64,
+) -> Option<SVector<f64, N>> {
+    let mut h = SMatrix::<f64, 3, N>::zeros();
+    for i in 0..3 {
+        h[(i, IV + i)] = 1.0;
+    }
+    let rm = Matrix3::identity() * std * std;
+    let pht = *cov * h.transpose();
+    let s = h * pht + rm;
+    let s = 0.5 * (s + s.transpose());
+    let s_inv = s.try_inverse()?;
+    let k = pht * s_inv;
+    let ikh = SMatrix::<f64, N, N>::identity() - k * h;
+    let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
+    *cov = 0.5 * (new + new.transpose());
+    let dx = k * y;
+    dx.iter().all(|x| x.is_finite()).then_some(dx)
+}
+
 /// ESKF reset after injecting `dtheta`: `P <- G P G^T`, `G_theta = I - [dtheta / 2]x`.
 fn reset_jacobian<const N: usize>(cov: &mut SMatrix<f64, N, N>, dth: &Vector3<f64>) {
     let mut g = SMatrix::<f64, N, N>::identity();
@@ -368,6 +392,24 @@ impl Eskf {
         }
     }
 
+    /// Zero-velocity update (ZUPT): a measured world velocity of zero with isotropic std `std`
+    /// (m/s), for a body known to stand still. Through the cross-covariances it also corrects the
+    /// position, orientation and biases. Returns whether it was applied.
+    pub fn correct_zero_velocity(&mut self, std: f64) -> bool {
+        let y = -self.v;
+        let Some(dx) = velocity_update(&mut self.cov, &y, std) else {
+            return false;
+        };
+        let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
+        self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
+        self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
+        self.q *= so3_exp(&dth);
+        self.ba += Vector3::new(dx[IBA], dx[IBA + 1], dx[IBA + 2]);
+        self.bg += Vector3::new(dx[IBG], dx[IBG + 1], dx[IBG + 2]);
+        reset_jacobian(&mut self.cov, &dth);
+        true
+    }
+
     /// Re-seed the pose (relocalisation): pose and its covariance replaced, velocity zeroed with
     /// `velocity_std`, biases and their uncertainty kept, cross-covariances cleared.
     pub fn reset_pose(&mut self, pose: &Isometry3<f64>, cov: &Matrix6<f64>, velocity_std: f64) {
@@ -548,6 +590,21 @@ impl ConstantVelocityFilter {
         }
     }
 
+    /// Zero-velocity update; see [`Eskf::correct_zero_velocity`].
+    pub fn correct_zero_velocity(&mut self, std: f64) -> bool {
+        let y = -self.v;
+        let Some(dx) = velocity_update(&mut self.cov, &y, std) else {
+            return false;
+        };
+        let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
+        self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
+        self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
+        self.q *= so3_exp(&dth);
+        self.w += Vector3::new(dx[IW], dx[IW + 1], dx[IW + 2]);
+        reset_jacobian(&mut self.cov, &dth);
+        true
+    }
+
     /// Hold the position at `p` (world) at rest: position set, linear velocity zeroed.
     pub fn hold_translation(&mut self, p: &Vector3<f64>) {
         self.p = *p;
@@ -657,6 +714,13 @@ impl PoseFilter {
             PoseFilter::VisionOnly(f) => f.hold_translation(p),
         }
     }
+    /// Zero-velocity update with isotropic std `std` (m/s), for a body known to stand still.
+    pub fn correct_zero_velocity(&mut self, std: f64) -> bool {
+        match self {
+            PoseFilter::Inertial(f) => f.correct_zero_velocity(std),
+            PoseFilter::VisionOnly(f) => f.correct_zero_velocity(std),
+        }
+    }
     /// Re-seed the pose after a relocalisation.
     pub fn reset_pose(&mut self, pose: &Isometry3<f64>, cov: &Matrix6<f64>, velocity_std: f64) {
         match self {
@@ -705,5 +769,21 @@ mod tests {
         let est = gravity_aligned_rotation(&f, 0.7).expect("non-zero");
         assert!(est.angle_to(&q) < 1e-9, "{}", est.angle_to(&q));
         assert!(gravity_aligned_rotation(&Vector3::zeros(), 0.0).is_none());
+    }
+
+    #[test]
+    fn zero_velocity_update_pulls_the_velocity_to_zero() {
+        let pose = Isometry3::identity();
+        let mut f = Eskf::new(EskfConfig::default(), &pose);
+        f.set_velocity(Vector3::new(0.5, -0.3, 0.0));
+        assert!(f.correct_zero_velocity(0.05));
+        let sv = f.covariance()[(IV, IV)].sqrt();
+        // Prior std 0.2, measurement std 0.05: the velocity keeps about 6 % of its error.
+        assert!(f.velocity().norm() < 0.05, "{:?}", f.velocity());
+        assert!(sv < 0.05 && sv > 0.04, "{sv}");
+        let mut cv = ConstantVelocityFilter::new(ConstantVelocityConfig::default(), &pose);
+        cv.v = Vector3::new(0.5, 0.0, 0.0);
+        assert!(cv.correct_zero_velocity(0.05));
+        assert!(cv.velocity().norm() < 0.05, "{:?}", cv.velocity());
     }
 }

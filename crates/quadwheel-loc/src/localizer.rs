@@ -47,6 +47,18 @@ pub struct RelocalizationConfig {
     pub confirm_frames: usize,
     /// Velocity std after a relocalisation (velocity reset to zero), m/s.
     pub velocity_std: f64,
+    /// A relocalisation is accepted only when the candidate's range-scaled Hessian condition number
+    /// is below this: every direction of the pose constrained by the frame, whatever the tracking's
+    /// `registration.max_condition` / `degenerate_condition` allow (tracking has the filter's prior
+    /// for a weak direction; a relocalisation has none). Infinite = off.
+    pub max_condition: f64,
+    /// After [`Localizer::on_upright`] the robot stands still (turning in place at most) until the
+    /// relocalisation is reported: each depth frame until then applies a zero-velocity update with
+    /// this std (m/s). Without it, the first frames after the relocalisation's re-seed (velocity
+    /// zero, `velocity_std`) turn the registration's few-cm jitter into a velocity (a 9 cm
+    /// innovation one frame after the re-seed became 0.67 m/s), which frames that barely
+    /// constrain a direction (a wall ahead) then never correct. 0 or infinite = off.
+    pub upright_velocity_std: f64,
 }
 
 impl Default for RelocalizationConfig {
@@ -65,6 +77,8 @@ impl Default for RelocalizationConfig {
             ambiguity_margin: 0.03,
             confirm_frames: 2,
             velocity_std: 0.5,
+            max_condition: 1e3,
+            upright_velocity_std: 0.15,
         }
     }
 }
@@ -307,6 +321,8 @@ pub struct Localizer {
     /// While fallen (between [`Localizer::on_fall`] and [`Localizer::on_upright`]): the position
     /// held, the last pose a depth frame corrected.
     fallen: Option<Vector3<f64>>,
+    /// Between [`Localizer::on_upright`] and the relocalisation: the robot stands still.
+    still: bool,
     stats: LocalizerStats,
 }
 
@@ -335,6 +351,7 @@ impl Localizer {
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
             history: VecDeque::new(),
             fallen: None,
+            still: false,
             stats: LocalizerStats::default(),
             cfg,
         })
@@ -438,6 +455,9 @@ impl Localizer {
         let mut mahalanobis2 = None;
         let fitness;
         let searchable = pts.len() >= self.cfg.registration.min_valid_points.max(6);
+        // Standing still after the fall's recovery, until the relocalisation is reported (this
+        // frame's report included).
+        let still = self.still;
         if self.status == LocalizationStatus::Lost && self.probation.is_some() {
             // A relocalisation candidate on probation: it must track for a few frames.
             let step = self.track(&pts, &cam, sdf, depth.stamp);
@@ -524,6 +544,14 @@ impl Localizer {
                 );
             }
         }
+        let zupt = self.cfg.relocalization.upright_velocity_std;
+        if still && zupt > 0.0 && zupt.is_finite() {
+            self.filter.correct_zero_velocity(zupt);
+            if let Some((_, backup)) = &mut self.probation {
+                backup.predict_to(depth.stamp);
+                backup.correct_zero_velocity(zupt);
+            }
+        }
         LocalizationUpdate {
             stamp: depth.stamp,
             pose: self.filter.pose(),
@@ -597,6 +625,7 @@ impl Localizer {
         self.untrusted_run = 0;
         self.attempt = 0;
         self.probation = None;
+        self.still = false;
         self.last_good = self.filter.pose();
         self.stats.relocalizations += 1;
         tracing::info!(stamp, inliers = fitness.inlier_ratio, "relocalized");
@@ -679,10 +708,17 @@ impl Localizer {
         let ok = best.fitness.trusted
             && !ambiguous
             && best.fitness.unobserved_directions == 0
+            && best.fitness.condition_number <= rc.max_condition
             && best.fitness.inlier_ratio >= rc.min_inlier_ratio
             && best.fitness.structure_inlier_ratio >= rc.min_inlier_ratio;
         if ambiguous {
             tracing::debug!(best_score, "relocalisation ambiguous");
+        }
+        if best.fitness.trusted && best.fitness.condition_number > rc.max_condition {
+            tracing::debug!(
+                condition = best.fitness.condition_number,
+                "relocalisation candidate weakly constrained"
+            );
         }
         (best, ok)
     }
@@ -700,6 +736,7 @@ impl Localizer {
         let p = self.last_good.translation.vector;
         self.filter.hold_translation(&p);
         self.fallen = Some(p);
+        self.still = false;
         self.status = LocalizationStatus::Lost;
         self.probation = None;
         self.history.clear();
@@ -711,12 +748,15 @@ impl Localizer {
     /// zero-velocity update, then relocalisation (status stays [`LocalizationStatus::Lost`]; the
     /// next frames search around the held pre-fall position with the gyro's orientation and
     /// around the last corrected pose, widening) until a candidate is confirmed and
-    /// [`LocalizationEvent::Relocalized`] is reported. Does nothing unless fallen.
+    /// [`LocalizationEvent::Relocalized`] is reported. Until then the caller keeps the robot
+    /// still (turning in place at most): each depth frame applies a zero-velocity update
+    /// (`relocalization.upright_velocity_std`). Does nothing unless fallen.
     pub fn on_upright(&mut self, stamp: f64) {
         let Some(p) = self.fallen.take() else {
             return;
         };
         self.filter.hold_translation(&p);
+        self.still = true;
         self.status = LocalizationStatus::Lost;
         self.attempt = 0;
         self.misaligned_run = 0;

@@ -435,3 +435,132 @@ fn uncertainty_along_an_unobserved_direction_is_not_a_loss_when_corrected() {
         "x is unobserved: its std grows {lenient:?}"
     );
 }
+
+/// Beside a single long wall with every direction solved (no degeneracy-aware registration, the
+/// trust test's condition bound off: a navigation configuration), the frames "constrain" x along
+/// the wall only through a near-singular Hessian; the relocalisation's own condition bound
+/// refuses such a candidate (seen in a pushed A-to-B trial: a candidate facing a wall accepted
+/// 0.55 m off along it, with a 3 cm std), while the room relocalises at once.
+#[test]
+fn relocalization_is_refused_where_the_frame_is_ill_conditioned() {
+    use quadwheel_loc::synthetic::OrientedBox;
+    let wall = BoxWorld {
+        floor: true,
+        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
+        known_bounds: None,
+    };
+    let room = BoxWorld::test_room();
+    let truth = Isometry3::from_parts(
+        Vector3::new(4.0, 0.0, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
+    );
+    let start = Isometry3::from_parts(
+        Vector3::new(4.3, -0.4, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6 + 25f64.to_radians()),
+    );
+    let run = |world: &BoxWorld, reloc_max_condition: f64| {
+        let mut cfg = LocalizerConfig {
+            mode: FusionMode::VisionOnly,
+            ..Default::default()
+        };
+        cfg.registration.max_condition = f64::INFINITY;
+        cfg.relocalization.ambiguity_margin = -1.0;
+        cfg.relocalization.max_condition = reloc_max_condition;
+        let mut loc = Localizer::new(cfg, start).expect("config");
+        let cam = loc.config().camera.body_cam();
+        let mut events = Vec::new();
+        let mut err = f64::INFINITY;
+        for k in 0..40 {
+            let mut img = render_depth(world, &intr(), &(truth * cam), 6.0, 0.1 * k as f64);
+            img.stamp = 0.1 * k as f64;
+            let u = loc.on_depth(&img, world);
+            events.extend(u.event);
+            err = (u.pose.translation.vector - truth.translation.vector).norm();
+        }
+        (events, loc.status(), err)
+    };
+    let default_bound = LocalizerConfig::default().relocalization.max_condition;
+    let (ev_wall, status_wall, _) = run(&wall, default_bound);
+    let (ev_room, status_room, err_room) = run(&room, default_bound);
+    let (ev_off, _, err_off) = run(&wall, f64::INFINITY);
+    eprintln!(
+        "wall {ev_wall:?} {status_wall:?}; room {ev_room:?} {status_room:?} {err_room:.4} m; \
+         wall without the bound {ev_off:?} {err_off:.3} m"
+    );
+    assert!(
+        !ev_wall.contains(&LocalizationEvent::Relocalized),
+        "{ev_wall:?}"
+    );
+    assert_eq!(status_wall, LocalizationStatus::Lost);
+    assert!(
+        ev_room.contains(&LocalizationEvent::Relocalized),
+        "{ev_room:?}"
+    );
+    assert_eq!(status_room, LocalizationStatus::Tracking);
+    assert!(err_room < 0.02, "{err_room}");
+    // The gap the bound closes: without it the wall's candidates are accepted, off along the wall.
+    assert!(
+        ev_off.contains(&LocalizationEvent::Relocalized),
+        "{ev_off:?}"
+    );
+    assert!(err_off > 0.1, "{err_off}");
+}
+
+/// Standing still after a fall's recovery, where the relocalisation cannot succeed yet (a single
+/// wall in view) and with an accelerometer bias the filter does not know: the zero-velocity
+/// updates after `on_upright` keep the velocity near zero and the estimate near the held pose;
+/// without them the bias integrates into a drift.
+#[test]
+fn standing_still_after_upright_does_not_drift() {
+    use quadwheel_loc::synthetic::OrientedBox;
+    use quadwheel_map::ImuSample;
+    let wall = BoxWorld {
+        floor: true,
+        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
+        known_bounds: None,
+    };
+    let truth = Isometry3::from_parts(
+        Vector3::new(4.0, 0.0, 0.3).into(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
+    );
+    let run = |upright_velocity_std: f64| {
+        let mut cfg = LocalizerConfig::default();
+        cfg.relocalization.upright_velocity_std = upright_velocity_std;
+        let mut loc = Localizer::new(cfg, truth).expect("config");
+        let cam = loc.config().camera.body_cam();
+        let f = truth.rotation.inverse() * Vector3::new(0.0, 0.0, 9.81);
+        let (mut drift, mut speed) = (0.0f64, 0.0f64);
+        for i in 0..=800 {
+            let t = i as f64 / 200.0;
+            if i == 100 {
+                loc.on_fall(t);
+            }
+            if i == 200 {
+                loc.on_upright(t);
+            }
+            loc.on_imu(&ImuSample {
+                stamp: t,
+                gyro: [0.0; 3],
+                // 0.15 m/s^2 of unknown bias: 0.6 m in the 3 s after standing.
+                accel: [f.x + 0.15, f.y, f.z],
+            });
+            if i % 20 == 0 {
+                let mut img = render_depth(&wall, &intr(), &(truth * cam), 6.0, t);
+                img.stamp = t;
+                let u = loc.on_depth(&img, &wall);
+                if i > 200 {
+                    drift =
+                        drift.max((u.pose.translation.vector - truth.translation.vector).norm());
+                    speed = speed.max(u.velocity.norm());
+                }
+            }
+        }
+        (loc.status(), drift, speed)
+    };
+    let with = run(0.15);
+    let without = run(0.0);
+    eprintln!("with zero-velocity updates {with:?}; without {without:?}");
+    assert_eq!(with.0, LocalizationStatus::Lost, "{with:?}");
+    assert!(with.1 < 0.1 && with.2 < 0.1, "{with:?}");
+    assert!(without.1 > 2.0 * with.1, "{without:?} vs {with:?}");
+}
