@@ -49,9 +49,9 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall: iteration 1225 of the first run (20 of 20 pushed A-to-B
-    /// trials reach B; session 11, with the settled run's 2500: 19 of 20, the localizer losing track
-    /// after the hand-over 21 times to 1225's 3; with its 3000, the shipped recovery policy: 17 of 20).
+    /// Recovery policy used after a fall: iteration 1225 of the first run (50 of 50 pushed A-to-B
+    /// trials reach B, session 12; with the settled run's 3000, the shipped recovery policy, 48 of
+    /// 50: two collisions while recovering).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
     /// The recovery task config the policy was trained with (its observation scales and the
