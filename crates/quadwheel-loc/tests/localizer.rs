@@ -326,27 +326,32 @@ fn late_depth_frames_are_applied_at_their_own_time() {
     assert!(naive > late, "the rewind should matter: {naive} vs {late}");
 }
 
-/// Relocalisation along a single long wall is not unique (any x fits): with degeneracy-aware
-/// registration the localizer stays lost there rather than accepting a pose, and relocalises at
-/// once from the same start offset in the observable room.
-#[test]
-fn relocalization_is_refused_where_a_direction_is_unobserved() {
+/// A single long wall (x along it unobservable) and the test room, the true pose beside the wall,
+/// and a start 0.5 m and 25 deg off it (the registration from there fails: the localizer is lost).
+fn wall_room_truth_start() -> (BoxWorld, BoxWorld, Isometry3<f64>, Isometry3<f64>) {
     use quadwheel_loc::synthetic::OrientedBox;
     let wall = BoxWorld {
         floor: true,
         boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
         known_bounds: None,
     };
-    let room = BoxWorld::test_room();
     let truth = Isometry3::from_parts(
         Vector3::new(4.0, 0.0, 0.3).into(),
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
     );
-    // Started 0.5 m and 25 deg off: the registration from there fails and the localizer is lost.
     let start = Isometry3::from_parts(
         Vector3::new(4.3, -0.4, 0.3).into(),
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6 + 25f64.to_radians()),
     );
+    (wall, BoxWorld::test_room(), truth, start)
+}
+
+/// Relocalisation along a single long wall is not unique (any x fits): with degeneracy-aware
+/// registration the localizer stays lost there rather than accepting a pose, and relocalises at
+/// once from the same start offset in the observable room.
+#[test]
+fn relocalization_is_refused_where_a_direction_is_unobserved() {
+    let (wall, room, truth, start) = wall_room_truth_start();
     let mut cfg = LocalizerConfig {
         mode: FusionMode::VisionOnly,
         ..Default::default()
@@ -443,21 +448,7 @@ fn uncertainty_along_an_unobserved_direction_is_not_a_loss_when_corrected() {
 /// 0.55 m off along it, with a 3 cm std), while the room relocalises at once.
 #[test]
 fn relocalization_is_refused_where_the_frame_is_ill_conditioned() {
-    use quadwheel_loc::synthetic::OrientedBox;
-    let wall = BoxWorld {
-        floor: true,
-        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
-        known_bounds: None,
-    };
-    let room = BoxWorld::test_room();
-    let truth = Isometry3::from_parts(
-        Vector3::new(4.0, 0.0, 0.3).into(),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
-    );
-    let start = Isometry3::from_parts(
-        Vector3::new(4.3, -0.4, 0.3).into(),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6 + 25f64.to_radians()),
-    );
+    let (wall, room, truth, start) = wall_room_truth_start();
     let run = |world: &BoxWorld, reloc_max_condition: f64| {
         let mut cfg = LocalizerConfig {
             mode: FusionMode::VisionOnly,
