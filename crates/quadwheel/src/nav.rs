@@ -50,13 +50,12 @@ pub struct StackArgs {
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
     /// Recovery policy used after a fall: iteration 1225 of the first run (50 of 50 pushed A-to-B
-    /// trials reach B, session 12; with the settled run's 3000, the shipped recovery policy, 48 of
-    /// 50: two collisions while recovering).
+    /// trials reach B, 25.6 s, session 12; with the shipped recovery policy, the settled run's 5700,
+    /// 49 of 50, 23.5 s: one trial lost its localization).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
-    /// The recovery task config the policy was trained with (its observation scales and the
-    /// success test that ends RECOVER: epsilon and, for the settled run's policies, the speed
-    /// gate of `configs/recovery-settled.toml`).
+    /// The recovery task config whose observation scales the policy takes and whose success test
+    /// ends RECOVER (epsilon; `configs/recovery-settled.toml` adds the settled run's speed gate).
     #[arg(long, default_value = "configs/recovery.toml")]
     pub recovery_config: PathBuf,
     /// MPPI settings to change (TOML, the fields of `MppiConfig`, e.g. `vx_std = 0.15` or
