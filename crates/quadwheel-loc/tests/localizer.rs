@@ -326,9 +326,9 @@ fn late_depth_frames_are_applied_at_their_own_time() {
     assert!(naive > late, "the rewind should matter: {naive} vs {late}");
 }
 
-/// A single long wall (x along it unobservable) and the test room, the true pose beside the wall,
-/// and a start 0.5 m and 25 deg off it (the registration from there fails: the localizer is lost).
-fn wall_room_truth_start() -> (BoxWorld, BoxWorld, Isometry3<f64>, Isometry3<f64>) {
+/// A single long wall along world x (x along it unobservable from beside it) on a floor, and the
+/// true pose beside it.
+fn long_wall_and_pose_beside_it() -> (BoxWorld, Isometry3<f64>) {
     use quadwheel_loc::synthetic::OrientedBox;
     let wall = BoxWorld {
         floor: true,
@@ -339,6 +339,14 @@ fn wall_room_truth_start() -> (BoxWorld, BoxWorld, Isometry3<f64>, Isometry3<f64
         Vector3::new(4.0, 0.0, 0.3).into(),
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
     );
+    (wall, truth)
+}
+
+/// The scene of the relocalisation-refusal tests: [`long_wall_and_pose_beside_it`], the test room,
+/// and a start 0.5 m and 25 deg off the true pose (the registration from there fails: the
+/// localizer is lost).
+fn wall_room_truth_start() -> (BoxWorld, BoxWorld, Isometry3<f64>, Isometry3<f64>) {
+    let (wall, truth) = long_wall_and_pose_beside_it();
     let start = Isometry3::from_parts(
         Vector3::new(4.3, -0.4, 0.3).into(),
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6 + 25f64.to_radians()),
@@ -397,16 +405,7 @@ fn relocalization_is_refused_where_a_direction_is_unobserved() {
 /// the pose stays right).
 #[test]
 fn uncertainty_along_an_unobserved_direction_is_not_a_loss_when_corrected() {
-    use quadwheel_loc::synthetic::OrientedBox;
-    let wall = BoxWorld {
-        floor: true,
-        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
-        known_bounds: None,
-    };
-    let truth = Isometry3::from_parts(
-        Vector3::new(4.0, 0.0, 0.3).into(),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
-    );
+    let (wall, truth) = long_wall_and_pose_beside_it();
     let run = |lost_on_std_when_corrected: bool| {
         let mut cfg = LocalizerConfig {
             mode: FusionMode::VisionOnly,
@@ -503,17 +502,8 @@ fn relocalization_is_refused_where_the_frame_is_ill_conditioned() {
 /// without them the bias integrates into a drift.
 #[test]
 fn standing_still_after_upright_does_not_drift() {
-    use quadwheel_loc::synthetic::OrientedBox;
     use quadwheel_map::ImuSample;
-    let wall = BoxWorld {
-        floor: true,
-        boxes: vec![OrientedBox::new([4.0, 1.5, 0.6], [100.0, 0.1, 1.2], 0.0)],
-        known_bounds: None,
-    };
-    let truth = Isometry3::from_parts(
-        Vector3::new(4.0, 0.0, 0.3).into(),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
-    );
+    let (wall, truth) = long_wall_and_pose_beside_it();
     let run = |upright_velocity_std: f64| {
         let mut cfg = LocalizerConfig::default();
         cfg.relocalization.upright_velocity_std = upright_velocity_std;
