@@ -336,6 +336,8 @@ pub fn record_trial(
         &q0,
     );
     tracker.reset();
+    // As in a nav trial: trial 0 keeps the stream the tracker was made with.
+    tracker.reseed(seed.wrapping_add(trial as u64));
     let mut shake = ShakeTracker::new(tracker, cfg.shake.amplitude, cfg.shake.frequency, dt);
     for _ in 0..(cfg.settle_s / dt).round() as usize {
         let t = shake.inner.targets(&sim, [0.0; 3]);

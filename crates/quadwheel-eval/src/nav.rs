@@ -552,6 +552,9 @@ fn run_trial<'p>(
     st.sim
         .set_pose([sx, sy, h_star + 0.02], yaw_quat(syaw), &default_q);
     tracker.reset();
+    // Trial 0's stream is the one the tracker was made with (`seed`), so a one-trial run (the demo)
+    // and trial 0 of a long evaluation agree.
+    tracker.reseed(seed.wrapping_add(trial as u64));
     let mut shake = ShakeTracker::new(tracker, cfg.shake.amplitude, cfg.shake.frequency, dt);
     let hold = shake.inner.targets(&st.sim, [0.0; 3]);
     for _ in 0..(cfg.settle_s / dt).round() as usize {
@@ -916,16 +919,42 @@ pub fn eval_nav(
     world: &World,
     prior_map: &VoxelMap,
     tracker: &mut dyn VelocityTracker,
-    mut recovery: Option<&mut dyn RecoveryPolicy>,
+    recovery: Option<&mut dyn RecoveryPolicy>,
     cfg: &NavEvalConfig,
     trials: usize,
     push: bool,
     seed: u64,
 ) -> Result<NavEval, EvalError> {
+    eval_nav_trials(
+        world,
+        prior_map,
+        tracker,
+        recovery,
+        cfg,
+        0..trials,
+        push,
+        seed,
+    )
+}
+
+/// Runs the trials with these indices, each exactly as [`eval_nav`] runs it (a trial's start
+/// offset, noise and MPPI samples come from `seed` and its index alone), e.g. to look again at
+/// one trial of a long evaluation (`quadwheel demo --trial N`).
+#[allow(clippy::too_many_arguments)]
+pub fn eval_nav_trials(
+    world: &World,
+    prior_map: &VoxelMap,
+    tracker: &mut dyn VelocityTracker,
+    mut recovery: Option<&mut dyn RecoveryPolicy>,
+    cfg: &NavEvalConfig,
+    trials: std::ops::Range<usize>,
+    push: bool,
+    seed: u64,
+) -> Result<NavEval, EvalError> {
     let slice = prior_map.slice();
     let costmap = slice.costmap(prior_map.inflation());
-    let mut per_trial = Vec::with_capacity(trials);
-    for trial in 0..trials {
+    let mut per_trial = Vec::with_capacity(trials.len());
+    for trial in trials {
         let r = run_trial(
             world,
             prior_map,
@@ -969,7 +998,7 @@ pub fn eval_nav(
         .count();
     let n = per_trial.len().max(1) as f64;
     Ok(NavEval {
-        trials,
+        trials: per_trial.len(),
         success_rate: ok.len() as f64 / n,
         mean_time_s: if ok.is_empty() {
             f64::NAN

@@ -53,13 +53,7 @@ impl PolicyTracker {
     }
 }
 
-impl PolicyTracker {
-    /// Restart the observation-noise stream (per trial, so a trial's result does not depend on the
-    /// ones before it).
-    pub fn reseed(&mut self, seed: u64) {
-        self.noise = ChaCha8Rng::seed_from_u64(seed);
-    }
-}
+impl PolicyTracker {}
 
 impl VelocityTracker for PolicyTracker {
     fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
@@ -81,6 +75,12 @@ impl VelocityTracker for PolicyTracker {
 
     fn reset(&mut self) {
         self.last_action = [0.0; NUM_JOINTS];
+    }
+
+    /// Restart the observation-noise stream (per trial, so a trial's result does not depend on the
+    /// ones before it).
+    fn reseed(&mut self, seed: u64) {
+        self.noise = ChaCha8Rng::seed_from_u64(seed);
     }
 
     /// The policy's lateral tracking is measured by `eval tracking` (vy R^2); until it tracks vy,

@@ -13,6 +13,9 @@ pub trait VelocityTracker {
     fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets;
     /// Forget internal state (last action, phase) at the start of an episode or after a fall.
     fn reset(&mut self);
+    /// Restart any random stream (e.g. observation noise) from `seed`, at the start of each trial,
+    /// so a trial's result does not depend on the trials before it. No-op for a noiseless tracker.
+    fn reseed(&mut self, _seed: u64) {}
     /// Whether the tracker realises lateral velocity `vy` (an omnidirectional base). The
     /// navigation loop limits MPPI's `vy` when it does not.
     fn omnidirectional(&self) -> bool {
@@ -143,6 +146,9 @@ impl VelocityTracker for ShakeTracker<'_> {
     fn reset(&mut self) {
         self.phase = 0.0;
         self.inner.reset();
+    }
+    fn reseed(&mut self, seed: u64) {
+        self.inner.reseed(seed);
     }
     fn omnidirectional(&self) -> bool {
         self.inner.omnidirectional()

@@ -8,11 +8,13 @@ use quadwheel_eval::localization::{eval_localization, LocalizationEvalConfig};
 use quadwheel_eval::mapbuild::{
     build_prior_map, footprint_distance, MapBuildConfig, MapBuildReport,
 };
-use quadwheel_eval::nav::{eval_nav, NavEvalConfig};
+use quadwheel_eval::nav::{eval_nav, eval_nav_trials, NavEvalConfig};
+use quadwheel_eval::nav_policy::PolicyTracker;
 use quadwheel_eval::nav_tracker::WheelTracker;
 use quadwheel_map::costmap::LETHAL;
 use quadwheel_map::VoxelMap;
 use quadwheel_robot::{RobotConfig, World};
+use quadwheel_tasks::locomotion::LocomotionTrainConfig;
 
 fn prior() -> &'static (VoxelMap, MapBuildReport) {
     static MAP: OnceLock<(VoxelMap, MapBuildReport)> = OnceLock::new();
@@ -316,4 +318,39 @@ fn measure_default_world() {
     }
     assert!(l.rmse_fused_m <= l.rmse_vision_m, "{l:?}");
     assert!(r.success_rate >= 0.9, "{}", r.success_rate);
+}
+
+/// A trial's result does not depend on the trials run before it: trial 1 run alone, by a tracker
+/// that has already driven two trials, equals trial 1 of a two-trial run (the policy tracker's
+/// observation noise restarts per trial). `quadwheel demo --trial N` relies on it to show one
+/// trial of a long `eval nav`.
+#[test]
+fn a_nav_trial_run_alone_equals_the_same_trial_in_a_run() {
+    let world = World::default_world();
+    let (map, _) = prior();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let lcfg = LocomotionTrainConfig::from_file(&root.join("configs/locomotion.toml"))
+        .expect("locomotion config");
+    let mut tracker = PolicyTracker::load(
+        &root.join("policies/locomotion.safetensors"),
+        lcfg.task,
+        &RobotConfig::default(),
+        0,
+    )
+    .expect("locomotion policy");
+    let cfg = NavEvalConfig {
+        time_limit_s: 4.0,
+        ..NavEvalConfig::default()
+    };
+    let run = eval_nav(&world, map, &mut tracker, None, &cfg, 2, false, 0).expect("eval runs");
+    let alone =
+        eval_nav_trials(&world, map, &mut tracker, None, &cfg, 1..2, false, 0).expect("eval runs");
+    let (a, b) = (&run.per_trial[1], &alone.per_trial[0]);
+    assert_eq!(b.trial, 1);
+    assert!(a.driven.len() >= 30, "{} poses recorded", a.driven.len());
+    assert_eq!(a.driven, b.driven, "true trajectories differ");
+    assert_eq!(a.loc_error, b.loc_error, "localization errors differ");
+    assert_eq!(a.time_s, b.time_s);
+    // And the trials differ from each other (the noise streams are not all the same).
+    assert_ne!(run.per_trial[0].driven, a.driven);
 }

@@ -15,6 +15,10 @@ pub struct DemoArgs {
     /// Knock the robot over once mid-route (it must recover with the recovery policy): 0 = no, 1 = yes.
     #[arg(long, default_value_t = 1)]
     pub push: u8,
+    /// Run trial N of `eval nav` (with the same --seed and --push) instead of trial 0, e.g. to look at
+    /// one failure of a long evaluation in the report and the recording.
+    #[arg(long, default_value_t = 0)]
+    pub trial: usize,
     #[command(flatten)]
     pub stack: StackArgs,
 }
@@ -50,22 +54,23 @@ pub fn run(a: DemoArgs) -> Result<()> {
         },
     )));
     eprintln!(
-        "demo: world `{}`, A ({:.1}, {:.1}) -> B ({:.1}, {:.1}), tracker {}, push {}",
+        "demo: world `{}`, A ({:.1}, {:.1}) -> B ({:.1}, {:.1}), tracker {}, push {}, trial {}",
         world.name,
         world.start.x,
         world.start.y,
         world.goal.x,
         world.goal.y,
         a.stack.tracker,
-        a.push
+        a.push,
+        a.trial
     );
-    let e = quadwheel_eval::nav::eval_nav(
+    let e = quadwheel_eval::nav::eval_nav_trials(
         &world,
         &map,
         tracker.as_mut(),
         recovery,
         &cfg,
-        1,
+        a.trial..a.trial + 1,
         a.push != 0,
         a.seed,
     )?;
