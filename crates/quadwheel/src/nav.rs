@@ -49,9 +49,9 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall: iteration 1225 of the first run (50 of 50 pushed A-to-B
-    /// trials reach B, 25.6 s, session 12; with the shipped recovery policy, the settled run's 5700,
-    /// 49 of 50, 23.5 s: one trial lost its localization).
+    /// Recovery policy used after a fall: iteration 1225 of the first run (49 of 50 pushed A-to-B
+    /// trials reach B, 25.1 s, session 13; with the shipped recovery policy, the settled run's 5700,
+    /// 49 of 50, 23.9 s; each failure the trunk touching a box during RECOVER).
     #[arg(long, default_value = "policies/recovery-nav.safetensors")]
     pub recovery_policy: PathBuf,
     /// The recovery task config whose observation scales the policy takes and whose success test
