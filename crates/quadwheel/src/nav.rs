@@ -49,10 +49,10 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall: iteration 1225 of the first run (49 of 50 pushed A-to-B
-    /// trials reach B, 25.1 s, session 13; with the shipped recovery policy, the settled run's 5700,
-    /// 49 of 50, 23.9 s; each failure the trunk touching a box during RECOVER).
-    #[arg(long, default_value = "policies/recovery-nav.safetensors")]
+    /// Recovery policy used after a fall: the shipped one, the settled run's 7450 (50 of 50 pushed
+    /// A-to-B trials reach B, 23.4 s, session 13; `policies/recovery-nav.safetensors`, iteration
+    /// 1225 of the first run, nav's policy until session 12: 49 of 50, 25.1 s).
+    #[arg(long, default_value = "policies/recovery.safetensors")]
     pub recovery_policy: PathBuf,
     /// The recovery task config whose observation scales the policy takes and whose success test
     /// ends RECOVER (epsilon; `configs/recovery-settled.toml` adds the settled run's speed gate).
