@@ -53,8 +53,6 @@ impl PolicyTracker {
     }
 }
 
-impl PolicyTracker {}
-
 impl VelocityTracker for PolicyTracker {
     fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
         let c: [f64; 3] =
