@@ -351,6 +351,6 @@ fn a_nav_trial_run_alone_equals_the_same_trial_in_a_run() {
     assert_eq!(a.driven, b.driven, "true trajectories differ");
     assert_eq!(a.loc_error, b.loc_error, "localization errors differ");
     assert_eq!(a.time_s, b.time_s);
-    // And the trials differ from each other (the noise streams are not all the same).
+    // And trial 1 is not trial 0 again (its start offset and noise are its own).
     assert_ne!(run.per_trial[0].driven, a.driven);
 }
