@@ -20,6 +20,8 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         hold_s: 0.0,
         held_rate: f64::NAN,
         fell_after_rate: f64::NAN,
+        hold_breaks: Default::default(),
+        mean_held_s: f64::NAN,
     }
 }
 

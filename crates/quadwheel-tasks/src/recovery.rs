@@ -142,6 +142,29 @@ impl RecoveryConfig {
         ok && lin_ok && ang_ok
     }
 
+    /// Which parts of [`Self::success_test`] fail on this tick, as [`HoldBreaks`] counts of 0 or 1
+    /// (several may fail at once; all zero when the test passes).
+    pub fn success_test_failures(&self, sim: &RobotSim, h_star: f64) -> HoldBreaks {
+        let z = sim.base_pos()[2];
+        let gz = sim.projected_gravity()[2];
+        let clearance_ok = sim
+            .contacts
+            .mean_contact_foot_z()
+            .map(|zf| z + gz * h_star - zf)
+            .is_some_and(|c| c.is_finite() && c.abs() < self.epsilon);
+        let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let speed_ok = (self.success_max_lin_vel <= 0.0
+            || norm(sim.base_lin_vel_world()) < self.success_max_lin_vel)
+            && (self.success_max_ang_vel <= 0.0
+                || norm(sim.base_ang_vel()) < self.success_max_ang_vel);
+        HoldBreaks {
+            clearance: usize::from(!clearance_ok),
+            contacts: usize::from(sim.contacts.feet_in_contact() != 4),
+            orientation: usize::from(gz > -1.0 + self.epsilon / 2.0),
+            speed: usize::from(!speed_ok),
+        }
+    }
+
     /// The hold a run starts at: one tick under the hold curriculum, else the full hold.
     pub fn initial_hold_ticks(&self, control_dt: f64) -> u32 {
         if self.success_hold_curriculum > 0.0 {
@@ -1141,6 +1164,36 @@ pub struct RecoveryEvalRow {
     /// Share of the successes after which the robot fell within `hold_s` (projected gravity z
     /// above -0.5 or trunk contact, the navigation supervisor's fall test; NaN as `held_rate`).
     pub fell_after_rate: f64,
+    /// Of the successes whose test broke during the hold, which parts failed on the first broken
+    /// tick (counts; all zero without a hold).
+    pub hold_breaks: HoldBreaks,
+    /// Mean time the success test kept passing after the success, before its first break or the
+    /// end of the hold (s, over the successes; NaN as `held_rate`).
+    pub mean_held_s: f64,
+}
+
+/// Why the success test stopped holding after a success (`eval recovery --hold`): for each part of
+/// the test, how many of the successes had it failing on the first tick the test failed (a tick can
+/// fail several parts, so the counts may sum to more than the breaks).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct HoldBreaks {
+    /// |clearance| >= epsilon, or no foot in contact.
+    pub clearance: usize,
+    /// Not exactly four feet in contact.
+    pub contacts: usize,
+    /// g_bz above -1 + epsilon / 2 (the base tilted more than ~18 deg).
+    pub orientation: usize,
+    /// The base speed gates (`success_max_lin_vel`, `success_max_ang_vel`), when on.
+    pub speed: usize,
+}
+
+impl std::ops::AddAssign for HoldBreaks {
+    fn add_assign(&mut self, o: Self) {
+        self.clearance += o.clearance;
+        self.contacts += o.contacts;
+        self.orientation += o.orientation;
+        self.speed += o.speed;
+    }
 }
 
 /// Projected gravity z above which a robot counts as fallen after a success (the navigation
@@ -1174,6 +1227,10 @@ struct TrialOutcome {
     held: bool,
     /// The robot fell during the hold (success and a hold only).
     fell_after: bool,
+    /// The parts of the success test that failed on its first broken tick of the hold.
+    first_break: HoldBreaks,
+    /// Control ticks of the hold the test passed before its first break (all of them if none).
+    held_ticks: u32,
 }
 
 fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
@@ -1383,13 +1440,21 @@ pub fn evaluate_recovery_from(
                     let end = state.sim.base_pos();
                     // The hold: the policy keeps control after its success.
                     let (mut held, mut fell_after) = (result.0, false);
+                    let (mut first_break, mut held_ticks) = (HoldBreaks::default(), 0);
                     if result.0 {
                         for _ in 0..hold_steps {
                             if !stepped(&mut state, &mut pol) {
                                 (held, fell_after) = (false, true);
                                 break;
                             }
-                            held &= cfg.success_test(&state.sim, h_star);
+                            if held {
+                                if cfg.success_test(&state.sim, h_star) {
+                                    held_ticks += 1;
+                                } else {
+                                    held = false;
+                                    first_break = cfg.success_test_failures(&state.sim, h_star);
+                                }
+                            }
                             fell_after |= state.sim.projected_gravity()[2] > FALLEN_GRAVITY_Z
                                 || state.sim.contacts.trunk_contact;
                         }
@@ -1405,6 +1470,8 @@ pub fn evaluate_recovery_from(
                         travel_m: (end[0] - start[0]).hypot(end[1] - start[1]),
                         held,
                         fell_after,
+                        first_break,
+                        held_ticks,
                     }));
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 }
@@ -1462,6 +1529,19 @@ pub fn evaluate_recovery_from(
         hold_s: hold_steps as f64 * dt,
         held_rate: share(&|r| r.held),
         fell_after_rate: share(&|r| r.fell_after),
+        hold_breaks: successes.iter().fold(HoldBreaks::default(), |mut a, r| {
+            a += r.first_break;
+            a
+        }),
+        mean_held_s: if hold_steps == 0 || successes.is_empty() {
+            f64::NAN
+        } else {
+            successes
+                .iter()
+                .map(|r| r.held_ticks as f64 * dt)
+                .sum::<f64>()
+                / successes.len() as f64
+        },
     })
 }
 

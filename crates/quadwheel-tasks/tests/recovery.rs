@@ -3,7 +3,9 @@
 
 use quadwheel_robot::RobotConfig;
 use quadwheel_tasks::poses::{DropConfig, PoseDataset};
-use quadwheel_tasks::recovery::{clearance, reward_terms, RecoveryConfig, RecoveryTrainConfig};
+use quadwheel_tasks::recovery::{
+    clearance, reward_terms, HoldBreaks, RecoveryConfig, RecoveryTrainConfig,
+};
 
 fn small_config() -> RecoveryTrainConfig {
     let mut c = RecoveryTrainConfig::default();
@@ -53,6 +55,7 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
     let paper = RecoveryConfig::default();
     assert!(paper.success_test(&sim, h) && clearance(&sim, h, 0.1).1);
     assert!(gated.success_test(&sim, h), "a still stand passes the gate");
+    assert_eq!(gated.success_test_failures(&sim, h), HoldBreaks::default());
     let (qpos, qvel) = sim.state();
     for (index, speed) in [(2, 1.0), (5, 2.0)] {
         let mut v = qvel.clone();
@@ -68,6 +71,12 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
         );
         let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &gated, &q);
         assert_eq!(terms[6], 0.0, "no r_standing for a pass through the test");
+        let speed_only = HoldBreaks {
+            speed: 1,
+            ..HoldBreaks::default()
+        };
+        assert_eq!(gated.success_test_failures(&sim, h), speed_only);
+        assert_eq!(paper.success_test_failures(&sim, h), HoldBreaks::default());
     }
 }
 
@@ -100,6 +109,8 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
     }
     let (_, ok) = clearance(&sim, h, 0.1);
     assert!(!ok);
+    let f = paper.success_test_failures(&sim, h);
+    assert_eq!((f.orientation, f.speed), (1, 0), "upside down: {f:?}");
     let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &paper, &q);
     assert_eq!(terms[6], 0.0);
     assert!((terms[4] - (-2.0f64).exp()).abs() < 0.02, "{}", terms[4]);

@@ -226,11 +226,17 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             );
             if r.hold_s > 0.0 {
                 println!(
-                    "{:<10} after a {:.2} s hold: success test held {:.1} %, fell {:.1} % (of the successes)",
+                    "{:<10} after a {:.2} s hold: success test held {:.1} % (for {:.2} s on average), fell {:.1} % (of the successes)",
                     "",
                     r.hold_s,
                     100.0 * r.held_rate,
+                    r.mean_held_s,
                     100.0 * r.fell_after_rate
+                );
+                let b = &r.hold_breaks;
+                println!(
+                    "{:<10} first broken tick failed: clearance {}, contacts {}, orientation {}, speed {}",
+                    "", b.clearance, b.contacts, b.orientation, b.speed
                 );
             }
         }
