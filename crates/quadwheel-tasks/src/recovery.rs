@@ -133,17 +133,12 @@ impl RecoveryConfig {
     /// The task's success test on one tick: the paper's [`clearance`] test and, where set, the
     /// base speed gates (`success_max_lin_vel`, `success_max_ang_vel`).
     pub fn success_test(&self, sim: &RobotSim, h_star: f64) -> bool {
-        let ok = clearance(sim, h_star, self.epsilon).1;
-        let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let lin_ok = self.success_max_lin_vel <= 0.0
-            || norm(sim.base_lin_vel_world()) < self.success_max_lin_vel;
-        let ang_ok =
-            self.success_max_ang_vel <= 0.0 || norm(sim.base_ang_vel()) < self.success_max_ang_vel;
-        ok && lin_ok && ang_ok
+        self.success_test_failures(sim, h_star) == HoldBreaks::default()
     }
 
     /// Which parts of [`Self::success_test`] fail on this tick, as [`HoldBreaks`] counts of 0 or 1
-    /// (several may fail at once; all zero when the test passes).
+    /// (several may fail at once; all zero exactly when the test passes). The first three are
+    /// [`clearance`]'s test, the last the speed gates.
     pub fn success_test_failures(&self, sim: &RobotSim, h_star: f64) -> HoldBreaks {
         let z = sim.base_pos()[2];
         let gz = sim.projected_gravity()[2];
@@ -1174,7 +1169,8 @@ pub struct RecoveryEvalRow {
 
 /// Why the success test stopped holding after a success (`eval recovery --hold`): for each part of
 /// the test, how many of the successes had it failing on the first tick the test failed (a tick can
-/// fail several parts, so the counts may sum to more than the breaks).
+/// fail several parts, so the counts may sum to more than the breaks). A trial that ends on a fall
+/// during the hold before its test broke counts in none.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct HoldBreaks {
     /// |clearance| >= epsilon, or no foot in contact.
