@@ -140,23 +140,14 @@ impl RecoveryConfig {
     /// (several may fail at once; all zero exactly when the test passes). The first three are
     /// [`clearance`]'s test, the last the speed gates.
     pub fn success_test_failures(&self, sim: &RobotSim, h_star: f64) -> HoldBreaks {
-        let z = sim.base_pos()[2];
-        let gz = sim.projected_gravity()[2];
-        let clearance_ok = sim
-            .contacts
-            .mean_contact_foot_z()
-            .map(|zf| z + gz * h_star - zf)
-            .is_some_and(|c| c.is_finite() && c.abs() < self.epsilon);
         let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         let speed_ok = (self.success_max_lin_vel <= 0.0
             || norm(sim.base_lin_vel_world()) < self.success_max_lin_vel)
             && (self.success_max_ang_vel <= 0.0
                 || norm(sim.base_ang_vel()) < self.success_max_ang_vel);
         HoldBreaks {
-            clearance: usize::from(!clearance_ok),
-            contacts: usize::from(sim.contacts.feet_in_contact() != 4),
-            orientation: usize::from(gz > -1.0 + self.epsilon / 2.0),
             speed: usize::from(!speed_ok),
+            ..clearance_failures(sim, h_star, self.epsilon).1
         }
     }
 
@@ -349,17 +340,25 @@ impl ResetSampler {
 
 /// The paper's clearance metric and success test. Returns (c, success).
 pub fn clearance(sim: &RobotSim, h_star: f64, epsilon: f64) -> (Option<f64>, bool) {
-    let z = sim.base_pos()[2];
+    let (c, failures) = clearance_failures(sim, h_star, epsilon);
+    (c, failures == HoldBreaks::default())
+}
+
+/// [`clearance`]'s c and which parts of its test fail (`speed` always 0): |c| < epsilon (c is
+/// None with no foot in contact), exactly four feet in contact, g_bz <= -1 + epsilon / 2.
+fn clearance_failures(sim: &RobotSim, h_star: f64, epsilon: f64) -> (Option<f64>, HoldBreaks) {
     let gz = sim.projected_gravity()[2];
-    let Some(zf) = sim.contacts.mean_contact_foot_z() else {
-        return (None, false);
+    let c = sim
+        .contacts
+        .mean_contact_foot_z()
+        .map(|zf| sim.base_pos()[2] + gz * h_star - zf);
+    let failures = HoldBreaks {
+        clearance: usize::from(!c.is_some_and(|c| c.is_finite() && c.abs() < epsilon)),
+        contacts: usize::from(sim.contacts.feet_in_contact() != 4),
+        orientation: usize::from(gz.is_nan() || gz > -1.0 + epsilon / 2.0),
+        speed: 0,
     };
-    let c = z + gz * h_star - zf;
-    let ok = c.is_finite()
-        && c.abs() < epsilon
-        && sim.contacts.feet_in_contact() == 4
-        && gz <= -1.0 + epsilon / 2.0;
-    (Some(c), ok)
+    (c, failures)
 }
 
 /// Per-env state.
@@ -1444,12 +1443,9 @@ pub fn evaluate_recovery_from(
                                 break;
                             }
                             if held {
-                                if cfg.success_test(&state.sim, h_star) {
-                                    held_ticks += 1;
-                                } else {
-                                    held = false;
-                                    first_break = cfg.success_test_failures(&state.sim, h_star);
-                                }
+                                first_break = cfg.success_test_failures(&state.sim, h_star);
+                                held = first_break == HoldBreaks::default();
+                                held_ticks += u32::from(held);
                             }
                             fell_after |= state.sim.projected_gravity()[2] > FALLEN_GRAVITY_Z
                                 || state.sim.contacts.trunk_contact;
@@ -1483,13 +1479,15 @@ pub fn evaluate_recovery_from(
         .collect();
     let ok: Vec<f64> = valid.iter().filter(|r| r.0).map(|r| r.1).collect();
     let successes: Vec<&TrialOutcome> = results.iter().flatten().filter(|r| r.success).collect();
-    let share = |f: &dyn Fn(&TrialOutcome) -> bool| {
+    // Mean over the successes of a per-success figure of the hold (NaN without a hold).
+    let hold_mean = |f: &dyn Fn(&TrialOutcome) -> f64| {
         if hold_steps == 0 || successes.is_empty() {
             f64::NAN
         } else {
-            successes.iter().filter(|r| f(r)).count() as f64 / successes.len() as f64
+            successes.iter().map(|r| f(r)).sum::<f64>() / successes.len() as f64
         }
     };
+    let share = |f: &dyn Fn(&TrialOutcome) -> bool| hold_mean(&|r| f64::from(u8::from(f(r))));
     let ok_travel: Vec<f64> = successes.iter().map(|r| r.travel_m).collect();
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
@@ -1529,15 +1527,7 @@ pub fn evaluate_recovery_from(
             a += r.first_break;
             a
         }),
-        mean_held_s: if hold_steps == 0 || successes.is_empty() {
-            f64::NAN
-        } else {
-            successes
-                .iter()
-                .map(|r| r.held_ticks as f64 * dt)
-                .sum::<f64>()
-                / successes.len() as f64
-        },
+        mean_held_s: hold_mean(&|r| f64::from(r.held_ticks) * dt),
     })
 }
 
