@@ -49,9 +49,9 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall: the shipped one, the settled run's 7450 (50 of 50 pushed
-    /// A-to-B trials reach B, 23.4 s, session 13; `policies/recovery-nav.safetensors`, iteration
-    /// 1225 of the first run, nav's policy until session 12: 49 of 50, 25.1 s).
+    /// Recovery policy used after a fall: the shipped one, iteration 8325 (pushed A-to-B trials,
+    /// session 16: 100 of 100 reach B on seed 1, 47 of 50 on seed 0; `policies/recovery-nav.safetensors`,
+    /// iteration 1225 of the first run, nav's policy until session 12: 49 of 50, 25.1 s).
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub recovery_policy: PathBuf,
     /// The recovery task config whose observation scales the policy takes and whose success test
