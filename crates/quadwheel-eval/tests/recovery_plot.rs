@@ -10,6 +10,7 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         success_ci95: quadwheel_tasks::recovery::wilson_ci95(times.len(), trials),
         mean_time_ci95: quadwheel_tasks::recovery::mean_ci95(&times),
         median_time_s: times[times.len() / 2],
+        mean_upright_s: 0.4,
         mean_travel_m: 0.5,
         skipped: 0,
         success_times_s: times,

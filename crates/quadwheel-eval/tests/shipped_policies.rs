@@ -104,6 +104,13 @@ fn shipped_recovery_policy_regression_guard() {
         "flat success {:.3} below the shipped floor {RECOVERY_FLOOR}",
         row.success_rate
     );
+    // The success test includes the orientation part, so every success was upright by then.
+    assert!(
+        row.mean_upright_s > 0.0 && row.mean_upright_s <= row.mean_time_s,
+        "mean time to upright {:.3} s, to success {:.3} s",
+        row.mean_upright_s,
+        row.mean_time_s
+    );
 }
 
 /// The issue's own guard is 85 % (on the one-tick test); held 0.2 s, the shipped settled-run 3000: 99.5 % of

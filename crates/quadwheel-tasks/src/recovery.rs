@@ -1132,6 +1132,10 @@ pub struct RecoveryEvalRow {
     pub mean_time_ci95: [f64; 2],
     /// Median time to success, s: the mean is pulled up by a tail of slow successes.
     pub median_time_s: f64,
+    /// Mean time from release to the first upright tick (the success test's orientation part,
+    /// g_bz <= -1 + epsilon / 2), s, over the successes: `mean_time_s` less this is the settling
+    /// (four wheels down, clearance) once up.
+    pub mean_upright_s: f64,
     /// Mean horizontal distance the base moved from release to success, m, over the successes
     /// (how much room a recovery needs: a fall in a corridor has little).
     pub mean_travel_m: f64,
@@ -1215,6 +1219,8 @@ struct TrialOutcome {
     success: bool,
     /// Time to success, s (NaN for a failure).
     time_s: f64,
+    /// Time to the first upright tick (the test's orientation part), s (NaN if never upright).
+    upright_s: f64,
     difficulty: f64,
     /// Horizontal travel of the base from release to the success (or the end), m.
     travel_m: f64,
@@ -1417,11 +1423,17 @@ pub fn evaluate_recovery_from(
                             true
                         };
                     let mut streak = 0;
+                    // First tick the base was upright (the orientation part of the test).
+                    let mut upright_s = f64::NAN;
                     for step in 1..=max_steps {
                         if !stepped(&mut state, &mut pol) {
                             break;
                         }
-                        streak = if cfg.success_test(&state.sim, h_star) {
+                        let failures = cfg.success_test_failures(&state.sim, h_star);
+                        if failures.orientation == 0 && upright_s.is_nan() {
+                            upright_s = step as f64 * dt;
+                        }
+                        streak = if failures == HoldBreaks::default() {
                             streak + 1
                         } else {
                             0
@@ -1458,6 +1470,7 @@ pub fn evaluate_recovery_from(
                     out.push(Some(TrialOutcome {
                         success: result.0,
                         time_s: result.1,
+                        upright_s,
                         difficulty,
                         travel_m: (end[0] - start[0]).hypot(end[1] - start[1]),
                         held,
@@ -1489,9 +1502,15 @@ pub fn evaluate_recovery_from(
     };
     let share = |f: &dyn Fn(&TrialOutcome) -> bool| hold_mean(&|r| f64::from(u8::from(f(r))));
     let ok_travel: Vec<f64> = successes.iter().map(|r| r.travel_m).collect();
+    let ok_upright: Vec<f64> = successes.iter().map(|r| r.upright_s).collect();
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
         trials: valid.len(),
+        mean_upright_s: if ok_upright.is_empty() {
+            f64::NAN
+        } else {
+            ok_upright.iter().sum::<f64>() / ok_upright.len() as f64
+        },
         mean_travel_m: if ok_travel.is_empty() {
             f64::NAN
         } else {

@@ -197,8 +197,8 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{:<10} {:>7} {:>12} {:>11} {:>13} {:>11} {:>10} {:>10}   by difficulty (5 bins): success % (avg time s)",
-            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "95 % CI", "median (s)", "travel (m)"
+            "{:<10} {:>7} {:>12} {:>11} {:>13} {:>11} {:>10} {:>11} {:>10}   by difficulty (5 bins): success % (avg time s)",
+            "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "95 % CI", "median (s)", "upright (s)", "travel (m)"
         );
         for r in &rows {
             let bins: Vec<String> = r
@@ -213,7 +213,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             );
             let time_ci = format!("{:.2}-{:.2}", r.mean_time_ci95[0], r.mean_time_ci95[1]);
             println!(
-                "{:<10} {:>7} {:>12.1} {:>11} {:>13.2} {:>11} {:>10.2} {:>10.2}   {}",
+                "{:<10} {:>7} {:>12.1} {:>11} {:>13.2} {:>11} {:>10.2} {:>11.2} {:>10.2}   {}",
                 r.terrain,
                 r.trials,
                 100.0 * r.success_rate,
@@ -221,6 +221,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                 r.mean_time_s,
                 time_ci,
                 r.median_time_s,
+                r.mean_upright_s,
                 r.mean_travel_m,
                 bins.join(" / ")
             );
