@@ -24,8 +24,8 @@ pub struct EvalArgs {
     /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves)
     #[arg(long, default_value = "all")]
     pub terrain: String,
-    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 19 min
-    /// on 2 cores (4 x 1,000 take 48 s).
+    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 19-54 min
+    /// on 2 cores here, by the day (4 x 1,000 take 1-2 min).
     #[arg(long, default_value_t = 25_000)]
     pub trials: usize,
     #[arg(long)]
@@ -204,7 +204,14 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             let bins: Vec<String> = r
                 .by_difficulty
                 .iter()
-                .map(|b| format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s))
+                .map(|b| {
+                    // an empty bin (or one without a success) has no rate (time) to print
+                    match (b.trials, b.mean_time_s.is_finite()) {
+                        (0, _) => "- (-)".to_string(),
+                        (_, false) => format!("{:.0} (-)", 100.0 * b.success_rate),
+                        _ => format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s),
+                    }
+                })
                 .collect();
             let ci = format!(
                 "{:.1}-{:.1}",
