@@ -1254,11 +1254,7 @@ fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
                 } else {
                     times.len() as f64 / inside.len() as f64
                 },
-                mean_time_s: if times.is_empty() {
-                    f64::NAN
-                } else {
-                    times.iter().sum::<f64>() / times.len() as f64
-                },
+                mean_time_s: mean(&times),
             }
         })
         .collect()
@@ -1506,26 +1502,14 @@ pub fn evaluate_recovery_from(
     Ok(RecoveryEvalRow {
         terrain: name.to_string(),
         trials: valid.len(),
-        mean_upright_s: if ok_upright.is_empty() {
-            f64::NAN
-        } else {
-            ok_upright.iter().sum::<f64>() / ok_upright.len() as f64
-        },
-        mean_travel_m: if ok_travel.is_empty() {
-            f64::NAN
-        } else {
-            ok_travel.iter().sum::<f64>() / ok_travel.len() as f64
-        },
+        mean_upright_s: mean(&ok_upright),
+        mean_travel_m: mean(&ok_travel),
         success_rate: if valid.is_empty() {
             0.0
         } else {
             ok.len() as f64 / valid.len() as f64
         },
-        mean_time_s: if ok.is_empty() {
-            f64::NAN
-        } else {
-            ok.iter().sum::<f64>() / ok.len() as f64
-        },
+        mean_time_s: mean(&ok),
         success_ci95: wilson_ci95(ok.len(), valid.len()),
         mean_time_ci95: mean_ci95(&ok),
         median_time_s: median(&ok),
@@ -1568,11 +1552,18 @@ pub fn mean_ci95(v: &[f64]) -> [f64; 2] {
     if v.len() < 2 {
         return [f64::NAN; 2];
     }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let (n, m) = (v.len() as f64, mean(v));
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
     let half = 1.959_964 * (var / n).sqrt();
-    [mean - half, mean + half]
+    [m - half, m + half]
+}
+
+/// Mean of `v` (NaN when empty).
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.iter().sum::<f64>() / v.len() as f64
 }
 
 /// Median of `v` (NaN when empty).
