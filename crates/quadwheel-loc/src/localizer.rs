@@ -27,6 +27,14 @@ pub struct RelocalizationConfig {
     pub initial_yaw: f64,
     /// Largest yaw half-range (rad).
     pub max_yaw: f64,
+    /// Inertial mode: the search keeps to the gyro's heading, the filter's orientation (both
+    /// centres take it, the last good pose only its position), within this yaw half-range at
+    /// most (rad). The gyro follows the heading through a fall's tumble or a tracking loss to
+    /// far better than this over a few seconds, while the place may look alike at another
+    /// heading (seen: after a fall in a corridor with boxes, the search from the pre-fall heading
+    /// with `max_yaw` = pi took the pose turned 180 degrees about a point 0.9 m off, 2 m wrong,
+    /// and the robot drove the wrong way). pi = off; vision-only mode has no gyro and ignores it.
+    pub gyro_yaw_range: f64,
     /// Radius and yaw range multiply by this after each failed attempt (one attempt per frame).
     pub growth: f64,
     /// Random candidates per search centre and attempt (the centres themselves are always tried).
@@ -68,6 +76,7 @@ impl Default for RelocalizationConfig {
             max_radius: 2.5,
             initial_yaw: 0.25,
             max_yaw: std::f64::consts::PI,
+            gyro_yaw_range: 0.5,
             growth: 1.6,
             candidates: 40,
             coarse_points: 300,
@@ -151,7 +160,7 @@ impl LocalizerConfig {
     /// Check ranges.
     pub fn validate(&self) -> Result<(), LocError> {
         let r = &self.registration;
-        let checks: [(&'static str, f64, bool, &'static str); 9] = [
+        let checks: [(&'static str, f64, bool, &'static str); 10] = [
             (
                 "registration.max_points",
                 r.max_points as f64,
@@ -206,6 +215,12 @@ impl LocalizerConfig {
                 self.relocalization.max_radius >= self.relocalization.initial_radius
                     && self.relocalization.initial_radius > 0.0,
                 ">= initial_radius > 0",
+            ),
+            (
+                "relocalization.gyro_yaw_range",
+                self.relocalization.gyro_yaw_range,
+                self.relocalization.gyro_yaw_range > 0.0,
+                "> 0",
             ),
         ];
         for (field, value, ok, reason) in checks {
@@ -643,7 +658,13 @@ impl Localizer {
         let rc = self.cfg.relocalization;
         let grow = rc.growth.powi(self.attempt.min(64) as i32);
         let radius = (rc.initial_radius * grow).min(rc.max_radius);
-        let yaw_range = (rc.initial_yaw * grow).min(rc.max_yaw);
+        let inertial = self.cfg.mode == FusionMode::Inertial;
+        let max_yaw = if inertial {
+            rc.max_yaw.min(rc.gyro_yaw_range)
+        } else {
+            rc.max_yaw
+        };
+        let yaw_range = (rc.initial_yaw * grow).min(max_yaw);
         let step = (pts.len() / rc.coarse_points.max(1)).max(1);
         let coarse: Vec<Point3<f64>> = pts.iter().step_by(step).copied().collect();
         let coarse_cfg = RegistrationConfig {
@@ -656,7 +677,15 @@ impl Localizer {
                 .max(6),
             ..self.cfg.registration
         };
-        let centres = [self.filter.pose(), self.last_good];
+        let centres = if inertial {
+            let heading = self.filter.pose().rotation;
+            [
+                self.filter.pose(),
+                Isometry3::from_parts(self.last_good.translation, heading),
+            ]
+        } else {
+            [self.filter.pose(), self.last_good]
+        };
         let mut scored: Vec<(f64, Isometry3<f64>)> = Vec::new();
         for c in centres {
             let mut seeds = vec![c];

@@ -132,3 +132,91 @@ fn reported_fall_holds_the_position_and_relocalises_once_upright() {
     assert!(after < 0.05, "error after relocalising {after}");
     assert!(worst(&with, 0.4, FALL.0) < 0.03, "before the fall");
 }
+
+/// A room that looks the same turned 180 degrees about its centre (4, 0): the walls and three
+/// pairs of boxes, each pair's second box the first turned about the centre.
+fn symmetric_room() -> BoxWorld {
+    use quadwheel_loc::synthetic::OrientedBox;
+    let mut world = BoxWorld::test_room();
+    world.boxes.truncate(4); // the walls
+    for (c, s, yaw) in [
+        ([2.0, 1.7, 0.4], [0.6, 0.6, 0.8], 0.785),
+        ([1.5, -1.8, 0.15], [0.5, 0.5, 0.3], 0.0),
+        ([3.0, 2.3, 0.3], [0.3, 0.3, 0.6], 0.2),
+    ] {
+        world.boxes.push(OrientedBox::new(c, s, yaw));
+        world
+            .boxes
+            .push(OrientedBox::new([8.0 - c[0], -c[1], c[2]], s, yaw));
+    }
+    world
+}
+
+/// A fall like the nav demo's (session 18): pushed 1.3 m (unseen), turned 3 rad while down (the
+/// gyro sees it), upright where the room looks alike turned 180 degrees about a point ~1 m off.
+/// The search keeps within `relocalization.gyro_yaw_range` (0.5 rad) of the gyro's heading, so
+/// it must follow the gyro through the turn: from the pre-fall heading it could not reach the
+/// true pose, only the alias (~2 m off, 0.14 rad from the pre-fall heading). Returns when it
+/// relocalised and the final position error. This synthetic room is easy: the search over every
+/// yaw (`gyro_yaw_range = pi`, the behaviour before) finds the true pose here too; the demo's
+/// prior map, where it took the alias, is not reproduced.
+fn symmetric_fall(gyro_yaw_range: f64) -> (Option<f64>, f64) {
+    let world = symmetric_room();
+    let fall = (2.0, 3.5);
+    // Turning on the spot at (4.8, 0.4) at 2 rad/s; the push moves it 1.3 m, unseen.
+    let traj = ShakingCircle::smooth(Vector3::new(4.8, 0.4, 0.3), 0.0, 2.0);
+    let offset = Isometry3::translation(0.8, -1.0, 0.0);
+    let sc = Scenario {
+        traj,
+        imu_noise: ImuNoise {
+            accel_sigma: 0.02,
+            gyro_sigma: 0.002,
+            ..ImuNoise::perfect()
+        },
+        kidnap: Some((fall.0, offset)),
+        blind: Some(fall),
+        ..Scenario::shaking_circle(7.0, 3)
+    };
+    let log = sc.record(&world);
+    let mut cfg = LocalizerConfig::default();
+    cfg.relocalization.gyro_yaw_range = gyro_yaw_range;
+    cfg.eskf.accel_noise_density = sc.imu_noise.accel_sigma / 200f64.sqrt();
+    cfg.eskf.gyro_noise_density = sc.imu_noise.gyro_sigma / 200f64.sqrt();
+    let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("config");
+    let (mut k, mut fell, mut stood) = (0, false, false);
+    let mut relocalized_at = None;
+    let mut last_error = f64::NAN;
+    for (frame, truth) in log.frames.iter().zip(&log.truth) {
+        while k < log.imu.len() && log.imu[k].stamp <= frame.stamp + 1e-9 {
+            let s = log.imu[k];
+            if !fell && s.stamp >= fall.0 {
+                loc.on_fall(s.stamp);
+                fell = true;
+            }
+            if !stood && s.stamp >= fall.1 {
+                loc.on_upright(s.stamp);
+                stood = true;
+            }
+            loc.on_imu(&s);
+            k += 1;
+        }
+        let u = loc.on_depth(frame, &world);
+        if u.event == Some(LocalizationEvent::Relocalized) && relocalized_at.is_none() {
+            relocalized_at = Some(frame.stamp);
+        }
+        last_error = (u.pose.translation.vector - truth.translation.vector).norm();
+    }
+    (relocalized_at, last_error)
+}
+
+#[test]
+fn relocalisation_after_a_fall_keeps_the_gyro_heading_in_a_self_similar_room() {
+    let (at, error) = symmetric_fall(LocalizerConfig::default().relocalization.gyro_yaw_range);
+    let (at_any, error_any) = symmetric_fall(std::f64::consts::PI);
+    eprintln!(
+        "gyro heading: relocalised at {at:?}, final error {error:.3} m; \
+         any heading: relocalised at {at_any:?}, final error {error_any:.3} m"
+    );
+    assert!(at.is_some(), "not relocalised");
+    assert!(error < 0.1, "final error {error} m");
+}
