@@ -11,8 +11,8 @@
 //!   aligned) and a vision-only constant-velocity filter, both corrected with registered poses
 //!   ([`FusionMode`] selects; same API through [`PoseFilter`]).
 //! - [`localizer`]: the [`Localizer`] (registration from the filter's prediction, innovation
-//!   gating, loss detection, widening relocalisation search confirmed over frames, late frames
-//!   applied at their own time).
+//!   gating, loss detection, widening relocalisation search around the gyro's heading confirmed
+//!   over frames, late frames applied at their own time).
 //! - [`synthetic`], [`eval`], [`mod@bench`]: an analytic box world (exact SDF + depth ray-caster),
 //!   IMU/depth noise, a shaking circular trajectory with its exact IMU, record/replay, timing.
 //!
