@@ -33,7 +33,8 @@ pub struct RelocalizationConfig {
     /// far better than this over a few seconds, while the place may look alike at another
     /// heading (seen: after a fall in a corridor with boxes, the search from the pre-fall heading
     /// with `max_yaw` = pi took the pose turned 180 degrees about a point 0.9 m off, 2 m wrong,
-    /// and the robot drove the wrong way). pi = off; vision-only mode has no gyro and ignores it.
+    /// and the robot drove the wrong way). A candidate whose registration turned it further from
+    /// the gyro's heading than this is dropped. pi = off; vision-only mode has no gyro and ignores it.
     pub gyro_yaw_range: f64,
     /// Radius and yaw range multiply by this after each failed attempt (one attempt per frame).
     pub growth: f64,
@@ -677,8 +678,13 @@ impl Localizer {
                 .max(6),
             ..self.cfg.registration
         };
+        let heading = self.filter.pose().rotation;
+        // A registration may turn its seed far: in inertial mode a result off the gyro's heading
+        // by more than the search range is dropped (seen: a seed within 0.5 rad converged 1.6 rad
+        // off, onto a wall that fit 88 % of the points).
+        let heading_ok =
+            |pose: &Isometry3<f64>| !inertial || pose.rotation.angle_to(&heading) <= max_yaw;
         let centres = if inertial {
-            let heading = self.filter.pose().rotation;
             [
                 self.filter.pose(),
                 Isometry3::from_parts(self.last_good.translation, heading),
@@ -707,7 +713,9 @@ impl Localizer {
                 } else {
                     0.0
                 };
-                scored.push((reloc_score(&f) * coverage, res.pose));
+                if heading_ok(&res.pose) {
+                    scored.push((reloc_score(&f) * coverage, res.pose));
+                }
             }
         }
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -715,6 +723,7 @@ impl Localizer {
             .iter()
             .take(rc.refine_best.max(1))
             .map(|(_, pose)| register_points(pts, cam, sdf, pose, &self.cfg.registration))
+            .filter(|r| heading_ok(&r.pose))
             .collect();
         refined.sort_by(|a, b| {
             (b.fitness.trusted, reloc_score(&b.fitness))
