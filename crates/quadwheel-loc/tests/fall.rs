@@ -5,7 +5,7 @@
 //! velocity that carries the estimate away.
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-use quadwheel_loc::eval::Scenario;
+use quadwheel_loc::eval::{Scenario, SensorLog};
 use quadwheel_loc::synthetic::{BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
 use quadwheel_loc::{
     FusionMode, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig,
@@ -29,11 +29,7 @@ fn run(report_fall: bool) -> Run {
     let offset = Isometry3::from_parts((p - rot * p + Vector3::new(0.2, -0.45, 0.0)).into(), rot);
     let sc = Scenario {
         traj,
-        imu_noise: ImuNoise {
-            accel_sigma: 0.02,
-            gyro_sigma: 0.002,
-            ..ImuNoise::perfect()
-        },
+        imu_noise: quiet_imu(),
         depth_noise: Some(DepthNoise {
             per_pixel_sigma_at_1m: 0.002,
             frame_scale_sigma: 0.0,
@@ -51,10 +47,36 @@ fn run(report_fall: bool) -> Run {
             s.accel[1] += 16.0 * 9.81;
         }
     }
-    let mut cfg = LocalizerConfig {
-        mode: FusionMode::Inertial,
-        ..Default::default()
-    };
+    replay(
+        &world,
+        &sc,
+        &log,
+        FALL,
+        report_fall,
+        LocalizerConfig::default(),
+    )
+}
+
+/// The scenarios' IMU: a little white noise, no bias.
+fn quiet_imu() -> ImuNoise {
+    ImuNoise {
+        accel_sigma: 0.02,
+        gyro_sigma: 0.002,
+        ..ImuNoise::perfect()
+    }
+}
+
+/// Replays a recording through an inertial localizer (`cfg` with the scenario's IMU noise),
+/// reporting the fall at `fall.0` and the stand-up at `fall.1` when `report_fall`.
+fn replay(
+    world: &BoxWorld,
+    sc: &Scenario,
+    log: &SensorLog,
+    fall: (f64, f64),
+    report_fall: bool,
+    mut cfg: LocalizerConfig,
+) -> Run {
+    cfg.mode = FusionMode::Inertial;
     cfg.eskf.accel_noise_density = sc.imu_noise.accel_sigma / 200f64.sqrt();
     cfg.eskf.gyro_noise_density = sc.imu_noise.gyro_sigma / 200f64.sqrt();
     let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("config");
@@ -67,18 +89,18 @@ fn run(report_fall: bool) -> Run {
     for (frame, truth) in log.frames.iter().zip(&log.truth) {
         while k < log.imu.len() && log.imu[k].stamp <= frame.stamp + 1e-9 {
             let s = log.imu[k];
-            if report_fall && !fell && s.stamp >= FALL.0 {
+            if report_fall && !fell && s.stamp >= fall.0 {
                 loc.on_fall(s.stamp);
                 fell = true;
             }
-            if report_fall && !stood && s.stamp >= FALL.1 {
+            if report_fall && !stood && s.stamp >= fall.1 {
                 loc.on_upright(s.stamp);
                 stood = true;
             }
             loc.on_imu(&s);
             k += 1;
         }
-        let u = loc.on_depth(frame, &world);
+        let u = loc.on_depth(frame, world);
         if u.event == Some(LocalizationEvent::Relocalized) && out.relocalized_at.is_none() {
             out.relocalized_at = Some(frame.stamp);
         }
@@ -164,49 +186,19 @@ fn symmetric_fall(gyro_yaw_range: f64) -> (Option<f64>, f64) {
     let world = symmetric_room();
     let fall = (2.0, 3.5);
     // Turning on the spot at (4.8, 0.4) at 2 rad/s; the push moves it 1.3 m, unseen.
-    let traj = ShakingCircle::smooth(Vector3::new(4.8, 0.4, 0.3), 0.0, 2.0);
-    let offset = Isometry3::translation(0.8, -1.0, 0.0);
     let sc = Scenario {
-        traj,
-        imu_noise: ImuNoise {
-            accel_sigma: 0.02,
-            gyro_sigma: 0.002,
-            ..ImuNoise::perfect()
-        },
-        kidnap: Some((fall.0, offset)),
+        traj: ShakingCircle::smooth(Vector3::new(4.8, 0.4, 0.3), 0.0, 2.0),
+        imu_noise: quiet_imu(),
+        kidnap: Some((fall.0, Isometry3::translation(0.8, -1.0, 0.0))),
         blind: Some(fall),
         ..Scenario::shaking_circle(7.0, 3)
     };
     let log = sc.record(&world);
     let mut cfg = LocalizerConfig::default();
     cfg.relocalization.gyro_yaw_range = gyro_yaw_range;
-    cfg.eskf.accel_noise_density = sc.imu_noise.accel_sigma / 200f64.sqrt();
-    cfg.eskf.gyro_noise_density = sc.imu_noise.gyro_sigma / 200f64.sqrt();
-    let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("config");
-    let (mut k, mut fell, mut stood) = (0, false, false);
-    let mut relocalized_at = None;
-    let mut last_error = f64::NAN;
-    for (frame, truth) in log.frames.iter().zip(&log.truth) {
-        while k < log.imu.len() && log.imu[k].stamp <= frame.stamp + 1e-9 {
-            let s = log.imu[k];
-            if !fell && s.stamp >= fall.0 {
-                loc.on_fall(s.stamp);
-                fell = true;
-            }
-            if !stood && s.stamp >= fall.1 {
-                loc.on_upright(s.stamp);
-                stood = true;
-            }
-            loc.on_imu(&s);
-            k += 1;
-        }
-        let u = loc.on_depth(frame, &world);
-        if u.event == Some(LocalizationEvent::Relocalized) && relocalized_at.is_none() {
-            relocalized_at = Some(frame.stamp);
-        }
-        last_error = (u.pose.translation.vector - truth.translation.vector).norm();
-    }
-    (relocalized_at, last_error)
+    let run = replay(&world, &sc, &log, fall, true, cfg);
+    let last_error = run.errors.last().map_or(f64::NAN, |e| e.1);
+    (run.relocalized_at, last_error)
 }
 
 #[test]
