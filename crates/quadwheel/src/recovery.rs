@@ -24,7 +24,7 @@ pub struct EvalArgs {
     /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves)
     #[arg(long, default_value = "all")]
     pub terrain: String,
-    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 19-54 min
+    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 17-54 min
     /// on 2 cores here, by the day (4 x 1,000 take 1-2 min).
     #[arg(long, default_value_t = 25_000)]
     pub trials: usize,
