@@ -27,9 +27,9 @@ pub struct RelocalizationConfig {
     pub initial_yaw: f64,
     /// Largest yaw half-range (rad).
     pub max_yaw: f64,
-    /// Inertial mode: the search keeps to the gyro's heading, the filter's orientation (both
-    /// centres take it, the last good pose only its position), within this yaw half-range at
-    /// most (rad). The gyro follows the heading through a fall's tumble or a tracking loss to
+    /// Inertial mode: the search keeps to the gyro's heading, the filter's yaw (the search centre
+    /// at the last good pose takes it, with that pose's roll and pitch), within this yaw
+    /// half-range at most (rad). The gyro follows the heading through a fall's tumble or a tracking loss to
     /// far better than this over a few seconds, while the place may look alike at another
     /// heading (seen: after a fall in a corridor with boxes, the search from the pre-fall heading
     /// with `max_yaw` = pi took the pose turned 180 degrees about a point 0.9 m off, 2 m wrong,
@@ -678,12 +678,19 @@ impl Localizer {
                 .max(6),
             ..self.cfg.registration
         };
-        let heading = self.filter.pose().rotation;
+        // The gyro's heading: the filter's yaw, with the last good pose's roll and pitch (the
+        // robot stands again; after a scripted stand-up, a teleport the gyro never saw, the
+        // filter's own roll and pitch may still be those of the robot lying down).
+        let gyro_yaw = self.filter.pose().rotation.euler_angles().2;
+        let (roll, pitch, _) = self.last_good.rotation.euler_angles();
+        let heading = UnitQuaternion::from_euler_angles(roll, pitch, gyro_yaw);
         // A registration may turn its seed far: in inertial mode a result off the gyro's heading
         // by more than the search range is dropped (seen: a seed within 0.5 rad converged 1.6 rad
         // off, onto a wall that fit 88 % of the points).
-        let heading_ok =
-            |pose: &Isometry3<f64>| !inertial || pose.rotation.angle_to(&heading) <= max_yaw;
+        let heading_ok = |pose: &Isometry3<f64>| {
+            let d = pose.rotation.euler_angles().2 - gyro_yaw;
+            !inertial || d.sin().atan2(d.cos()).abs() <= max_yaw
+        };
         let centres = if inertial {
             [
                 self.filter.pose(),
