@@ -29,9 +29,9 @@ pub struct RelocalizationConfig {
     pub max_yaw: f64,
     /// Inertial mode: the search keeps to the gyro's heading, the filter's yaw (the search centre
     /// at the last good pose takes it, with that pose's roll and pitch), within this yaw
-    /// half-range at most (rad). The gyro follows the heading through a fall's tumble or a tracking loss to
-    /// far better than this over a few seconds, while the place may look alike at another
-    /// heading (seen: after a fall in a corridor with boxes, the search from the pre-fall heading
+    /// half-range at most (rad). The gyro follows the heading through a fall's tumble or a
+    /// tracking loss to far better than this over a few seconds, while the place may look alike
+    /// at another heading (seen: after a fall in a corridor with boxes, the search from the pre-fall heading
     /// with `max_yaw` = pi took the pose turned 180 degrees about a point 0.9 m off, 2 m wrong,
     /// and the robot drove the wrong way). A candidate whose registration turned it further from
     /// the gyro's heading than this is dropped. pi = off; vision-only mode has no gyro and ignores it.
