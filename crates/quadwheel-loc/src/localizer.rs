@@ -681,7 +681,8 @@ impl Localizer {
         // The gyro's heading: the filter's yaw, with the last good pose's roll and pitch (the
         // robot stands again; after a scripted stand-up, a teleport the gyro never saw, the
         // filter's own roll and pitch may still be those of the robot lying down).
-        let gyro_yaw = self.filter.pose().rotation.euler_angles().2;
+        let predicted = self.filter.pose();
+        let gyro_yaw = predicted.rotation.euler_angles().2;
         let (roll, pitch, _) = self.last_good.rotation.euler_angles();
         let heading = UnitQuaternion::from_euler_angles(roll, pitch, gyro_yaw);
         // A registration may turn its seed far: in inertial mode a result off the gyro's heading
@@ -693,11 +694,11 @@ impl Localizer {
         };
         let centres = if inertial {
             [
-                self.filter.pose(),
+                predicted,
                 Isometry3::from_parts(self.last_good.translation, heading),
             ]
         } else {
-            [self.filter.pose(), self.last_good]
+            [predicted, self.last_good]
         };
         let mut scored: Vec<(f64, Isometry3<f64>)> = Vec::new();
         for c in centres {

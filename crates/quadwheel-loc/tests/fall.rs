@@ -180,9 +180,10 @@ fn symmetric_room() -> BoxWorld {
 /// it must follow the gyro through the turn: from the pre-fall heading it could not reach the
 /// true pose, only the alias (~2 m off, 0.14 rad from the pre-fall heading). Returns when it
 /// relocalised and the final position error. This synthetic room is easy: the search over every
-/// yaw (`gyro_yaw_range = pi`, the behaviour before) finds the true pose here too; the demo's
-/// prior map, where it took the alias, is not reproduced.
-fn symmetric_fall(gyro_yaw_range: f64) -> (Option<f64>, f64) {
+/// yaw (`gyro_yaw_range = pi`, the behaviour before) found the true pose here too (session 18,
+/// relocalised at 3.64 s, 9 mm off); the demo's prior map, where it took the alias, is not
+/// reproduced.
+fn symmetric_fall() -> (Option<f64>, f64) {
     let world = symmetric_room();
     let fall = (2.0, 3.5);
     // Turning on the spot at (4.8, 0.4) at 2 rad/s; the push moves it 1.3 m, unseen.
@@ -194,21 +195,15 @@ fn symmetric_fall(gyro_yaw_range: f64) -> (Option<f64>, f64) {
         ..Scenario::shaking_circle(7.0, 3)
     };
     let log = sc.record(&world);
-    let mut cfg = LocalizerConfig::default();
-    cfg.relocalization.gyro_yaw_range = gyro_yaw_range;
-    let run = replay(&world, &sc, &log, fall, true, cfg);
+    let run = replay(&world, &sc, &log, fall, true, LocalizerConfig::default());
     let last_error = run.errors.last().map_or(f64::NAN, |e| e.1);
     (run.relocalized_at, last_error)
 }
 
 #[test]
 fn relocalisation_after_a_fall_keeps_the_gyro_heading_in_a_self_similar_room() {
-    let (at, error) = symmetric_fall(LocalizerConfig::default().relocalization.gyro_yaw_range);
-    let (at_any, error_any) = symmetric_fall(std::f64::consts::PI);
-    eprintln!(
-        "gyro heading: relocalised at {at:?}, final error {error:.3} m; \
-         any heading: relocalised at {at_any:?}, final error {error_any:.3} m"
-    );
+    let (at, error) = symmetric_fall();
+    eprintln!("relocalised at {at:?}, final error {error:.3} m");
     assert!(at.is_some(), "not relocalised");
     assert!(error < 0.1, "final error {error} m");
 }
