@@ -55,6 +55,13 @@ pub use tsdf::{TsdfConfig, TsdfLayer};
 
 use nalgebra::{Point3, Vector3};
 
+/// Shortest signed angular difference `a - b`, wrapped to [-pi, pi] (rad). Here, below both
+/// localization and navigation, so the two share one wrap.
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = a - b;
+    d - (d / std::f64::consts::TAU).round() * std::f64::consts::TAU
+}
+
 /// A signed distance field queried in the world frame: what localization registers against and
 /// what local obstacle critics read. Implemented by the ESDF (and TSDF near surfaces).
 pub trait SignedDistanceField {
@@ -63,4 +70,21 @@ pub trait SignedDistanceField {
     /// Distance and its spatial gradient (unit-ish normal pointing away from the surface), `None`
     /// where unknown or the gradient cannot be formed.
     fn distance_and_gradient(&self, p: &Point3<f64>) -> Option<(f64, Vector3<f64>)>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::angle_diff;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn angle_diff_wraps_to_the_short_way_round() {
+        assert!((angle_diff(0.1, -0.1) - 0.2).abs() < 1e-12);
+        // Across the +-pi seam: 3.0 and -3.0 are 0.28 rad apart, not 6.
+        assert!((angle_diff(3.0, -3.0) - (6.0 - 2.0 * PI)).abs() < 1e-12);
+        assert!((angle_diff(-3.0, 3.0) + (6.0 - 2.0 * PI)).abs() < 1e-12);
+        // Whole turns vanish.
+        assert!(angle_diff(0.5 + 4.0 * PI, 0.5).abs() < 1e-9);
+        assert!(angle_diff(7.0, 0.0).abs() <= PI);
+    }
 }

@@ -38,8 +38,4 @@ impl Twist {
     pub const ZERO: Twist = Twist::new(0.0, 0.0, 0.0);
 }
 
-/// Shortest signed angular difference `a - b`, wrapped to [-pi, pi].
-pub fn angle_diff(a: f64, b: f64) -> f64 {
-    let d = a - b;
-    d - (d / std::f64::consts::TAU).round() * std::f64::consts::TAU
-}
+pub use quadwheel_map::angle_diff;

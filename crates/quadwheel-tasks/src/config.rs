@@ -16,8 +16,9 @@ use crate::TaskError;
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 
-/// How many `base` links a chain may have.
-pub const MAX_BASE_DEPTH: usize = 8;
+/// How many `base` links a chain may have (a guard; loops are caught by name). This project's own
+/// fine-tune chains reach ten links (configs/recovery-settled-time97-big.toml).
+pub const MAX_BASE_DEPTH: usize = 16;
 
 /// Reads `path` into `T`, following `base` links. A file without `base` is parsed as it is, so its
 /// errors keep their line and column.
