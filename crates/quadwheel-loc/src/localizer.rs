@@ -9,7 +9,7 @@ use crate::registration::{
 };
 use crate::{CameraMount, LocError};
 use nalgebra::{Isometry3, Matrix6, Point3, UnitQuaternion, Vector3};
-use quadwheel_map::{DepthImage, ImuSample, SignedDistanceField};
+use quadwheel_map::{angle_diff, DepthImage, ImuSample, SignedDistanceField};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -61,6 +61,21 @@ pub struct RelocalizationConfig {
     /// `registration.max_condition` / `degenerate_condition` allow (tracking has the filter's prior
     /// for a weak direction; a relocalisation has none). Infinite = off.
     pub max_condition: f64,
+    /// Uniqueness test of an accepted candidate (m; 0 = off): the frame is registered again from
+    /// the candidate shifted this far in each of `uniqueness_directions` horizontal directions;
+    /// if a registration ends more than half this far from the candidate and still passes the
+    /// acceptance's inlier ratios (`min_inlier_ratio`, overall and on structure), the view does
+    /// not fix the position (a flat wall with the floor) and the candidate is refused. A view
+    /// that constrains the position weakly but truly (the hall seen along its length, a box far
+    /// off) pulls the shifted registrations back and passes. The condition number alone missed it:
+    /// the map's voxel ripple along a wall gives the along-wall direction a curvature that kept the
+    /// range-scaled condition near 1e3 (seen: pushed trial 40 of `eval nav --push`, relocalised
+    /// facing the hall's side wall 1.5 m off along it with 100 % inliers and condition 993; the
+    /// box ahead then fell among the outliers and the estimate slid away down the hall).
+    pub uniqueness_shift: f64,
+    /// Horizontal directions of the uniqueness test, evenly spread over a half turn (each is tried
+    /// both ways).
+    pub uniqueness_directions: usize,
     /// After [`Localizer::on_upright`] the robot stands still (turning in place at most) until the
     /// relocalisation is reported: each depth frame until then applies a zero-velocity update with
     /// this std (m/s). Without it, the first frames after the relocalisation's re-seed (velocity
@@ -88,6 +103,8 @@ impl Default for RelocalizationConfig {
             confirm_frames: 2,
             velocity_std: 0.5,
             max_condition: 1e3,
+            uniqueness_shift: 0.3,
+            uniqueness_directions: 8,
             upright_velocity_std: 0.15,
         }
     }
@@ -161,7 +178,7 @@ impl LocalizerConfig {
     /// Check ranges.
     pub fn validate(&self) -> Result<(), LocError> {
         let r = &self.registration;
-        let checks: [(&'static str, f64, bool, &'static str); 10] = [
+        let checks: [(&'static str, f64, bool, &'static str); 11] = [
             (
                 "registration.max_points",
                 r.max_points as f64,
@@ -222,6 +239,12 @@ impl LocalizerConfig {
                 self.relocalization.gyro_yaw_range,
                 self.relocalization.gyro_yaw_range > 0.0,
                 "> 0",
+            ),
+            (
+                "relocalization.uniqueness_shift",
+                self.relocalization.uniqueness_shift,
+                self.relocalization.uniqueness_shift >= 0.0,
+                ">= 0 (0 = off)",
             ),
         ];
         for (field, value, ok, reason) in checks {
@@ -568,11 +591,31 @@ impl Localizer {
                 backup.correct_zero_velocity(zupt);
             }
         }
+        let covariance = self.filter.pose_covariance();
+        let velocity = self.filter.velocity();
+        tracing::trace!(
+            stamp = depth.stamp,
+            status = ?self.status,
+            corrected,
+            verdict = ?fitness.verdict,
+            inliers = fitness.inlier_ratio,
+            structure = fitness.structure_points,
+            valid = fitness.valid_points,
+            condition = fitness.condition_number,
+            d2 = ?mahalanobis2,
+            velocity = ?[velocity.x, velocity.y, velocity.z],
+            pos_std = ?[covariance[(0, 0)].sqrt(), covariance[(1, 1)].sqrt()],
+            accel_bias = ?match &self.filter {
+                PoseFilter::Inertial(f) => Some(f.accel_bias()),
+                _ => None,
+            },
+            "depth frame"
+        );
         LocalizationUpdate {
             stamp: depth.stamp,
             pose: self.filter.pose(),
-            covariance: self.filter.pose_covariance(),
-            velocity: self.filter.velocity(),
+            covariance,
+            velocity,
             status: self.status,
             fitness,
             corrected,
@@ -689,8 +732,7 @@ impl Localizer {
         // by more than the search range is dropped (seen: a seed within 0.5 rad converged 1.6 rad
         // off, onto a wall that fit 88 % of the points).
         let heading_ok = |pose: &Isometry3<f64>| {
-            let d = pose.rotation.euler_angles().2 - gyro_yaw;
-            !inertial || d.sin().atan2(d.cos()).abs() <= max_yaw
+            !inertial || angle_diff(pose.rotation.euler_angles().2, gyro_yaw).abs() <= max_yaw
         };
         let centres = if inertial {
             [
@@ -757,6 +799,7 @@ impl Localizer {
             && best.fitness.condition_number <= rc.max_condition
             && best.fitness.inlier_ratio >= rc.min_inlier_ratio
             && best.fitness.structure_inlier_ratio >= rc.min_inlier_ratio;
+        let ok = ok && self.fixes_position(&best.pose, pts, cam, sdf);
         if ambiguous {
             tracing::debug!(best_score, "relocalisation ambiguous");
         }
@@ -767,6 +810,46 @@ impl Localizer {
             );
         }
         (best, ok)
+    }
+
+    /// The uniqueness test of [`RelocalizationConfig::uniqueness_shift`]: whether every
+    /// registration from `pose` shifted horizontally by that distance comes back to it, or ends
+    /// where the frame fits worse than the relocalisation's inlier ratios.
+    fn fixes_position(
+        &self,
+        pose: &Isometry3<f64>,
+        pts: &[Point3<f64>],
+        cam: &Point3<f64>,
+        sdf: &dyn SignedDistanceField,
+    ) -> bool {
+        let rc = self.cfg.relocalization;
+        if rc.uniqueness_shift <= 0.0 || rc.uniqueness_directions == 0 {
+            return true;
+        }
+        let n = rc.uniqueness_directions;
+        for k in 0..2 * n {
+            let a = std::f64::consts::PI * k as f64 / n as f64;
+            let shift = Vector3::new(a.cos(), a.sin(), 0.0) * rc.uniqueness_shift;
+            let seed =
+                Isometry3::from_parts((pose.translation.vector + shift).into(), pose.rotation);
+            let res = register_points(pts, cam, sdf, &seed, &self.cfg.registration);
+            let f = res.fitness;
+            let moved = (res.pose.translation.vector - pose.translation.vector).norm();
+            if moved > 0.5 * rc.uniqueness_shift
+                && f.inlier_ratio >= rc.min_inlier_ratio
+                && f.structure_inlier_ratio >= rc.min_inlier_ratio
+            {
+                tracing::debug!(
+                    direction_deg = a.to_degrees(),
+                    off = moved,
+                    inliers = f.inlier_ratio,
+                    structure = f.structure_inlier_ratio,
+                    "relocalisation candidate does not fix the position"
+                );
+                return false;
+            }
+        }
+        true
     }
 
     /// The robot fell (a supervisor's fall detection). Until [`Localizer::on_upright`]: depth

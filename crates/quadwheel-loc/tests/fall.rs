@@ -207,3 +207,70 @@ fn relocalisation_after_a_fall_keeps_the_gyro_heading_in_a_self_similar_room() {
     assert!(at.is_some(), "not relocalised");
     assert!(error < 0.1, "final error {error} m");
 }
+
+/// A long wall of 0.2 m panels whose faces alternate 1.5 cm in depth (a 0.4 m period, like the
+/// voxel ripple of a mapped wall), 1.5 m in front of a robot standing at (4, 0) facing +y, and
+/// the floor: nothing else in view.
+fn corrugated_wall() -> BoxWorld {
+    use quadwheel_loc::synthetic::OrientedBox;
+    let mut world = BoxWorld::test_room();
+    world.boxes.clear();
+    for i in 0..100 {
+        let x = -6.0 + 0.2 * i as f64 + 0.1;
+        let face = 1.5 + if i % 2 == 0 { 0.0 } else { 0.015 };
+        world.boxes.push(OrientedBox::new(
+            [x, face + 0.1, 0.75],
+            [0.2, 0.2, 1.5],
+            0.0,
+        ));
+    }
+    world
+}
+
+/// The robot is pushed 0.8 m along the wall (two ripple periods, unseen) while down, and stands
+/// again facing it: the held position fits the frame as well as the true one, and so does every
+/// multiple of the period. Returns when it relocalised and the final position error.
+fn fall_facing_a_wall(cfg: LocalizerConfig) -> (Option<f64>, f64, LocalizationStatus) {
+    let world = corrugated_wall();
+    let fall = (1.0, 2.0);
+    let sc = Scenario {
+        traj: ShakingCircle::smooth(Vector3::new(4.0, 0.0, 0.3), 0.0, 0.0),
+        imu_noise: quiet_imu(),
+        kidnap: Some((fall.0, Isometry3::translation(0.8, 0.0, 0.0))),
+        blind: Some(fall),
+        ..Scenario::shaking_circle(4.0, 3)
+    };
+    let log = sc.record(&world);
+    let run = replay(&world, &sc, &log, fall, true, cfg);
+    let (_, error, status) =
+        run.errors
+            .last()
+            .copied()
+            .unwrap_or((0.0, f64::NAN, LocalizationStatus::Lost));
+    (run.relocalized_at, error, status)
+}
+
+/// Pushed trial 40 of `eval nav --push` (session 18) relocalised facing the hall's side wall,
+/// 1.5 m off along it with 100 % inliers, its condition number under the relocalisation's limit
+/// (the voxel ripple gives the along-wall direction some curvature); the robot then drove off on
+/// the wrong pose. The uniqueness test (`relocalization.uniqueness_shift`) scores the frame at
+/// the candidate shifted 0.3 m each way: a shift along the wall fits as well, so the view does
+/// not fix the position and the candidate is refused (the robot turns to see more; here it cannot).
+#[test]
+fn relocalisation_refuses_a_view_that_does_not_fix_the_position() {
+    let mut off = LocalizerConfig::default();
+    off.relocalization.uniqueness_shift = 0.0;
+    let (at_off, error_off, _) = fall_facing_a_wall(off);
+    let (at, error, status) = fall_facing_a_wall(LocalizerConfig::default());
+    eprintln!(
+        "uniqueness test off: relocalised at {at_off:?}, final error {error_off:.3} m; \
+         on: relocalised at {at:?}, final error {error:.3} m, {status:?}"
+    );
+    // Without the test the held position, a ripple period multiple away, is taken.
+    assert!(
+        at_off.is_some() && error_off > 0.5,
+        "{at_off:?} {error_off}"
+    );
+    assert_eq!(at, None, "relocalised {error:.3} m off");
+    assert_eq!(status, LocalizationStatus::Lost);
+}

@@ -366,8 +366,10 @@ fn relocalization_is_refused_where_a_direction_is_unobserved() {
     };
     cfg.registration.degenerate_condition = 500.0;
     cfg.registration.max_condition = f64::INFINITY;
-    // The candidates' ambiguity test off: the refusal must come from the unobserved direction.
+    // The candidates' ambiguity and uniqueness tests off: the refusal must come from the
+    // unobserved direction.
     cfg.relocalization.ambiguity_margin = -1.0;
+    cfg.relocalization.uniqueness_shift = 0.0;
     let run = |world: &BoxWorld| {
         let mut loc = Localizer::new(cfg, start).expect("config");
         let cam = loc.config().camera.body_cam();
@@ -456,6 +458,9 @@ fn relocalization_is_refused_where_the_frame_is_ill_conditioned() {
         cfg.registration.max_condition = f64::INFINITY;
         cfg.relocalization.ambiguity_margin = -1.0;
         cfg.relocalization.max_condition = reloc_max_condition;
+        // The uniqueness test (a shifted candidate scored) off: this is the condition bound's test
+        // (the uniqueness test refuses the wall's candidates too; tests/fall.rs).
+        cfg.relocalization.uniqueness_shift = 0.0;
         let mut loc = Localizer::new(cfg, start).expect("config");
         let cam = loc.config().camera.body_cam();
         let mut events = Vec::new();
