@@ -62,6 +62,8 @@ fn main() -> anyhow::Result<()> {
     let mut slow: Vec<(f64, f64)> = Vec::new();
     // TRACE=i prints trial i every 5 control steps: base position, yaw, g_bz, feet in contact, clearance
     let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
+    let (mut wheel_steps, mut wheel_at_clip, mut wheel_abs) = (0usize, 0usize, 0.0f64);
+    let (mut wheel_beyond, mut leg_at_clip) = (0usize, 0usize);
     for i in 0..n {
         let Some(pose) = drop_on(&mut st.sim, terrain, &cfg.drop, 1234, i, Some(&[kind])) else {
             continue;
@@ -83,6 +85,19 @@ fn main() -> anyhow::Result<()> {
             st.noise_step += 1;
             write_obs(&mut st, &cfg.task, &world, &dq, &mut obs, &mut critic);
             pol.act(&obs, &mut act);
+            // Wheel velocity targets at the action clip (the policy asks for more wheel speed
+            // than the action space gives).
+            let clip = 0.95 * cfg.task.action_clip as f32;
+            for (j, a) in act.iter().enumerate() {
+                if j >= 12 {
+                    wheel_steps += 1;
+                    wheel_at_clip += (a.abs() >= clip) as usize;
+                    wheel_abs += a.abs() as f64;
+                    wheel_beyond += (a.abs() >= 1.5 * cfg.task.action_clip as f32) as usize;
+                } else {
+                    leg_at_clip += (a.abs() >= clip) as usize;
+                }
+            }
             let t = action_to_targets(&act, cfg.task.action_clip, 0.5, 1.0, &dq, &lim);
             if !st.sim.control_step(&t) {
                 break;
@@ -161,6 +176,16 @@ fn main() -> anyhow::Result<()> {
         }
     }
     println!("{} / {} succeeded", ok_n, tot);
+    let ws = wheel_steps.max(1) as f64;
+    println!(
+        "wheel actions: mean |a| {:.2} (x wheel_action_scale rad/s), {:.1} % of wheel-steps at the clip ({}), \
+         {:.1} % past 1.5x it; leg actions: {:.1} % at the clip",
+        wheel_abs / ws,
+        100.0 * wheel_at_clip as f64 / ws,
+        cfg.task.action_clip,
+        100.0 * wheel_beyond as f64 / ws,
+        100.0 * leg_at_clip as f64 / (3.0 * ws)
+    );
     if !slow.is_empty() {
         let tumbled = slow.iter().filter(|s| s.0 > 0.5).count();
         let three = slow.iter().filter(|s| s.0 <= 0.5 && s.1 > 0.3).count();
