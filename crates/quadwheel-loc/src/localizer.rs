@@ -786,12 +786,13 @@ impl Localizer {
         };
         let best_score = reloc_score(&best.fitness);
         // Ambiguity: another trusted, distinct pose that fits about as well (a self-similar place).
-        let ambiguous = refined.iter().skip(1).any(|r| {
+        let rival = refined.iter().skip(1).find(|r| {
             r.fitness.trusted
                 && reloc_score(&r.fitness) >= best_score - rc.ambiguity_margin
                 && ((r.pose.translation.vector - best.pose.translation.vector).norm() > 0.15
                     || r.pose.rotation.angle_to(&best.pose.rotation) > 5f64.to_radians())
         });
+        let ambiguous = rival.is_some();
         // A candidate that leaves a direction unobserved (a corridor) is not unique either.
         let ok = best.fitness.trusted
             && !ambiguous
@@ -800,8 +801,14 @@ impl Localizer {
             && best.fitness.inlier_ratio >= rc.min_inlier_ratio
             && best.fitness.structure_inlier_ratio >= rc.min_inlier_ratio;
         let ok = ok && self.fixes_position(&best.pose, pts, cam, sdf);
-        if ambiguous {
-            tracing::debug!(best_score, "relocalisation ambiguous");
+        if let Some(r) = rival {
+            tracing::debug!(
+                best_score,
+                rival_score = reloc_score(&r.fitness),
+                rival_off_m = (r.pose.translation.vector - best.pose.translation.vector).norm(),
+                rival_turn_rad = r.pose.rotation.angle_to(&best.pose.rotation),
+                "relocalisation ambiguous"
+            );
         }
         if best.fitness.trusted && best.fitness.condition_number > rc.max_condition {
             tracing::debug!(
