@@ -437,9 +437,66 @@ pub struct NavEval {
     pub loc_rmse_m: f64,
     /// Mean MPPI compute time (ms).
     pub mppi_ms: f64,
+    /// One line per trial, to compare two evaluations trial by trial (a change that helps on
+    /// average may cost some trials seconds; the mean hides which).
+    #[serde(default)]
+    pub trial_summaries: Vec<NavTrialSummary>,
     /// Per-trial detail.
     #[serde(skip)]
     pub per_trial: Vec<NavTrial>,
+}
+
+/// A trial's outcome without its trajectories ([`NavEval::trial_summaries`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NavTrialSummary {
+    pub trial: usize,
+    pub success: bool,
+    pub failure: Option<FailureCause>,
+    pub time_s: f64,
+    pub pushed_at_s: Option<f64>,
+    pub recovered: bool,
+    /// When RECOVER handed over (the recovery success test passed), s.
+    pub stood_up_at_s: Option<f64>,
+    /// When the first relocalisation after that was reported, s.
+    pub relocalized_at_s: Option<f64>,
+    pub loc_rmse_m: f64,
+    pub loc_max_error_m: f64,
+    pub loc_losses: usize,
+    pub loc_relocalizations: usize,
+}
+
+impl NavTrialSummary {
+    /// The summary of `r`.
+    pub fn of(r: &NavTrial) -> Self {
+        let stood_up_at_s = r
+            .modes
+            .iter()
+            .find(|m| m.from == Mode::Recover && m.to == Mode::Relocalize)
+            .map(|m| m.time_s);
+        // RELOCALIZE ends in NAVIGATE only when localization reports the relocalisation (else
+        // in RECOVER, a fall again, or ABORTED).
+        let relocalized_at_s = stood_up_at_s.and_then(|t| {
+            r.modes
+                .iter()
+                .find(|m| m.time_s >= t && m.from == Mode::Relocalize)
+                .filter(|m| m.to == Mode::Navigate)
+                .map(|m| m.time_s)
+        });
+        Self {
+            trial: r.trial,
+            success: r.success,
+            failure: r.failure,
+            time_s: r.time_s,
+            pushed_at_s: r.pushed_at_s,
+            recovered: r.recovered,
+            stood_up_at_s,
+            relocalized_at_s,
+            loc_rmse_m: r.loc_rmse_m,
+            loc_max_error_m: r.loc_max_error_m,
+            loc_losses: r.loc_losses,
+            loc_relocalizations: r.loc_relocalizations,
+        }
+    }
 }
 
 /// Whether the strip from `pos` along heading `dir` for `len` m is clear of every box by 0.5 m
@@ -1012,6 +1069,7 @@ pub fn eval_nav_trials(
         localization: "localizer_fused".into(),
         loc_rmse_m: (per_trial.iter().map(|r| r.loc_rmse_m.powi(2)).sum::<f64>() / n).sqrt(),
         mppi_ms: per_trial.iter().map(|r| r.mppi_ms).sum::<f64>() / n,
+        trial_summaries: per_trial.iter().map(NavTrialSummary::of).collect(),
         per_trial,
     })
 }

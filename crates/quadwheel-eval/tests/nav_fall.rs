@@ -73,4 +73,11 @@ fn pushed_trial_keeps_the_estimate_near_and_relocalises_before_navigating() {
     assert!(after < 0.1, "error after relocalising {after}");
     assert!(before < 0.1, "error before the push {before}");
     assert!(t.loc_rmse_m < 0.5, "{}", t.loc_rmse_m);
+    // `eval nav --json` carries the trial's line: the same stand-up and relocalisation times.
+    let json = serde_json::to_value(&r).expect("serialises");
+    let line = &json["trial_summaries"][0];
+    assert_eq!(r.trial_summaries.len(), 1);
+    assert_eq!(line["stood_up_at_s"].as_f64(), Some(up), "{line}");
+    assert_eq!(line["relocalized_at_s"].as_f64(), Some(back), "{line}");
+    assert_eq!(line["success"].as_bool(), Some(true), "{line}");
 }
