@@ -27,7 +27,7 @@ pub enum FusionMode {
 
 /// ESKF noise and initial uncertainty.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct EskfConfig {
     /// Gravity magnitude (m/s^2).
     pub gravity: f64,
@@ -73,7 +73,7 @@ impl Default for EskfConfig {
 
 /// Constant-velocity (vision-only) model noise and initial uncertainty.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ConstantVelocityConfig {
     /// White linear-acceleration density driving the horizontal velocity (world x, y;
     /// m/s^2/sqrt(Hz)).

@@ -96,7 +96,7 @@ pub fn optical_to_body() -> UnitQuaternion<f64> {
 /// roll/pitch/yaw relative to the body axes (rad, ZYX; positive pitch looks down), on top of the
 /// fixed optical-to-body axis swap.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct CameraMount {
     /// Camera origin in the body frame (m).
     pub translation: [f64; 3],

@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 
 /// Relocalisation search settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RelocalizationConfig {
     /// Search radius (x, y) of the first attempt (m).
     pub initial_radius: f64,
@@ -112,7 +112,7 @@ impl Default for RelocalizationConfig {
 
 /// Localizer settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LocalizerConfig {
     /// Visual-inertial or vision-only.
     pub mode: FusionMode,

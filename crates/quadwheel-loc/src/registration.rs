@@ -65,7 +65,7 @@ impl RobustLoss {
 
 /// Registration settings and the thresholds of the `trusted` verdict.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RegistrationConfig {
     /// Target number of points taken from a frame (uniform pixel-grid subsampling of valid returns).
     pub max_points: usize,

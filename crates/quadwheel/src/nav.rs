@@ -66,10 +66,16 @@ pub struct StackArgs {
     /// `recover_settle_s = 0.3`); the fields not named keep the eval's values.
     #[arg(long)]
     pub supervisor_config: Option<PathBuf>,
+    /// Localizer settings to change (TOML, the fields of `LocalizerConfig`, e.g.
+    /// `[relocalization]` with `uniqueness_shift = 0.0`, or `[registration]` with
+    /// `degenerate_condition = 500.0`); the fields not named keep the eval's values.
+    #[arg(long)]
+    pub localizer_config: Option<PathBuf>,
 }
 
 impl StackArgs {
-    /// The navigation eval's settings with the `--mppi-config` and `--supervisor-config` overlays.
+    /// The navigation eval's settings with the `--mppi-config`, `--supervisor-config` and
+    /// `--localizer-config` overlays.
     pub fn nav_config(&self) -> Result<quadwheel_eval::nav::NavEvalConfig> {
         let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
         if let Some(p) = &self.mppi_config {
@@ -77,6 +83,12 @@ impl StackArgs {
         }
         if let Some(p) = &self.supervisor_config {
             cfg.supervisor = with_overrides(&cfg.supervisor, p, "supervisor config")?;
+        }
+        if let Some(p) = &self.localizer_config {
+            cfg.localizer = with_overrides(&cfg.localizer, p, "localizer config")?;
+            cfg.localizer
+                .validate()
+                .with_context(|| format!("localizer config {}", p.display()))?;
         }
         Ok(cfg)
     }
@@ -382,6 +394,45 @@ mod tests {
         let e = with_overrides(&base, &bad, "supervisor config").expect_err("unknown field");
         assert!(format!("{e:#}").contains("recover_setle_s"), "{e:#}");
         for p in [p, bad] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+
+    #[test]
+    fn localizer_overrides_change_only_the_named_fields_and_refuse_unknown_ones() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            stack: StackArgs,
+        }
+        let args = |path: &Path| StackArgs {
+            localizer_config: Some(path.to_path_buf()),
+            ..<Cli as clap::Parser>::parse_from(["stack"]).stack
+        };
+        let base = quadwheel_eval::nav::NavEvalConfig::default().localizer;
+        let p = write(
+            "loc-ok",
+            "[relocalization]\nuniqueness_shift = 0.0\n[registration]\ndegenerate_condition = 500.0\n",
+        );
+        let cfg = args(&p).nav_config().expect("valid overrides").localizer;
+        assert_eq!(cfg.relocalization.uniqueness_shift, 0.0);
+        assert_eq!(cfg.registration.degenerate_condition, 500.0);
+        // untouched fields keep the eval's values (its 1e4 tracking condition bound, not 2e3)
+        assert_eq!(
+            cfg.registration.max_condition,
+            base.registration.max_condition
+        );
+        assert_eq!(
+            cfg.relocalization.max_condition,
+            base.relocalization.max_condition
+        );
+        let bad = write("loc-bad", "[relocalization]\nuniquenes_shift = 0.0\n");
+        let e = args(&bad).nav_config().expect_err("unknown field");
+        assert!(format!("{e:#}").contains("uniquenes_shift"), "{e:#}");
+        let invalid = write("loc-invalid", "[relocalization]\nuniqueness_shift = -1.0\n");
+        let e = args(&invalid).nav_config().expect_err("out of range");
+        assert!(format!("{e:#}").contains("uniqueness_shift"), "{e:#}");
+        for p in [p, bad, invalid] {
             let _ = std::fs::remove_file(p);
         }
     }
