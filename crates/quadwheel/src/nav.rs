@@ -68,7 +68,8 @@ pub struct StackArgs {
     pub supervisor_config: Option<PathBuf>,
     /// Localizer settings to change (TOML, the fields of `LocalizerConfig`, e.g.
     /// `[relocalization]` with `uniqueness_shift = 0.0`, or `[registration]` with
-    /// `degenerate_condition = 500.0`); the fields not named keep the eval's values.
+    /// `degenerate_condition = 500.0`); the fields not named keep the eval's values (`eval
+    /// localization` has its own: degeneracy-aware registration).
     #[arg(long)]
     pub localizer_config: Option<PathBuf>,
 }
@@ -84,12 +85,21 @@ impl StackArgs {
         if let Some(p) = &self.supervisor_config {
             cfg.supervisor = with_overrides(&cfg.supervisor, p, "supervisor config")?;
         }
-        if let Some(p) = &self.localizer_config {
-            cfg.localizer = with_overrides(&cfg.localizer, p, "localizer config")?;
-            cfg.localizer
-                .validate()
-                .with_context(|| format!("localizer config {}", p.display()))?;
-        }
+        cfg.localizer = self.localizer_config(&cfg.localizer)?;
+        Ok(cfg)
+    }
+
+    /// `base` with the `--localizer-config` overlay, validated (`base` itself without one).
+    pub fn localizer_config(
+        &self,
+        base: &quadwheel_loc::LocalizerConfig,
+    ) -> Result<quadwheel_loc::LocalizerConfig> {
+        let Some(p) = &self.localizer_config else {
+            return Ok(*base);
+        };
+        let cfg: quadwheel_loc::LocalizerConfig = with_overrides(base, p, "localizer config")?;
+        cfg.validate()
+            .with_context(|| format!("localizer config {}", p.display()))?;
         Ok(cfg)
     }
 
@@ -260,7 +270,8 @@ pub fn eval_localization(a: NavArgs) -> Result<()> {
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
     let mut tracker = make_tracker(&a.stack, a.seed)?;
-    let cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
+    let mut cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
+    cfg.localizer = a.stack.localizer_config(&cfg.localizer)?;
     let e = quadwheel_eval::localization::eval_localization(
         &world,
         &map,
