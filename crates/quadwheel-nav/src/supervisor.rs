@@ -109,10 +109,11 @@ pub struct SupervisorConfig {
     pub recover_settle_s: f64,
     pub relocalize_timeout_s: f64,
     /// Turn slowly after this long in RELOCALIZE (0: at once), to show the camera more when the
-    /// view cannot fix the pose. Standing still first pays: with 0 instead of 2 s (session 19,
-    /// recovery policy 8950) the demo relocalised sooner (12.7 s instead of 15.1 s), but pushed
-    /// trials 8 and 10 of `eval nav --push`, which relocalise 0.4 s after standing when still,
-    /// took 5-7 s turning, and 50 pushed trials took 25.8 s on average instead of 22.7 s.
+    /// view cannot fix the pose. Standing still first pays a little on average: with 0 instead
+    /// of 2 s (session 19, recovery policy 8950, the relocalisation's uniqueness test) the demo
+    /// reached B at 26.0 s instead of 28.1 s, and the slow trials of `eval nav --push` gained
+    /// 2-3 s, but others that relocalise within a second when still lost 4-7 s; 150 pushed trials
+    /// (seeds 0 and 1) took 23.5 and 23.6 s on average instead of 22.9 and 23.0 s.
     pub relocalize_spin_after_s: f64,
     pub relocalize_spin_speed: f64,
 }
