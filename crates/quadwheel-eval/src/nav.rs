@@ -234,6 +234,11 @@ pub struct NavEvalConfig {
     pub local_map_size: f64,
     /// Integrate live depth into a live map and merge its slice (else the prior slice only).
     pub live_map: bool,
+    /// After a tracking loss (not a fall) RELOCALIZE holds the robot still: from this long
+    /// after it began (s, the robot has stopped) the localizer is told it stands
+    /// ([`Localizer::on_standing`]) and applies zero-velocity updates until it relocalises.
+    /// Negative = never.
+    pub standing_after_loss_s: f64,
     /// Lateral push speed (m/s) with `push`.
     pub push_speed: f64,
     /// The push comes when the true distance driven reaches a fraction, uniform in this range,
@@ -252,6 +257,7 @@ impl Default for NavEvalConfig {
         Self {
             progress: ProgressHook::default(),
             localizer: eval_localizer_config(),
+            standing_after_loss_s: 0.5,
             camera: eval_camera(),
             imu_noise: ImuNoiseConfig::default(),
             imu_accel_range: 16.0 * 9.81,
@@ -690,6 +696,8 @@ fn run_trial<'p>(
     let (mut driven, mut estimated) = (Vec::new(), Vec::new());
     let mut velocity = Vec::new();
     let mut recovered = false;
+    // When the current RELOCALIZE began (s).
+    let mut relocalize_since: Option<f64> = None;
     let mut loc_event: Option<LocalizationEvent> = None;
     let mut gyro_z = 0.0;
     let ticks = (cfg.time_limit_s / dt).ceil() as usize;
@@ -839,6 +847,17 @@ fn run_trial<'p>(
             recovered = true;
             shake.reset();
             loc.on_upright(t);
+        }
+        // A tracking loss: RELOCALIZE stands the robot still (turning in place at most); once
+        // it has stopped, the localizer holds its velocity at zero until it relocalises (after a
+        // fall, `on_upright` already does).
+        if out.mode == Mode::Relocalize {
+            let since = *relocalize_since.get_or_insert(t);
+            if cfg.standing_after_loss_s >= 0.0 && t - since >= cfg.standing_after_loss_s {
+                loc.on_standing(t);
+            }
+        } else {
+            relocalize_since = None;
         }
         if out.reset_controller {
             mppi.reset();

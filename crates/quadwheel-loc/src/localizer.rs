@@ -902,6 +902,23 @@ impl Localizer {
         tracing::info!(stamp, "upright: relocalising from the pre-fall position");
     }
 
+    /// The robot has stopped while localization is lost after a tracking loss (the caller holds
+    /// it still, turning in place at most, until the relocalisation): as after
+    /// [`Localizer::on_upright`], each depth frame until the relocalisation is reported applies a
+    /// zero-velocity update (`relocalization.upright_velocity_std`), so the estimate does not
+    /// drift off with the filter's velocity while the search runs around it. Does nothing unless
+    /// lost, or while fallen (the fall's own sequence holds the position then).
+    pub fn on_standing(&mut self, stamp: f64) {
+        if self.status != LocalizationStatus::Lost || self.fallen.is_some() || self.still {
+            return;
+        }
+        self.still = true;
+        tracing::info!(
+            stamp,
+            "standing while lost: zero-velocity updates until relocalised"
+        );
+    }
+
     /// Whether the robot is marked fallen ([`Localizer::on_fall`] without
     /// [`Localizer::on_upright`] since).
     pub fn is_fallen(&self) -> bool {

@@ -550,3 +550,55 @@ fn standing_still_after_upright_does_not_drift() {
     assert!(with.1 < 0.1 && with.2 < 0.1, "{with:?}");
     assert!(without.1 > 2.0 * with.1, "{without:?} vs {with:?}");
 }
+
+/// Lost while moving (the frames go blank: a tracking loss, not a fall), then stopped by the
+/// caller, with an accelerometer bias the filter does not know: after `on_standing` the
+/// zero-velocity updates keep the estimate near where the robot stopped; without the call the
+/// bias integrates into a drift while the search has nothing to register.
+#[test]
+fn standing_while_lost_does_not_drift() {
+    use quadwheel_map::ImuSample;
+    let (wall, truth) = long_wall_and_pose_beside_it();
+    let run = |report_standing: bool| {
+        let mut loc = Localizer::new(LocalizerConfig::default(), truth).expect("config");
+        let cam = loc.config().camera.body_cam();
+        let f = truth.rotation.inverse() * Vector3::new(0.0, 0.0, 9.81);
+        let (mut drift, mut lost_at) = (0.0f64, None);
+        for i in 0..=1600 {
+            let t = i as f64 / 200.0;
+            loc.on_imu(&ImuSample {
+                stamp: t,
+                gyro: [0.0; 3],
+                // 0.15 m/s^2 of unknown bias.
+                accel: [f.x + 0.15, f.y, f.z],
+            });
+            if i % 20 == 0 {
+                // Blank frames from 0.5 s on: nothing to register, the localizer declares a loss.
+                let mut img = render_depth(&wall, &intr(), &(truth * cam), 6.0, t);
+                if t >= 0.5 {
+                    img.depth.iter_mut().for_each(|d| *d = 0.0);
+                }
+                img.stamp = t;
+                let u = loc.on_depth(&img, &wall);
+                if u.event == Some(LocalizationEvent::Lost) && lost_at.is_none() {
+                    lost_at = Some(t);
+                    if report_standing {
+                        loc.on_standing(t);
+                    }
+                }
+                if lost_at.is_some() {
+                    drift =
+                        drift.max((u.pose.translation.vector - truth.translation.vector).norm());
+                }
+            }
+        }
+        (lost_at, loc.status(), drift)
+    };
+    let with = run(true);
+    let without = run(false);
+    eprintln!("standing reported {with:?}; not {without:?}");
+    assert!(with.0.is_some(), "never lost: {with:?}");
+    assert_eq!(with.1, LocalizationStatus::Lost);
+    assert!(without.2 > 3.0 * with.2, "{without:?} vs {with:?}");
+    assert!(with.2 < 0.5, "{with:?}");
+}
