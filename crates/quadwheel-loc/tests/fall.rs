@@ -253,9 +253,10 @@ fn fall_facing_a_wall(cfg: LocalizerConfig) -> (Option<f64>, f64, LocalizationSt
 /// Pushed trial 40 of `eval nav --push` (session 18) relocalised facing the hall's side wall,
 /// 1.5 m off along it with 100 % inliers, its condition number under the relocalisation's limit
 /// (the voxel ripple gives the along-wall direction some curvature); the robot then drove off on
-/// the wrong pose. The uniqueness test (`relocalization.uniqueness_shift`) scores the frame at
-/// the candidate shifted 0.3 m each way: a shift along the wall fits as well, so the view does
-/// not fix the position and the candidate is refused (the robot turns to see more; here it cannot).
+/// the wrong pose. The uniqueness test (`relocalization.uniqueness_shift`) registers the frame
+/// again from the candidate shifted 0.3 m each way: from a shift along the wall the registration
+/// stays off (the next ripple period fits as well), so the view does not fix the position and the
+/// candidate is refused (the robot turns to see more; here it cannot).
 #[test]
 fn relocalisation_refuses_a_view_that_does_not_fix_the_position() {
     let mut off = LocalizerConfig::default();
