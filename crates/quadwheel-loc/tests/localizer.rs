@@ -501,13 +501,22 @@ fn relocalization_is_refused_where_the_frame_is_ill_conditioned() {
     assert!(err_off > 0.1, "{err_off}");
 }
 
+/// The IMU of a robot standing still whose specific force in the body frame is `f`, with 0.15
+/// m/s^2 of accelerometer bias along body x that the filter does not know.
+fn still_imu_with_bias(f: &Vector3<f64>, t: f64) -> quadwheel_map::ImuSample {
+    quadwheel_map::ImuSample {
+        stamp: t,
+        gyro: [0.0; 3],
+        accel: [f.x + 0.15, f.y, f.z],
+    }
+}
+
 /// Standing still after a fall's recovery, where the relocalisation cannot succeed yet (a single
 /// wall in view) and with an accelerometer bias the filter does not know: the zero-velocity
 /// updates after `on_upright` keep the velocity near zero and the estimate near the held pose;
 /// without them the bias integrates into a drift.
 #[test]
 fn standing_still_after_upright_does_not_drift() {
-    use quadwheel_map::ImuSample;
     let (wall, truth) = long_wall_and_pose_beside_it();
     let run = |upright_velocity_std: f64| {
         let mut cfg = LocalizerConfig::default();
@@ -524,12 +533,8 @@ fn standing_still_after_upright_does_not_drift() {
             if i == 200 {
                 loc.on_upright(t);
             }
-            loc.on_imu(&ImuSample {
-                stamp: t,
-                gyro: [0.0; 3],
-                // 0.15 m/s^2 of unknown bias: 0.6 m in the 3 s after standing.
-                accel: [f.x + 0.15, f.y, f.z],
-            });
+            // 0.6 m in the 3 s after standing.
+            loc.on_imu(&still_imu_with_bias(&f, t));
             if i % 20 == 0 {
                 let mut img = render_depth(&wall, &intr(), &(truth * cam), 6.0, t);
                 img.stamp = t;
@@ -557,7 +562,6 @@ fn standing_still_after_upright_does_not_drift() {
 /// bias integrates into a drift while the search has nothing to register.
 #[test]
 fn standing_while_lost_does_not_drift() {
-    use quadwheel_map::ImuSample;
     let (wall, truth) = long_wall_and_pose_beside_it();
     let run = |report_standing: bool| {
         let mut loc = Localizer::new(LocalizerConfig::default(), truth).expect("config");
@@ -566,12 +570,7 @@ fn standing_while_lost_does_not_drift() {
         let (mut drift, mut lost_at) = (0.0f64, None);
         for i in 0..=1600 {
             let t = i as f64 / 200.0;
-            loc.on_imu(&ImuSample {
-                stamp: t,
-                gyro: [0.0; 3],
-                // 0.15 m/s^2 of unknown bias.
-                accel: [f.x + 0.15, f.y, f.z],
-            });
+            loc.on_imu(&still_imu_with_bias(&f, t));
             if i % 20 == 0 {
                 // Blank frames from 0.5 s on: nothing to register, the localizer declares a loss.
                 let mut img = render_depth(&wall, &intr(), &(truth * cam), 6.0, t);
