@@ -272,6 +272,13 @@ pub fn eval_localization(a: NavArgs) -> Result<()> {
     let mut tracker = make_tracker(&a.stack, a.seed)?;
     let mut cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
     cfg.localizer = a.stack.localizer_config(&cfg.localizer)?;
+    if a.stack.mppi_config.is_some() || a.stack.supervisor_config.is_some() {
+        // Its routes are driven by pure pursuit on the global path (steered from ground truth).
+        tracing::warn!(
+            "eval localization has no MPPI controller or supervisor: --mppi-config and \
+             --supervisor-config are ignored"
+        );
+    }
     let e = quadwheel_eval::localization::eval_localization(
         &world,
         &map,
