@@ -696,8 +696,6 @@ fn run_trial<'p>(
     let (mut driven, mut estimated) = (Vec::new(), Vec::new());
     let mut velocity = Vec::new();
     let mut recovered = false;
-    // When the current RELOCALIZE began (s).
-    let mut relocalize_since: Option<f64> = None;
     let mut loc_event: Option<LocalizationEvent> = None;
     let mut gyro_z = 0.0;
     let ticks = (cfg.time_limit_s / dt).ceil() as usize;
@@ -851,13 +849,11 @@ fn run_trial<'p>(
         // A tracking loss: RELOCALIZE stands the robot still (turning in place at most); once
         // it has stopped, the localizer holds its velocity at zero until it relocalises (after a
         // fall, `on_upright` already does).
-        if out.mode == Mode::Relocalize {
-            let since = *relocalize_since.get_or_insert(t);
-            if cfg.standing_after_loss_s >= 0.0 && t - since >= cfg.standing_after_loss_s {
-                loc.on_standing(t);
-            }
-        } else {
-            relocalize_since = None;
+        if out.mode == Mode::Relocalize
+            && cfg.standing_after_loss_s >= 0.0
+            && t - sup.mode_since() >= cfg.standing_after_loss_s
+        {
+            loc.on_standing(t);
         }
         if out.reset_controller {
             mppi.reset();

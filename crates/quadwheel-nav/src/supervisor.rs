@@ -233,6 +233,11 @@ impl Supervisor {
         self.mode
     }
 
+    /// When the current mode began (s, the tick's `time_s`).
+    pub fn mode_since(&self) -> f64 {
+        self.mode_since
+    }
+
     /// Every switch so far: (time, from, to, reason).
     pub fn events(&self) -> &[Transition] {
         &self.events
