@@ -2,7 +2,7 @@
 //! for the failed trials, says which part of the paper's success test was missing most of the time:
 //! four feet in contact, uprightness (g_bz), or clearance. Also prints the per-trial step height.
 //! `cargo run --release -p quadwheel-tasks --example recovery_failures -- [stairs_up|stairs_down|slope|discrete] [N] [POLICY]`
-use quadwheel_robot::RobotConfig;
+use quadwheel_robot::{RobotConfig, NUM_LEG_JOINTS};
 use quadwheel_sim::{Ground, TerrainKind};
 use quadwheel_tasks::poses::drop_on;
 use quadwheel_tasks::recovery::{
@@ -63,7 +63,7 @@ fn main() -> anyhow::Result<()> {
     // TRACE=i prints trial i every 5 control steps: base position, yaw, g_bz, feet in contact, clearance
     let trace: Option<u64> = std::env::var("TRACE").ok().and_then(|s| s.parse().ok());
     let (mut wheel_steps, mut wheel_at_clip, mut wheel_abs) = (0usize, 0usize, 0.0f64);
-    let (mut wheel_beyond, mut leg_at_clip) = (0usize, 0usize);
+    let (mut wheel_beyond, mut leg_steps, mut leg_at_clip) = (0usize, 0usize, 0usize);
     for i in 0..n {
         let Some(pose) = drop_on(&mut st.sim, terrain, &cfg.drop, 1234, i, Some(&[kind])) else {
             continue;
@@ -89,12 +89,13 @@ fn main() -> anyhow::Result<()> {
             // than the action space gives).
             let clip = 0.95 * cfg.task.action_clip as f32;
             for (j, a) in act.iter().enumerate() {
-                if j >= 12 {
+                if j >= NUM_LEG_JOINTS {
                     wheel_steps += 1;
                     wheel_at_clip += (a.abs() >= clip) as usize;
                     wheel_abs += a.abs() as f64;
                     wheel_beyond += (a.abs() >= 1.5 * cfg.task.action_clip as f32) as usize;
                 } else {
+                    leg_steps += 1;
                     leg_at_clip += (a.abs() >= clip) as usize;
                 }
             }
@@ -184,7 +185,7 @@ fn main() -> anyhow::Result<()> {
         100.0 * wheel_at_clip as f64 / ws,
         cfg.task.action_clip,
         100.0 * wheel_beyond as f64 / ws,
-        100.0 * leg_at_clip as f64 / (3.0 * ws)
+        100.0 * leg_at_clip as f64 / leg_steps.max(1) as f64
     );
     if !slow.is_empty() {
         let tumbled = slow.iter().filter(|s| s.0 > 0.5).count();
