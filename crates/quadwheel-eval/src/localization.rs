@@ -87,6 +87,9 @@ pub fn eval_camera() -> DepthCameraConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LocalizationEvalConfig {
+    /// The robot simulated (not part of the settings file: the CLI's `--robot`).
+    #[serde(skip)]
+    pub robot: RobotConfig,
     /// Localizer settings (`mode` is overridden per replay; `camera` is set from `camera.mount_*`).
     /// Default: [`eval_localizer_config`] with degeneracy-aware registration (directions below
     /// 1/500 of the strongest are left to the motion model; frames that see the floor, walls and
@@ -129,6 +132,7 @@ pub struct LocalizationEvalConfig {
 impl Default for LocalizationEvalConfig {
     fn default() -> Self {
         Self {
+            robot: RobotConfig::default(),
             localizer: LocalizerConfig {
                 registration: RegistrationConfig {
                     degenerate_condition: 500.0,
@@ -220,17 +224,17 @@ pub fn pure_pursuit(path: &[(f64, f64)], pose: [f64; 3], speed: f64, lookahead: 
     [v, 0.0, wz]
 }
 
-/// A sim of `world` (all boxes) at decimation 1, for `substeps` physics steps per control tick.
-pub(crate) fn make_substep_sim(world: &World) -> Result<(SimWorld, RobotSim), EvalError> {
+/// A sim of `robot` in `world` (all boxes) at decimation 1, for `substeps` physics steps per
+/// control tick.
+pub(crate) fn make_substep_sim(
+    world: &World,
+    robot: &RobotConfig,
+) -> Result<(SimWorld, RobotSim), EvalError> {
     let physics = PhysicsConfig {
         decimation: 1,
         ..PhysicsConfig::default()
     };
-    let sw = SimWorld::new(
-        RobotConfig::default(),
-        Ground::World(world.clone()),
-        physics,
-    )?;
+    let sw = SimWorld::new(robot.clone(), Ground::World(world.clone()), physics)?;
     let sim = sw.make_sim()?;
     Ok((sw, sim))
 }
@@ -306,7 +310,7 @@ pub fn record_trial(
 ) -> Result<(SensorLog, Isometry3<f64>, f64, f64), EvalError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(trial as u64 + 1);
-    let (sw, mut sim) = make_substep_sim(world)?;
+    let (sw, mut sim) = make_substep_sim(world, &cfg.robot)?;
     let robot = sw.robot.clone();
     let substeps = cfg.imu_substeps.max(1);
     let dt_sub = sw.physics.dt;

@@ -195,6 +195,9 @@ pub struct NavEvalConfig {
     /// Live progress callback (not part of the settings file).
     #[serde(skip)]
     pub progress: ProgressHook,
+    /// The robot simulated (not part of the settings file: the CLI's `--robot`).
+    #[serde(skip)]
+    pub robot: quadwheel_robot::RobotConfig,
     /// Localizer (run fused; the camera extrinsic is set from `camera`).
     pub localizer: LocalizerConfig,
     /// Depth camera.
@@ -256,6 +259,7 @@ impl Default for NavEvalConfig {
     fn default() -> Self {
         Self {
             progress: ProgressHook::default(),
+            robot: quadwheel_robot::RobotConfig::default(),
             localizer: eval_localizer_config(),
             standing_after_loss_s: 0.5,
             camera: eval_camera(),
@@ -587,7 +591,7 @@ fn run_trial<'p>(
 ) -> Result<NavTrial, EvalError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(trial as u64 + 1);
-    let (sw, sim) = make_substep_sim(world)?;
+    let (sw, sim) = make_substep_sim(world, &cfg.robot)?;
     let robot = sw.robot.clone();
     let default_q = robot.default_joint_pos();
     let h_star = robot.nominal_base_height();

@@ -3,7 +3,10 @@
 use crate::env::PolicyLayout;
 use crate::files::Reader;
 use crate::mlp::{Activation, CpuMlp, MlpBackend, MlpSpec};
-use crate::trainer::{read_checkpoint_actor, CHECKPOINT_FORMAT, FORMAT_VERSION, POLICY_FORMAT};
+use crate::trainer::{
+    read_checkpoint_actor, read_task_meta, TaskMeta, CHECKPOINT_FORMAT, FORMAT_VERSION,
+    POLICY_FORMAT,
+};
 use crate::RlError;
 use std::path::Path;
 
@@ -15,6 +18,7 @@ pub struct Policy {
     norm: Option<(Vec<f32>, Vec<f32>)>,
     norm_buf: Vec<f32>,
     iteration: usize,
+    task_meta: TaskMeta,
 }
 
 impl Policy {
@@ -119,6 +123,7 @@ impl Policy {
             norm,
             norm_buf: Vec::new(),
             iteration,
+            task_meta: read_task_meta(&r)?,
         })
     }
 
@@ -149,7 +154,14 @@ impl Policy {
             norm: a.obs_norm,
             norm_buf: Vec::new(),
             iteration: a.iteration,
+            task_meta: a.task_meta,
         })
+    }
+
+    /// What the task recorded in the file (e.g. `robot`, `robot_hash`); empty for files written
+    /// before the record existed.
+    pub fn task_meta(&self) -> &TaskMeta {
+        &self.task_meta
     }
 
     /// The file's layout.

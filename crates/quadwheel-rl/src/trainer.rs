@@ -146,6 +146,23 @@ pub struct Trainer<E: VecEnv> {
     actions: Vec<f32>,
     step: StepResult,
     opts: TrainerOptions,
+    task_meta: TaskMeta,
+}
+
+/// What the task records about itself in every checkpoint and policy file (e.g. the robot a policy was
+/// trained for: `robot`, `robot_hash`), stored as one JSON metadata entry, `task`. The trainer only
+/// carries it; the task's loader decides what a mismatch means.
+pub type TaskMeta = std::collections::BTreeMap<String, String>;
+
+/// Metadata key of [`TaskMeta`].
+pub const TASK_META_KEY: &str = "task";
+
+/// The [`TaskMeta`] of an opened file; empty when it has none (files written before it existed).
+pub(crate) fn read_task_meta(r: &Reader<'_>) -> Result<TaskMeta, RlError> {
+    if r.meta(TASK_META_KEY).is_err() {
+        return Ok(TaskMeta::new());
+    }
+    r.meta_json(TASK_META_KEY)
 }
 
 impl<E: VecEnv> Trainer<E> {
@@ -159,6 +176,11 @@ impl<E: VecEnv> Trainer<E> {
             }
         }
         Self::new_inner(env, cfg, opts)
+    }
+
+    /// Records `meta` in every checkpoint and policy file written from now on (see [`TaskMeta`]).
+    pub fn set_task_meta(&mut self, meta: TaskMeta) {
+        self.task_meta = meta;
     }
 
     fn new_inner(env: E, cfg: PpoConfig, opts: TrainerOptions) -> Result<Self, RlError> {
@@ -193,6 +215,7 @@ impl<E: VecEnv> Trainer<E> {
             ppo,
             env,
             opts,
+            task_meta: TaskMeta::new(),
         };
         t.env.observe(&mut t.obs, &mut t.critic_obs);
         Ok(t)
@@ -406,6 +429,9 @@ impl<E: VecEnv> Trainer<E> {
         meta.insert("config".to_string(), json(&p.cfg));
         meta.insert("state".to_string(), json(&state));
         meta.insert("iteration".to_string(), self.iteration.to_string());
+        if !self.task_meta.is_empty() {
+            meta.insert(TASK_META_KEY.to_string(), json(&self.task_meta));
+        }
         write_safetensors(path, &tensors, meta)?;
         tracing::info!(path = %path.display(), iteration = self.iteration, "checkpoint written");
         Ok(())
@@ -536,6 +562,7 @@ impl<E: VecEnv> Trainer<E> {
                 obs_norm: p.obs_norm.as_ref().map(|nm| nm.scale_offset()),
                 cfg: &p.cfg,
                 iteration: self.iteration,
+                task_meta: &self.task_meta,
             },
         )
     }
@@ -549,6 +576,7 @@ struct PolicyParts<'a> {
     obs_norm: Option<(Vec<f32>, Vec<f32>)>,
     cfg: &'a PpoConfig,
     iteration: usize,
+    task_meta: &'a TaskMeta,
 }
 
 /// Writes a policy file atomically (see [`Trainer::save_policy`] for the format).
@@ -587,6 +615,12 @@ fn write_policy(path: &Path, parts: &PolicyParts<'_>) -> Result<(), RlError> {
     );
     meta.insert("config".to_string(), erased::Json::to_json(parts.cfg));
     meta.insert("iteration".to_string(), parts.iteration.to_string());
+    if !parts.task_meta.is_empty() {
+        meta.insert(
+            TASK_META_KEY.to_string(),
+            erased::Json::to_json(parts.task_meta),
+        );
+    }
     write_safetensors(path, &tensors, meta)?;
     tracing::info!(path = %path.display(), iteration = parts.iteration, "policy written");
     Ok(())
@@ -600,6 +634,7 @@ pub(crate) struct CheckpointActor {
     pub(crate) obs_norm: Option<(Vec<f32>, Vec<f32>)>,
     pub(crate) cfg: PpoConfig,
     pub(crate) iteration: usize,
+    pub(crate) task_meta: TaskMeta,
 }
 
 /// Refuses a file that is not a training checkpoint of this build's format version.
@@ -649,6 +684,7 @@ pub(crate) fn read_checkpoint_actor(r: &Reader<'_>) -> Result<CheckpointActor, R
         obs_norm,
         cfg,
         iteration: state.iteration,
+        task_meta: read_task_meta(r)?,
     })
 }
 
@@ -684,11 +720,15 @@ pub fn export_policy_averaged(
         }
         for p in &checkpoints[1..] {
             let b = read(p)?;
-            if b.layout != a.layout || b.spec.sizes != a.spec.sizes || b.obs_norm.is_some() {
+            if b.layout != a.layout
+                || b.spec.sizes != a.spec.sizes
+                || b.obs_norm.is_some()
+                || b.task_meta != a.task_meta
+            {
                 return Err(RlError::BadFile {
                     path: p.display().to_string(),
                     msg: format!(
-                        "another network or observation layout than {} (or empirical normalisation): cannot average",
+                        "another network, observation layout or task record (robot) than {} (or empirical normalisation): cannot average",
                         first.display()
                     ),
                 });
@@ -712,6 +752,7 @@ pub fn export_policy_averaged(
             obs_norm: a.obs_norm,
             cfg: &a.cfg,
             iteration: a.iteration,
+            task_meta: &a.task_meta,
         },
     )?;
     Ok(a.iteration)

@@ -343,3 +343,39 @@ fn averaged_export_is_the_mean_of_the_actors_and_refuses_another_network() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_task_record_travels_from_the_run_to_its_checkpoints_policy_and_exports() {
+    let dir = tmp_dir("task-meta");
+    let mut t = trained(&dir, vec![8]);
+    let layout = t.env.layout();
+    // Written before the record existed (or by a task that keeps none): empty.
+    assert!(Policy::load(&dir.join("policy.safetensors"), &layout)
+        .unwrap()
+        .task_meta()
+        .is_empty());
+    let mut meta = quadwheel_rl::trainer::TaskMeta::new();
+    meta.insert("robot".into(), "heavy-w1".into());
+    meta.insert("robot_hash".into(), "00000000000000ff".into());
+    t.set_task_meta(meta.clone());
+    let (ckpt, policy) = (dir.join("ckpt.safetensors"), dir.join("p.safetensors"));
+    t.save_checkpoint(&ckpt).unwrap();
+    t.save_policy(&policy).unwrap();
+    assert_eq!(Policy::load(&policy, &layout).unwrap().task_meta(), &meta);
+    assert_eq!(Policy::load(&ckpt, &layout).unwrap().task_meta(), &meta);
+    let exported = dir.join("exported.safetensors");
+    quadwheel_rl::trainer::export_policy(&ckpt, &exported).unwrap();
+    assert_eq!(Policy::load(&exported, &layout).unwrap().task_meta(), &meta);
+    // Checkpoints of two robots are not averaged into one policy.
+    let mut other = meta.clone();
+    other.insert("robot_hash".into(), "00000000000000ee".into());
+    t.set_task_meta(other);
+    let ckpt2 = dir.join("ckpt2.safetensors");
+    t.save_checkpoint(&ckpt2).unwrap();
+    let e = err_of(quadwheel_rl::trainer::export_policy_averaged(
+        &[ckpt, ckpt2],
+        &dir.join("mean.safetensors"),
+    ));
+    assert!(e.contains("task record"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

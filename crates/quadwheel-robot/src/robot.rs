@@ -174,7 +174,14 @@ impl RobotConfig {
             path: origin.to_string(),
             message: e.to_string(),
         })?;
-        cfg.validate()?;
+        // A bad value is named with its file (`Parse`, as a TOML error is).
+        cfg.validate().map_err(|e| match e {
+            RobotError::Invalid { .. } => RobotError::Parse {
+                path: origin.to_string(),
+                message: e.to_string(),
+            },
+            e => e,
+        })?;
         Ok(cfg)
     }
 

@@ -5,13 +5,15 @@
 //! - [`poses`]: the fallen-pose dataset (drops from 1-2 m) that recovery episodes reset from;
 //! - [`recovery`]: the fall-recovery task of the paper's Sec. II-A and Table I;
 //! - [`obs`]: observation terms shared by the tasks;
-//! - [`config`]: layered TOML configs (`base = "other.toml"`).
+//! - [`config`]: layered TOML configs (`base = "other.toml"`);
+//! - [`robot_record`]: the robot a policy was trained for, in its files.
 
 pub mod config;
 pub mod locomotion;
 pub mod obs;
 pub mod poses;
 pub mod recovery;
+pub mod robot_record;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TaskError {

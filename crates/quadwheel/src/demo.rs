@@ -23,19 +23,19 @@ pub struct DemoArgs {
     pub stack: StackArgs,
 }
 
-pub fn run(a: DemoArgs) -> Result<()> {
+pub fn run(a: DemoArgs, robot: &quadwheel_robot::RobotConfig) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
     let t0 = std::time::Instant::now();
     let map = prior_map(
         &world,
         &PathBuf::from(format!("out/maps/{}.qwmap", world.name)),
     )?;
-    let mut tracker = make_tracker(&a.stack, a.seed)?;
-    let mut rc = a.stack.recovery_controller(a.push != 0)?;
+    let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+    let mut rc = a.stack.recovery_controller(a.push != 0, robot)?;
     let recovery = rc
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
-    let mut cfg = a.stack.nav_config()?;
+    let mut cfg = a.stack.nav_config(robot)?;
     // Live progress line: mode, distance to goal, sim time, real-time factor.
     let pb = indicatif::ProgressBar::new_spinner();
     let started = std::time::Instant::now();

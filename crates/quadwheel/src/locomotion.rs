@@ -10,7 +10,7 @@ pub fn load_config(path: &Path) -> Result<LocomotionTrainConfig> {
     LocomotionTrainConfig::from_file(path).with_context(|| format!("loading {}", path.display()))
 }
 
-pub fn train(mut a: TrainArgs) -> Result<()> {
+pub fn train(mut a: TrainArgs, robot: &RobotConfig) -> Result<()> {
     a.out
         .get_or_insert_with(|| PathBuf::from("runs/locomotion"));
     let mut cfg = load_config(
@@ -27,7 +27,7 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
     let until = a.iterations.unwrap_or(cfg.ppo.max_iterations);
     let env = LocomotionEnv::new(
         cfg.task.clone(),
-        RobotConfig::default(),
+        robot.clone(),
         &cfg.terrain,
         cfg.physics.clone(),
         cfg.num_envs,
@@ -41,6 +41,7 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
         &a,
         until,
         "locomotion",
+        robot,
     )
 }
 
@@ -81,20 +82,34 @@ pub struct TerrainArgs {
     pub threads: usize,
 }
 
-fn load_policy(path: &Path, cfg: &LocomotionTrainConfig) -> Result<quadwheel_rl::policy::Policy> {
-    quadwheel_rl::policy::Policy::load(
+/// The locomotion policy at `path` (warned about when trained for another robot than `robot`).
+pub fn load_policy(
+    path: &Path,
+    cfg: &LocomotionTrainConfig,
+    robot: &RobotConfig,
+) -> Result<quadwheel_rl::policy::Policy> {
+    let p = quadwheel_rl::policy::Policy::load(
         path,
         &quadwheel_tasks::locomotion::locomotion_layout(&cfg.task),
     )
-    .with_context(|| format!("loading locomotion policy {}", path.display()))
+    .with_context(|| format!("loading locomotion policy {}", path.display()))?;
+    crate::warn_if_other_robot(p.task_meta(), robot, path);
+    Ok(p)
 }
 
 /// `eval tracking`: the paper's flat-arena velocity-tracking protocol, R^2 per axis.
-pub fn eval_tracking(a: TrackingArgs) -> Result<()> {
+pub fn eval_tracking(a: TrackingArgs, robot: &RobotConfig) -> Result<()> {
     let cfg = load_config(&a.config)?;
-    let policy = load_policy(&a.policy, &cfg)?;
-    let e =
-        quadwheel_eval::locomotion::eval_tracking(&policy, &cfg, a.episodes, a.seed, a.threads)?;
+    let policy = load_policy(&a.policy, &cfg, robot)?;
+    let e = quadwheel_eval::locomotion::eval_tracking_with(
+        &policy,
+        &cfg,
+        robot.clone(),
+        &quadwheel_eval::locomotion::TrackingOptions::default(),
+        a.episodes,
+        a.seed,
+        a.threads,
+    )?;
     let plots = quadwheel_eval::locomotion::write_tracking_plots(&e, &a.out)?;
     if a.json {
         let mut v = serde_json::to_value(&e)?;
@@ -127,12 +142,14 @@ pub fn eval_tracking(a: TrackingArgs) -> Result<()> {
 }
 
 /// `eval terrain`: success against difficulty for slopes and steps, ascent and descent.
-pub fn eval_terrain(a: TerrainArgs) -> Result<()> {
+pub fn eval_terrain(a: TerrainArgs, robot: &RobotConfig) -> Result<()> {
     let cfg = load_config(&a.config)?;
-    let policy = load_policy(&a.policy, &cfg)?;
-    let e = quadwheel_eval::locomotion::eval_terrain(
+    let policy = load_policy(&a.policy, &cfg, robot)?;
+    let e = quadwheel_eval::locomotion::eval_terrain_with(
         &policy,
         &cfg,
+        robot.clone(),
+        &quadwheel_eval::locomotion::TerrainOptions::default(),
         a.trials_per_level,
         a.seed,
         a.threads,

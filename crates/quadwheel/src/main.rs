@@ -12,6 +12,7 @@ mod train;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use quadwheel_robot::RobotConfig;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -21,6 +22,11 @@ use std::path::PathBuf;
     about = "Stand, walk, navigate: a wheeled-quadruped autonomy stack on MuJoCo"
 )]
 struct Cli {
+    /// Robot parameters: a TOML file shaped as configs/robot.toml (the built-in default). Every
+    /// command simulates this robot; a pose file made for another is refused, a policy trained for
+    /// another is run with a warning, and training records it in its checkpoints and policy.
+    #[arg(long, global = true, value_name = "FILE")]
+    robot: Option<PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -168,10 +174,35 @@ fn error_report(e: &anyhow::Error) -> String {
     msg
 }
 
+/// The robot of `--robot` (or the built-in one).
+fn load_robot(path: Option<&std::path::Path>) -> Result<RobotConfig> {
+    match path {
+        None => Ok(RobotConfig::default()),
+        Some(p) => {
+            let r = RobotConfig::from_file(p)?;
+            tracing::info!(robot = %r.name, file = %p.display(), "robot");
+            Ok(r)
+        }
+    }
+}
+
+/// Warns when the policy at `path` (its `meta`) was trained for another robot than `robot`.
+pub fn warn_if_other_robot(
+    meta: &quadwheel_rl::trainer::TaskMeta,
+    robot: &RobotConfig,
+    path: &std::path::Path,
+) {
+    if let Some(m) = quadwheel_tasks::robot_record::robot_mismatch(meta, robot) {
+        tracing::warn!("policy {} {m}", path.display());
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
+    let robot = load_robot(cli.robot.as_deref())?;
+    let robot = &robot;
     match cli.command {
-        Command::Demo(a) => demo::run(a),
-        Command::DropTest { out, seed } => poses::demo_drop(&out, seed),
+        Command::Demo(a) => demo::run(a, robot),
+        Command::DropTest { out, seed } => poses::demo_drop(&out, seed, robot),
         Command::CollectPoses {
             count,
             out,
@@ -187,6 +218,7 @@ fn run(cli: Cli) -> Result<()> {
             &config,
             seed,
             threads,
+            robot,
             if push_falls {
                 poses::PoseSource::PushFalls {
                     locomotion_policy: &locomotion_policy,
@@ -197,8 +229,8 @@ fn run(cli: Cli) -> Result<()> {
             },
         ),
         Command::Train { task } => match task {
-            TrainTask::Recovery(a) => recovery::train(a),
-            TrainTask::Locomotion(a) => locomotion::train(a),
+            TrainTask::Recovery(a) => recovery::train(a, robot),
+            TrainTask::Locomotion(a) => locomotion::train(a, robot),
         },
         Command::ExportPolicy { checkpoint, out } => {
             let it = quadwheel_rl::trainer::export_policy_averaged(&checkpoint, &out)?;
@@ -220,22 +252,38 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Eval { what } => match what {
-            EvalWhat::Recovery(a) => recovery::eval(a),
-            EvalWhat::Tracking(a) => locomotion::eval_tracking(a),
-            EvalWhat::Terrain(a) => locomotion::eval_terrain(a),
-            EvalWhat::Localization(a) => nav::eval_localization(a),
-            EvalWhat::Nav(a) => nav::eval_nav(a),
+            EvalWhat::Recovery(a) => recovery::eval(a, robot),
+            EvalWhat::Tracking(a) => locomotion::eval_tracking(a, robot),
+            EvalWhat::Terrain(a) => locomotion::eval_terrain(a, robot),
+            EvalWhat::Localization(a) => nav::eval_localization(a, robot),
+            EvalWhat::Nav(a) => nav::eval_nav(a, robot),
         },
         Command::Map {
             what: MapWhat::Build(a),
-        } => nav::map_build(a),
-        Command::Bench { what } => match what {
-            BenchWhat::Sim(a) => bench::sim(a),
-            BenchWhat::Ppo(a) => bench::ppo(a),
-            BenchWhat::Mapping(a) => bench::mapping(a),
-            BenchWhat::Mppi(a) => bench::mppi(a),
-            BenchWhat::Loc(a) => bench::loc(a),
-        },
+        } => {
+            not_for_robot(
+                cli.robot.as_deref(),
+                "map build (the prior map is of the world, not of a robot)",
+            );
+            nav::map_build(a)
+        }
+        Command::Bench { what } => {
+            not_for_robot(cli.robot.as_deref(), "bench (the built-in robot's figures)");
+            match what {
+                BenchWhat::Sim(a) => bench::sim(a),
+                BenchWhat::Ppo(a) => bench::ppo(a),
+                BenchWhat::Mapping(a) => bench::mapping(a),
+                BenchWhat::Mppi(a) => bench::mppi(a),
+                BenchWhat::Loc(a) => bench::loc(a),
+            }
+        }
+    }
+}
+
+/// Warns that `--robot` does not apply to `what`.
+fn not_for_robot(robot: Option<&std::path::Path>, what: &str) {
+    if let Some(p) = robot {
+        tracing::warn!("--robot {} does not apply to {what}: ignored", p.display());
     }
 }
 
@@ -261,5 +309,41 @@ mod tests {
         assert_eq!(super::error_report(&e), "a/b.safetensors: no such file");
         let e = anyhow::anyhow!("inner cause").context("loading the policy");
         assert_eq!(super::error_report(&e), "loading the policy: inner cause");
+    }
+
+    #[test]
+    fn robot_flag_loads_a_file_and_names_a_bad_one() {
+        use clap::Parser;
+        let dir = std::env::temp_dir().join(format!("qw-robot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let heavy = dir.join("heavy.toml");
+        let text = quadwheel_robot::robot::DEFAULT_ROBOT_TOML
+            .replace("name = \"quadwheel-w1\"", "name = \"heavy-w1\"")
+            .replace("mass = 6.5", "mass = 8.0");
+        std::fs::write(&heavy, text).unwrap();
+        // Global: accepted before or after the subcommand.
+        let cli = super::Cli::try_parse_from([
+            "quadwheel",
+            "eval",
+            "recovery",
+            "--robot",
+            heavy.to_str().unwrap(),
+        ])
+        .unwrap();
+        let r = super::load_robot(cli.robot.as_deref()).unwrap();
+        assert_eq!((r.name.as_str(), r.trunk.mass), ("heavy-w1", 8.0));
+        assert_eq!(
+            super::load_robot(None).unwrap(),
+            quadwheel_robot::RobotConfig::default()
+        );
+        let bad = dir.join("bad.toml");
+        std::fs::write(
+            &bad,
+            quadwheel_robot::robot::DEFAULT_ROBOT_TOML.replace("mass = 6.5", "mass = -1.0"),
+        )
+        .unwrap();
+        let e = super::error_report(&super::load_robot(Some(&bad)).unwrap_err());
+        assert!(e.contains("bad.toml") && e.contains("mass"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

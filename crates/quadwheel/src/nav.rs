@@ -77,8 +77,11 @@ pub struct StackArgs {
 impl StackArgs {
     /// The navigation eval's settings with the `--mppi-config`, `--supervisor-config` and
     /// `--localizer-config` overlays.
-    pub fn nav_config(&self) -> Result<quadwheel_eval::nav::NavEvalConfig> {
-        let mut cfg = quadwheel_eval::nav::NavEvalConfig::default();
+    pub fn nav_config(&self, robot: &RobotConfig) -> Result<quadwheel_eval::nav::NavEvalConfig> {
+        let mut cfg = quadwheel_eval::nav::NavEvalConfig {
+            robot: robot.clone(),
+            ..Default::default()
+        };
         if let Some(p) = &self.mppi_config {
             cfg.mppi = mppi_with_overrides(&cfg.mppi, p)?;
         }
@@ -108,6 +111,7 @@ impl StackArgs {
     pub fn recovery_controller(
         &self,
         falls_expected: bool,
+        robot: &RobotConfig,
     ) -> Result<Option<quadwheel_eval::nav::RecoveryController>> {
         if !self.recovery_policy.exists() {
             if falls_expected {
@@ -119,6 +123,12 @@ impl StackArgs {
             return Ok(None);
         }
         let task = crate::poses::load_train_config(&self.recovery_config)?.task;
+        let policy = quadwheel_rl::policy::Policy::load(
+            &self.recovery_policy,
+            &quadwheel_tasks::recovery::recovery_layout(&task),
+        )
+        .with_context(|| format!("loading recovery policy {}", self.recovery_policy.display()))?;
+        crate::warn_if_other_robot(policy.task_meta(), robot, &self.recovery_policy);
         Ok(Some(quadwheel_eval::nav::RecoveryController::load(
             &self.recovery_policy,
             task,
@@ -240,15 +250,22 @@ pub fn map_build(a: MapBuildArgs) -> Result<()> {
 }
 
 /// The velocity tracker the arguments ask for.
-pub fn make_tracker(a: &StackArgs, seed: u64) -> Result<Box<dyn VelocityTracker>> {
+pub fn make_tracker(
+    a: &StackArgs,
+    seed: u64,
+    robot: &RobotConfig,
+) -> Result<Box<dyn VelocityTracker>> {
     match a.tracker.as_str() {
-        "wheels" => Ok(Box::new(WheelTracker::new(&RobotConfig::default()))),
+        "wheels" => Ok(Box::new(WheelTracker::new(robot))),
         "policy" => {
             let cfg = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
+            if a.locomotion_policy.exists() {
+                crate::locomotion::load_policy(&a.locomotion_policy, &cfg, robot)?;
+            }
             let t = quadwheel_eval::nav_policy::PolicyTracker::load(
                 &a.locomotion_policy,
                 cfg.task,
-                &RobotConfig::default(),
+                robot,
                 seed,
             )
             .with_context(|| {
@@ -263,14 +280,17 @@ pub fn make_tracker(a: &StackArgs, seed: u64) -> Result<Box<dyn VelocityTracker>
     }
 }
 
-pub fn eval_localization(a: NavArgs) -> Result<()> {
+pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
     let map = prior_map(
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = make_tracker(&a.stack, a.seed)?;
-    let mut cfg = quadwheel_eval::localization::LocalizationEvalConfig::default();
+    let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+    let mut cfg = quadwheel_eval::localization::LocalizationEvalConfig {
+        robot: robot.clone(),
+        ..Default::default()
+    };
     cfg.localizer = a.stack.localizer_config(&cfg.localizer)?;
     if a.stack.mppi_config.is_some() || a.stack.supervisor_config.is_some() {
         // Its routes are driven by pure pursuit on the global path (steered from ground truth).
@@ -301,14 +321,14 @@ pub fn eval_localization(a: NavArgs) -> Result<()> {
     Ok(())
 }
 
-pub fn eval_nav(a: NavArgs) -> Result<()> {
+pub fn eval_nav(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
     let map = prior_map(
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = make_tracker(&a.stack, a.seed)?;
-    let mut cfg = a.stack.nav_config()?;
+    let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+    let mut cfg = a.stack.nav_config(robot)?;
     let pb = crate::progress_bar(a.trials as u64, "eval nav");
     let bar = pb.clone();
     cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
@@ -320,7 +340,7 @@ pub fn eval_nav(a: NavArgs) -> Result<()> {
             ));
         },
     )));
-    let mut rc = a.stack.recovery_controller(a.push)?;
+    let mut rc = a.stack.recovery_controller(a.push, robot)?;
     let recovery = rc
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
@@ -432,7 +452,10 @@ mod tests {
             "loc-ok",
             "[relocalization]\nuniqueness_shift = 0.0\n[registration]\ndegenerate_condition = 500.0\n",
         );
-        let cfg = args(&p).nav_config().expect("valid overrides").localizer;
+        let cfg = args(&p)
+            .nav_config(&RobotConfig::default())
+            .expect("valid overrides")
+            .localizer;
         assert_eq!(cfg.relocalization.uniqueness_shift, 0.0);
         assert_eq!(cfg.registration.degenerate_condition, 500.0);
         // untouched fields keep the eval's values (its 1e4 tracking condition bound, not 2e3)
@@ -445,10 +468,14 @@ mod tests {
             base.relocalization.max_condition
         );
         let bad = write("loc-bad", "[relocalization]\nuniquenes_shift = 0.0\n");
-        let e = args(&bad).nav_config().expect_err("unknown field");
+        let e = args(&bad)
+            .nav_config(&RobotConfig::default())
+            .expect_err("unknown field");
         assert!(format!("{e:#}").contains("uniquenes_shift"), "{e:#}");
         let invalid = write("loc-invalid", "[relocalization]\nuniqueness_shift = -1.0\n");
-        let e = args(&invalid).nav_config().expect_err("out of range");
+        let e = args(&invalid)
+            .nav_config(&RobotConfig::default())
+            .expect_err("out of range");
         assert!(format!("{e:#}").contains("uniqueness_shift"), "{e:#}");
         for p in [p, bad, invalid] {
             let _ = std::fs::remove_file(p);

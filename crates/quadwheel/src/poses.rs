@@ -32,10 +32,11 @@ pub fn collect(
     config: &Path,
     seed: u64,
     threads: usize,
+    robot: &RobotConfig,
     source: PoseSource<'_>,
 ) -> Result<()> {
     let cfg = load_train_config(config)?;
-    let world = cfg.world(RobotConfig::default())?;
+    let world = cfg.world(robot.clone())?;
     let source_name = match source {
         PoseSource::Drops => "drops",
         PoseSource::PushFalls { .. } => "push-falls",
@@ -140,7 +141,7 @@ pub fn collect(
 }
 
 /// Interim demo: drop the robot from 2 m onto each terrain kind and report how it settled.
-pub fn demo_drop(out: &Path, seed: u64) -> Result<()> {
+pub fn demo_drop(out: &Path, seed: u64, robot: &RobotConfig) -> Result<()> {
     let kinds = [
         TerrainKind::Flat,
         TerrainKind::Slope,
@@ -157,7 +158,7 @@ pub fn demo_drop(out: &Path, seed: u64) -> Result<()> {
     };
     let terrain = Terrain::generate(&tc);
     let world = quadwheel_sim::SimWorld::new(
-        RobotConfig::default(),
+        robot.clone(),
         Ground::Terrain(terrain.clone()),
         quadwheel_sim::PhysicsConfig::default(),
     )?;

@@ -48,7 +48,7 @@ pub struct EvalArgs {
     pub hold: f64,
 }
 
-pub fn train(mut a: TrainArgs) -> Result<()> {
+pub fn train(mut a: TrainArgs, robot: &RobotConfig) -> Result<()> {
     a.out.get_or_insert_with(|| PathBuf::from("runs/recovery"));
     let mut cfg = crate::poses::load_train_config(
         a.config
@@ -62,7 +62,7 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
         cfg.ppo.seed = s;
     }
     let until = a.iterations.unwrap_or(cfg.ppo.max_iterations);
-    let world = cfg.world(RobotConfig::default())?;
+    let world = cfg.world(robot.clone())?;
     let mut poses: Option<PoseDataset> = None;
     for path in &a.poses {
         let d = PoseDataset::load(path, &world).with_context(|| {
@@ -101,6 +101,7 @@ pub fn train(mut a: TrainArgs) -> Result<()> {
         &a,
         until,
         "recovery",
+        robot,
     )
 }
 
@@ -133,7 +134,7 @@ pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>
         })
 }
 
-pub fn eval(a: EvalArgs) -> Result<()> {
+pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
     anyhow::ensure!(a.trials > 0, "--trials must be at least 1, got 0");
     anyhow::ensure!(
         a.hold.is_finite() && a.hold >= 0.0,
@@ -142,9 +143,10 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     );
     let cfg = crate::poses::load_train_config(&a.config)?;
     let kinds = terrain_kinds(&a.terrain)?;
-    let world = cfg.world(RobotConfig::default())?;
+    let world = cfg.world(robot.clone())?;
     let policy = quadwheel_rl::policy::Policy::load(&a.policy, &recovery_layout(&cfg.task))
         .with_context(|| format!("loading recovery policy {}", a.policy.display()))?;
+    crate::warn_if_other_robot(policy.task_meta(), robot, &a.policy);
     let mut rows = Vec::new();
     if let Some(path) = &a.poses {
         let d = PoseDataset::load(path, &world)

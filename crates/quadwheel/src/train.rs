@@ -52,6 +52,7 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
     a: &TrainArgs,
     until: usize,
     name: &str,
+    robot: &quadwheel_robot::RobotConfig,
 ) -> Result<()> {
     if let Some(f) = a.noise_std_scale.filter(|f| !(f.is_finite() && *f > 0.0)) {
         anyhow::bail!("--noise-std-scale must be a positive number, got {f}");
@@ -59,14 +60,26 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
     std::fs::create_dir_all(a.out_dir())
         .with_context(|| format!("creating {}", a.out_dir().display()))?;
     quadwheel_tasks::write_atomic(&a.out_dir().join("config.toml"), config_toml.as_bytes())?;
+    // The robot trained on, beside the task config (the run's checkpoints record its name and hash).
+    quadwheel_tasks::write_atomic(
+        &a.out_dir().join("robot.toml"),
+        toml::to_string(robot)?.as_bytes(),
+    )?;
     let opts = TrainerOptions {
         out_dir: Some(a.out_dir().to_path_buf()),
     };
+    let layout = env.layout();
     let mut trainer = match &a.resume {
-        Some(ckpt) => Trainer::resume(env, ckpt, Some(ppo), opts)
-            .with_context(|| format!("resuming from {}", ckpt.display()))?,
+        Some(ckpt) => {
+            let before = quadwheel_rl::policy::Policy::load(ckpt, &layout)
+                .with_context(|| format!("resuming from {}", ckpt.display()))?;
+            crate::warn_if_other_robot(before.task_meta(), robot, ckpt);
+            Trainer::resume(env, ckpt, Some(ppo), opts)
+                .with_context(|| format!("resuming from {}", ckpt.display()))?
+        }
         None => Trainer::new(env, ppo, opts)?,
     };
+    trainer.set_task_meta(quadwheel_tasks::robot_record::robot_meta(robot));
     if let Some(f) = a.noise_std_scale {
         let before = trainer.ppo.mean_std();
         for l in trainer.ppo.log_std.iter_mut() {
