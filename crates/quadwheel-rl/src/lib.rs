@@ -39,6 +39,7 @@ pub mod env;
 mod files;
 pub mod mlp;
 pub mod normalizer;
+pub mod onnx;
 pub mod policy;
 pub mod ppo;
 pub mod symmetry;

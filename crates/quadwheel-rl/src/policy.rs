@@ -164,6 +164,35 @@ impl Policy {
         &self.task_meta
     }
 
+    /// The ONNX model of this policy's actor ([`crate::onnx`]): input `obs`, output `actions` (the
+    /// mean action, normaliser folded in), with metadata `layout` (JSON), `iteration`, `task` (JSON,
+    /// when recorded) and then `extra`.
+    pub fn onnx_model(
+        &self,
+        extra: &[(String, String)],
+    ) -> Result<crate::onnx::ModelProto, RlError> {
+        let json = |v: &dyn crate::trainer::erased::Json| v.to_json();
+        let mut meta = vec![
+            ("layout".to_string(), json(&self.layout)),
+            ("iteration".to_string(), self.iteration.to_string()),
+        ];
+        if !self.task_meta.is_empty() {
+            meta.push((
+                crate::trainer::TASK_META_KEY.to_string(),
+                json(&self.task_meta),
+            ));
+        }
+        meta.extend(extra.iter().cloned());
+        crate::onnx::actor_model(
+            self.net.spec(),
+            self.net.params(),
+            self.norm
+                .as_ref()
+                .map(|(m, i)| (m.as_slice(), i.as_slice())),
+            &meta,
+        )
+    }
+
     /// The file's layout.
     pub fn layout(&self) -> &PolicyLayout {
         &self.layout

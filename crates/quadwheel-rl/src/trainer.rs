@@ -774,7 +774,7 @@ fn truncate_csv(path: &Path, iteration: usize) -> Result<(), RlError> {
     crate::files::write_atomic(path, out.as_bytes())
 }
 
-mod erased {
+pub(crate) mod erased {
     /// JSON of a serialisable value (these types always serialise).
     pub trait Json {
         fn to_json(&self) -> String;

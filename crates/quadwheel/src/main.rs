@@ -84,6 +84,11 @@ enum Command {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// Write a policy as ONNX for a robot's runtime (onnxruntime, TensorRT): input `obs`
+    /// [batch, obs_dim], output `actions` [batch, action_dim], the mean action; the metadata holds the
+    /// observation/action layout, the task config (action scales, clip, observation scales) and the
+    /// robot (default pose, PD gains, torque caps) that turn its actions into joint targets.
+    ExportOnnx(ExportOnnxArgs),
     /// The paper's experiments.
     Eval {
         #[command(subcommand)]
@@ -99,6 +104,22 @@ enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
+}
+
+#[derive(clap::Args)]
+pub struct ExportOnnxArgs {
+    /// The policy file (or a training checkpoint).
+    #[arg(long)]
+    policy: PathBuf,
+    /// recovery | locomotion: the task the policy was trained for.
+    #[arg(long)]
+    task: String,
+    /// The task config it was trained with (default: configs/<task>.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The ONNX file to write (atomically).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -251,6 +272,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::ExportOnnx(a) => export_onnx(&a, robot),
         Command::Eval { what } => match what {
             EvalWhat::Recovery(a) => recovery::eval(a, robot),
             EvalWhat::Tracking(a) => locomotion::eval_tracking(a, robot),
@@ -278,6 +300,59 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
     }
+}
+
+/// `export-onnx`: the policy's actor as ONNX, with what a robot needs to run it in the metadata.
+fn export_onnx(a: &ExportOnnxArgs, robot: &RobotConfig) -> Result<()> {
+    use anyhow::Context;
+    let config = a
+        .config
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("configs/{}.toml", a.task)));
+    let (layout, task_config, control_dt) = match a.task.as_str() {
+        "recovery" => {
+            let cfg = poses::load_train_config(&config)?;
+            (
+                quadwheel_tasks::recovery::recovery_layout(&cfg.task),
+                toml::to_string(&cfg)?,
+                cfg.physics.control_dt(),
+            )
+        }
+        "locomotion" => {
+            let cfg = locomotion::load_config(&config)?;
+            (
+                quadwheel_tasks::locomotion::locomotion_layout(&cfg.task),
+                toml::to_string(&cfg)?,
+                cfg.physics.control_dt(),
+            )
+        }
+        other => anyhow::bail!("--task `{other}` is not one of recovery, locomotion"),
+    };
+    let policy = quadwheel_rl::policy::Policy::load(&a.policy, &layout)
+        .with_context(|| format!("loading {} policy {}", a.task, a.policy.display()))?;
+    warn_if_other_robot(policy.task_meta(), robot, &a.policy);
+    let joint_names: Vec<String> = quadwheel_robot::JOINT_NAMES
+        .iter()
+        .map(|n| n.to_string())
+        .collect();
+    let model = policy.onnx_model(&[
+        ("quadwheel_task".into(), a.task.clone()),
+        ("task_config".into(), task_config),
+        ("robot_config".into(), toml::to_string(robot)?),
+        ("joint_names".into(), serde_json::to_string(&joint_names)?),
+        ("control_dt".into(), control_dt.to_string()),
+    ])?;
+    quadwheel_rl::onnx::write_model(&a.out, &model)?;
+    println!(
+        "{}: ONNX (opset {}) of {} (iteration {}), obs {} -> actions {}",
+        a.out.display(),
+        quadwheel_rl::onnx::OPSET,
+        a.policy.display(),
+        policy.iteration(),
+        policy.obs_dim(),
+        policy.action_dim()
+    );
+    Ok(())
 }
 
 /// Warns that `--robot` does not apply to `what`.
