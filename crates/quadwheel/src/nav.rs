@@ -123,6 +123,7 @@ impl StackArgs {
             return Ok(None);
         }
         let task = crate::poses::load_train_config(&self.recovery_config)?.task;
+        // read once for its robot record (warns when trained for another robot)
         let policy = quadwheel_rl::policy::Policy::load(
             &self.recovery_policy,
             &quadwheel_tasks::recovery::recovery_layout(&task),
@@ -260,6 +261,7 @@ pub fn make_tracker(
         "policy" => {
             let cfg = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
             if a.locomotion_policy.exists() {
+                // read once for its robot record (warns when trained for another robot)
                 crate::locomotion::load_policy(&a.locomotion_policy, &cfg, robot)?;
             }
             let t = quadwheel_eval::nav_policy::PolicyTracker::load(
