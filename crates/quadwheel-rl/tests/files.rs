@@ -22,22 +22,7 @@ fn trained_with_seed(
     empirical_normalization: bool,
     seed: u64,
 ) -> Trainer<PointMass> {
-    let cfg = quadwheel_rl::PpoConfig {
-        actor_hidden: hidden.clone(),
-        critic_hidden: hidden,
-        empirical_normalization,
-        ..small_config(seed)
-    };
-    let mut t = Trainer::new(
-        PointMass::new(8, 2),
-        cfg,
-        TrainerOptions {
-            out_dir: Some(dir.to_path_buf()),
-        },
-    )
-    .unwrap();
-    t.run(2, |_| {}).unwrap();
-    t
+    trained_point_mass(dir, hidden, empirical_normalization, seed)
 }
 
 fn err_of<T>(r: Result<T, quadwheel_rl::RlError>) -> String {

@@ -6,26 +6,11 @@ use common::*;
 use prost::Message;
 use quadwheel_rl::onnx::{ModelProto, TensorProto, FLOAT, OPSET};
 use quadwheel_rl::policy::Policy;
-use quadwheel_rl::trainer::{Trainer, TrainerOptions};
 use quadwheel_rl::VecEnv;
 
 /// A small trained policy (with the empirical normaliser when asked) and its layout.
 fn policy(dir: &std::path::Path, normalise: bool) -> (Policy, quadwheel_rl::PolicyLayout) {
-    let cfg = quadwheel_rl::PpoConfig {
-        actor_hidden: vec![16, 8],
-        critic_hidden: vec![16],
-        empirical_normalization: normalise,
-        ..small_config(3)
-    };
-    let mut t = Trainer::new(
-        PointMass::new(8, 2),
-        cfg,
-        TrainerOptions {
-            out_dir: Some(dir.to_path_buf()),
-        },
-    )
-    .unwrap();
-    t.run(3, |_| {}).unwrap();
+    let t = trained_point_mass(dir, vec![16, 8], normalise, 3);
     let layout = t.env.layout();
     (
         Policy::load(&dir.join("policy.safetensors"), &layout).unwrap(),
@@ -142,7 +127,7 @@ fn the_onnx_graph_computes_the_policys_actions() {
             .collect();
         let saved: quadwheel_rl::PolicyLayout = serde_json::from_str(meta["layout"]).unwrap();
         assert_eq!(saved, layout);
-        assert_eq!(meta["iteration"], "3");
+        assert_eq!(meta["iteration"], "2");
         assert_eq!(meta["robot_config"], "name = \"x\"");
         // Its actions are the policy's.
         let batch = 5;

@@ -224,3 +224,29 @@ pub fn tmp_dir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// A trainer of [`PointMass`] (8 envs) run for 2 iterations, writing into `dir`; actor and critic
+/// both `hidden`.
+pub fn trained_point_mass(
+    dir: &std::path::Path,
+    hidden: Vec<usize>,
+    empirical_normalization: bool,
+    seed: u64,
+) -> quadwheel_rl::trainer::Trainer<PointMass> {
+    let cfg = quadwheel_rl::PpoConfig {
+        actor_hidden: hidden.clone(),
+        critic_hidden: hidden,
+        empirical_normalization,
+        ..small_config(seed)
+    };
+    let mut t = quadwheel_rl::trainer::Trainer::new(
+        PointMass::new(8, 2),
+        cfg,
+        quadwheel_rl::trainer::TrainerOptions {
+            out_dir: Some(dir.to_path_buf()),
+        },
+    )
+    .unwrap();
+    t.run(2, |_| {}).unwrap();
+    t
+}
