@@ -477,3 +477,18 @@ pub fn eval_localization(
         per_trial,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_eval_sim_is_of_the_configured_robot() {
+        let mut heavy = RobotConfig::default();
+        heavy.name = "heavy-w1".into();
+        heavy.trunk.mass = 8.0;
+        // the world the nav and localization evals simulate is built from this robot (its MJCF)
+        let (sw, _) = make_substep_sim(&World::default_world(), &heavy).unwrap();
+        assert_eq!(*sw.robot, heavy);
+    }
+}
