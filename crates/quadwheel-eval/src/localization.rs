@@ -484,9 +484,15 @@ mod tests {
 
     #[test]
     fn the_eval_sim_is_of_the_configured_robot() {
-        let mut heavy = RobotConfig::default();
-        heavy.name = "heavy-w1".into();
-        heavy.trunk.mass = 8.0;
+        let builtin = RobotConfig::default();
+        let heavy = RobotConfig {
+            name: "heavy-w1".into(),
+            trunk: quadwheel_robot::robot::TrunkConfig {
+                mass: 8.0,
+                ..builtin.trunk.clone()
+            },
+            ..builtin
+        };
         // the world the nav and localization evals simulate is built from this robot (its MJCF)
         let (sw, _) = make_substep_sim(&World::default_world(), &heavy).unwrap();
         assert_eq!(*sw.robot, heavy);
