@@ -40,6 +40,15 @@ pub struct RelocalizationConfig {
     pub growth: f64,
     /// Random candidates per search centre and attempt (the centres themselves are always tried).
     pub candidates: usize,
+    /// Global search, for a robot carried off (kidnapped) beyond `max_radius` of where it was
+    /// lost: from this many failed attempts in a row on, each attempt also seeds
+    /// `global_candidates` poses spread uniformly over the map's horizontal extent
+    /// ([`SignedDistanceField::horizontal_bounds`]), at the last good pose's height and, in inertial
+    /// mode, the gyro's heading (within the search's yaw range); the same acceptance, ambiguity
+    /// and uniqueness tests apply. 0 = off (the search keeps within `max_radius`).
+    pub global_after: usize,
+    /// Seeds per attempt of the global search.
+    pub global_candidates: usize,
     /// Points used to score a candidate.
     pub coarse_points: usize,
     /// LM iterations per candidate.
@@ -95,6 +104,8 @@ impl Default for RelocalizationConfig {
             gyro_yaw_range: 0.5,
             growth: 1.6,
             candidates: 40,
+            global_after: 0,
+            global_candidates: 120,
             coarse_points: 300,
             coarse_iterations: 8,
             refine_best: 4,
@@ -178,7 +189,7 @@ impl LocalizerConfig {
     /// Check ranges.
     pub fn validate(&self) -> Result<(), LocError> {
         let r = &self.registration;
-        let checks: [(&'static str, f64, bool, &'static str); 11] = [
+        let checks: [(&'static str, f64, bool, &'static str); 12] = [
             (
                 "registration.max_points",
                 r.max_points as f64,
@@ -245,6 +256,12 @@ impl LocalizerConfig {
                 self.relocalization.uniqueness_shift,
                 self.relocalization.uniqueness_shift >= 0.0,
                 ">= 0 (0 = off)",
+            ),
+            (
+                "relocalization.global_candidates",
+                self.relocalization.global_candidates as f64,
+                self.relocalization.global_after == 0 || self.relocalization.global_candidates > 0,
+                ">= 1 when global_after is on",
             ),
         ];
         for (field, value, ok, reason) in checks {
@@ -742,9 +759,9 @@ impl Localizer {
         } else {
             [predicted, self.last_good]
         };
-        let mut scored: Vec<(f64, Isometry3<f64>)> = Vec::new();
+        let mut seeds = Vec::new();
         for c in centres {
-            let mut seeds = vec![c];
+            seeds.push(c);
             for _ in 0..rc.candidates {
                 let r = radius * self.rng.gen::<f64>().sqrt();
                 let a = self
@@ -755,17 +772,29 @@ impl Localizer {
                 let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), dyaw) * c.rotation;
                 seeds.push(Isometry3::from_parts(t.into(), q));
             }
-            for s in seeds {
-                let res = register_points(&coarse, cam, sdf, &s, &coarse_cfg);
-                let f = res.fitness;
-                let coverage = if f.points > 0 {
-                    f.valid_points as f64 / f.points as f64
-                } else {
-                    0.0
-                };
-                if heading_ok(&res.pose) {
-                    scored.push((reloc_score(&f) * coverage, res.pose));
-                }
+        }
+        let global = rc.global_after > 0 && self.attempt >= rc.global_after;
+        if let Some([x0, y0, x1, y1]) = sdf.horizontal_bounds().filter(|_| global) {
+            let c = centres[1];
+            for _ in 0..rc.global_candidates {
+                let (x, y) = (self.rng.gen_range(x0..=x1), self.rng.gen_range(y0..=y1));
+                let dyaw = self.rng.gen_range(-yaw_range..=yaw_range);
+                let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), dyaw) * c.rotation;
+                let t = Vector3::new(x, y, c.translation.vector.z);
+                seeds.push(Isometry3::from_parts(t.into(), q));
+            }
+        }
+        let mut scored: Vec<(f64, Isometry3<f64>)> = Vec::new();
+        for s in seeds {
+            let res = register_points(&coarse, cam, sdf, &s, &coarse_cfg);
+            let f = res.fitness;
+            let coverage = if f.points > 0 {
+                f.valid_points as f64 / f.points as f64
+            } else {
+                0.0
+            };
+            if heading_ok(&res.pose) {
+                scored.push((reloc_score(&f) * coverage, res.pose));
             }
         }
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));

@@ -205,6 +205,9 @@ impl SignedDistanceField for BoxWorld {
     fn distance(&self, p: &Point3<f64>) -> Option<f64> {
         self.known(p).then(|| self.sdf_grad_unbounded(p).0)
     }
+    fn horizontal_bounds(&self) -> Option<[f64; 4]> {
+        self.known_bounds.map(|(lo, hi)| [lo.x, lo.y, hi.x, hi.y])
+    }
 
     fn distance_and_gradient(&self, p: &Point3<f64>) -> Option<(f64, Vector3<f64>)> {
         self.known(p).then(|| self.sdf_grad_unbounded(p))

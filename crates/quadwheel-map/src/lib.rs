@@ -70,6 +70,11 @@ pub trait SignedDistanceField {
     /// Distance and its spatial gradient (unit-ish normal pointing away from the surface), `None`
     /// where unknown or the gradient cannot be formed.
     fn distance_and_gradient(&self, p: &Point3<f64>) -> Option<(f64, Vector3<f64>)>;
+    /// Horizontal extent `[x0, y0, x1, y1]` (m) of where the field is known; `None` when unbounded
+    /// or not known (a global relocalisation search then has nowhere to look).
+    fn horizontal_bounds(&self) -> Option<[f64; 4]> {
+        None
+    }
 }
 
 #[cfg(test)]

@@ -236,4 +236,16 @@ impl SignedDistanceField for VoxelMap {
         }
         self.esdf.distance_and_gradient(p)
     }
+    /// The allocated TSDF blocks' extent.
+    fn horizontal_bounds(&self) -> Option<[f64; 4]> {
+        let b = self.tsdf.voxel_size() * crate::tsdf::BLOCK_SIDE as f64;
+        self.tsdf.blocks().fold(None, |acc, (ix, _)| {
+            let (x0, y0) = (ix[0] as f64 * b, ix[1] as f64 * b);
+            let (x1, y1) = (x0 + b, y0 + b);
+            Some(match acc {
+                None => [x0, y0, x1, y1],
+                Some([a, c, d, e]) => [a.min(x0), c.min(y0), d.max(x1), e.max(y1)],
+            })
+        })
+    }
 }

@@ -820,3 +820,36 @@ fn bad_frames_are_skipped_not_fatal() {
     nan_pose.translation.vector.x = f64::NAN;
     assert_eq!(tsdf.integrate(&img, &nan_pose).updated_voxels, 0);
 }
+
+#[test]
+fn horizontal_bounds_are_the_allocated_blocks_extent() {
+    let (_, map) = room_map(12);
+    assert_eq!(
+        VoxelMap::new(MapConfig::default()).horizontal_bounds(),
+        None
+    );
+    let [x0, y0, x1, y1] = map.horizontal_bounds().expect("blocks allocated");
+    let block = map.tsdf.voxel_size() * quadwheel_map::tsdf::BLOCK_SIDE as f64;
+    // every allocated block lies inside, and each bound is some block's face
+    let (mut touch, eps) = ([false; 4], 1e-9);
+    for (ix, _) in map.tsdf.blocks() {
+        let (bx, by) = (ix[0] as f64 * block, ix[1] as f64 * block);
+        assert!(
+            bx >= x0 - eps && by >= y0 - eps && bx + block <= x1 + eps && by + block <= y1 + eps
+        );
+        touch[0] |= (bx - x0).abs() < eps;
+        touch[1] |= (by - y0).abs() < eps;
+        touch[2] |= (bx + block - x1).abs() < eps;
+        touch[3] |= (by + block - y1).abs() < eps;
+    }
+    assert_eq!(touch, [true; 4]);
+    // the 8 x 6 m room (walls at x +-4, y +-3): what the survey saw lies within a block of them
+    assert!(
+        x0 > -4.1 - 0.3 - block && x1 < 4.1 + 0.3 + block,
+        "x {x0}..{x1}"
+    );
+    assert!(
+        y0 > -3.1 - 0.3 - block && y1 < 3.1 + 0.3 + block,
+        "y {y0}..{y1}"
+    );
+}
