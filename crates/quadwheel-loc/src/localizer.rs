@@ -43,9 +43,10 @@ pub struct RelocalizationConfig {
     /// Global search, for a robot carried off (kidnapped) beyond `max_radius` of where it was
     /// lost: from this many failed attempts in a row on, each attempt also seeds
     /// `global_candidates` poses spread uniformly over the map's horizontal extent
-    /// ([`SignedDistanceField::horizontal_bounds`]), at the last good pose's height and, in inertial
-    /// mode, the gyro's heading (within the search's yaw range); the same acceptance, ambiguity
-    /// and uniqueness tests apply. 0 = off (the search keeps within `max_radius`).
+    /// ([`SignedDistanceField::horizontal_bounds`]), at the last good pose's height and the gyro's
+    /// heading (within the search's yaw range); the same acceptance, ambiguity and uniqueness tests
+    /// apply. Inertial mode only (vision-only has no heading to keep). 0 = off (the search keeps
+    /// within `max_radius`).
     pub global_after: usize,
     /// Seeds per attempt of the global search.
     pub global_candidates: usize,
@@ -773,7 +774,10 @@ impl Localizer {
                 seeds.push(Isometry3::from_parts(t.into(), q));
             }
         }
-        let global = rc.global_after > 0 && self.attempt >= rc.global_after;
+        // Inertial mode only: without the gyro's heading every yaw is a candidate too, and over a
+        // whole map that finds look-alikes (seen: vision-only, `eval localization`, 3 of 10 routes
+        // relocalised 2.8-8 m off where the local search had stayed lost).
+        let global = inertial && rc.global_after > 0 && self.attempt >= rc.global_after;
         if let Some([x0, y0, x1, y1]) = sdf.horizontal_bounds().filter(|_| global) {
             let c = centres[1];
             for _ in 0..rc.global_candidates {
