@@ -86,6 +86,8 @@ pub fn collect(
             lateral_push,
         } => {
             let loco = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
+            // read once for its robot record (warns when trained for another robot)
+            crate::locomotion::load_policy(locomotion_policy, &loco, robot)?;
             let walker = quadwheel_eval::nav_policy::PolicyTracker::load(
                 locomotion_policy,
                 loco.task,
