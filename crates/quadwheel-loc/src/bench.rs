@@ -146,3 +146,97 @@ pub fn registration_bench_in(
         false_trusts,
     }
 }
+
+/// What [`kidnap_run`] measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KidnapRun {
+    /// `relocalization.global_after` of the run (0 = the local search only).
+    pub global_after: usize,
+    /// Stamp of the first relocalisation after the kidnap (s), if any.
+    pub relocalized_at: Option<f64>,
+    /// Translation error at the end (m).
+    pub final_error_m: f64,
+    /// Frames processed while lost (each one a relocalisation attempt).
+    pub searching_frames: usize,
+    /// Mean wall time of the first [`KIDNAP_SPLIT`] of them (ms, one thread): the local search.
+    pub early_search_ms: f64,
+    /// Mean wall time of the later ones (ms): with the global search on (`global_after` =
+    /// [`KIDNAP_SPLIT`]), the local and the global seeds.
+    pub late_search_ms: f64,
+}
+
+/// Searching frames [`KidnapRun::early_search_ms`] averages (the global search's `global_after`
+/// in `bench loc` and the kidnap test).
+pub const KIDNAP_SPLIT: usize = 10;
+
+/// Stamp (s) at which [`kidnap_run`]'s robot is carried off.
+pub const KIDNAP_AT: f64 = 2.0;
+
+/// The kidnapped robot: an inertial localizer (`relocalization.global_after` = `global_after`)
+/// tracking a smooth 1 m circle in [`BoxWorld::long_hall`] (IMU 200 Hz, depth 160 x 120 at
+/// 25 Hz) when, at [`KIDNAP_AT`], the robot is carried 6 m down the hall (a translation the
+/// IMU never sees); 7 s in all.
+pub fn kidnap_run(global_after: usize, seed: u64) -> KidnapRun {
+    use crate::eval::Scenario;
+    use crate::synthetic::{ImuNoise, ShakingCircle};
+    use crate::{FusionMode, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig};
+    let world = BoxWorld::long_hall();
+    let sc = Scenario {
+        traj: ShakingCircle::smooth(Vector3::new(3.5, 0.0, 0.3), 1.0, 0.4),
+        imu_noise: ImuNoise {
+            accel_sigma: 0.02,
+            gyro_sigma: 0.002,
+            ..ImuNoise::perfect()
+        },
+        kidnap: Some((KIDNAP_AT, Isometry3::translation(6.0, 0.0, 0.0))),
+        ..Scenario::shaking_circle(7.0, seed)
+    };
+    let log = sc.record(&world);
+    let base = LocalizerConfig::default();
+    let cfg = LocalizerConfig {
+        mode: FusionMode::Inertial,
+        eskf: crate::EskfConfig {
+            accel_noise_density: sc.imu_noise.accel_sigma / 200f64.sqrt(),
+            gyro_noise_density: sc.imu_noise.gyro_sigma / 200f64.sqrt(),
+            ..base.eskf
+        },
+        relocalization: crate::RelocalizationConfig {
+            global_after,
+            ..base.relocalization
+        },
+        ..base
+    };
+    let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("the default config is valid");
+    let mut run = KidnapRun {
+        global_after,
+        relocalized_at: None,
+        final_error_m: f64::NAN,
+        searching_frames: 0,
+        early_search_ms: 0.0,
+        late_search_ms: 0.0,
+    };
+    let mut ms = Vec::new();
+    let mut k = 0;
+    for (frame, truth) in log.frames.iter().zip(&log.truth) {
+        while k < log.imu.len() && log.imu[k].stamp <= frame.stamp + 1e-9 {
+            loc.on_imu(&log.imu[k]);
+            k += 1;
+        }
+        let searching = loc.status() == LocalizationStatus::Lost;
+        let t0 = Instant::now();
+        let u = loc.on_depth(frame, &world);
+        if searching {
+            ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        if u.event == Some(LocalizationEvent::Relocalized) && run.relocalized_at.is_none() {
+            run.relocalized_at = Some(frame.stamp);
+        }
+        run.final_error_m = (u.pose.translation.vector - truth.translation.vector).norm();
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let split = ms.len().min(KIDNAP_SPLIT);
+    run.searching_frames = ms.len();
+    run.early_search_ms = mean(&ms[..split]);
+    run.late_search_ms = mean(&ms[split..]);
+    run
+}

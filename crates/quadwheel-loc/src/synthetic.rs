@@ -154,6 +154,31 @@ impl BoxWorld {
         }
     }
 
+    /// A 14 x 6 m hall (x 0..14, y -3..3) with eight asymmetric obstacles, none within 2.3 m of the
+    /// two circles' centres (3.5, 0) and (9.5, 0).
+    pub fn long_hall() -> Self {
+        let (h, t) = (1.2, 0.1);
+        let boxes = vec![
+            OrientedBox::new([7.0, -3.0, h / 2.0], [14.0 + t, t, h], 0.0),
+            OrientedBox::new([7.0, 3.0, h / 2.0], [14.0 + t, t, h], 0.0),
+            OrientedBox::new([0.0, 0.0, h / 2.0], [t, 6.0 + t, h], 0.0),
+            OrientedBox::new([14.0, 0.0, h / 2.0], [t, 6.0 + t, h], 0.0),
+            OrientedBox::new([1.5, 1.8, 0.4], [0.6, 0.6, 0.8], 0.785),
+            OrientedBox::new([5.8, -1.8, 0.25], [0.8, 0.4, 0.5], 0.3),
+            OrientedBox::new([7.0, 1.9, 0.5], [0.5, 1.0, 1.0], -0.4),
+            OrientedBox::new([11.8, -1.6, 0.2], [0.6, 0.6, 0.4], 0.0),
+            OrientedBox::new([12.2, 1.7, 0.45], [0.4, 0.8, 0.9], 0.6),
+            OrientedBox::new([9.0, 2.3, 0.3], [0.3, 0.3, 0.6], 0.2),
+            OrientedBox::new([1.2, -2.0, 0.15], [0.5, 0.5, 0.3], 0.0),
+            OrientedBox::new([8.3, -2.4, 0.25], [0.7, 0.3, 0.5], -0.2),
+        ];
+        Self {
+            floor: true,
+            boxes,
+            known_bounds: Some((Vector3::new(-0.5, -3.5, -0.5), Vector3::new(14.5, 3.5, 2.0))),
+        }
+    }
+
     /// Exact signed distance and gradient of the union, ignoring `known_bounds`.
     pub fn sdf_grad_unbounded(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
         let mut best = if self.floor {

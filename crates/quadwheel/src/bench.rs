@@ -81,6 +81,21 @@ pub fn loc(a: SimpleArgs) -> Result<()> {
         .into_iter()
         .map(|(w, h)| quadwheel_loc::registration_bench(100, w, h, &cfg, a.seed))
         .collect();
+    // The kidnapped robot, local search only and with the global search (per searching frame).
+    let kidnap: Vec<_> = [0, quadwheel_loc::bench::KIDNAP_SPLIT]
+        .into_iter()
+        .map(|g| quadwheel_loc::bench::kidnap_run(g, a.seed))
+        .collect();
+    let kidnap_json = |k: &quadwheel_loc::bench::KidnapRun| {
+        serde_json::json!({
+            "global_after": k.global_after,
+            "relocalized_at_s": k.relocalized_at,
+            "final_error_m": k.final_error_m,
+            "searching_frames": k.searching_frames,
+            "early_search_ms": k.early_search_ms,
+            "late_search_ms": k.late_search_ms,
+        })
+    };
     if a.json {
         let rows: Vec<_> = benches
             .iter()
@@ -101,7 +116,11 @@ pub fn loc(a: SimpleArgs) -> Result<()> {
                 })
             })
             .collect();
-        println!("{}", serde_json::json!({ "registration": rows }));
+        let kidnap: Vec<_> = kidnap.iter().map(kidnap_json).collect();
+        println!(
+            "{}",
+            serde_json::json!({ "registration": rows, "kidnap_relocalization": kidnap })
+        );
     } else {
         for b in &benches {
             println!(
@@ -116,6 +135,18 @@ pub fn loc(a: SimpleArgs) -> Result<()> {
                 b.false_trusts,
             );
         }
+    }
+    for k in &kidnap {
+        println!(
+                "kidnapped 6 m, global_after {:>2}: relocalised at {}, final error {:.2} m; {} searching frames, {:.1} ms each for the first {}, {:.1} ms after",
+                k.global_after,
+                k.relocalized_at.map_or("never".into(), |t| format!("{t:.2} s")),
+                k.final_error_m,
+                k.searching_frames,
+                k.early_search_ms,
+                quadwheel_loc::bench::KIDNAP_SPLIT,
+                k.late_search_ms,
+            );
     }
     Ok(())
 }
