@@ -53,6 +53,13 @@ impl PolicyTracker {
     }
 }
 
+impl PolicyTracker {
+    /// The policy file's task record (the robot it was trained for).
+    pub fn task_meta(&self) -> &quadwheel_rl::trainer::TaskMeta {
+        self.policy.task_meta()
+    }
+}
+
 impl VelocityTracker for PolicyTracker {
     fn targets(&mut self, sim: &RobotSim, cmd: [f64; 3]) -> JointTargets {
         let c: [f64; 3] =

@@ -157,6 +157,13 @@ pub type TaskMeta = std::collections::BTreeMap<String, String>;
 /// Metadata key of [`TaskMeta`].
 pub const TASK_META_KEY: &str = "task";
 
+/// Adds `task` to a file's metadata (nothing when empty: such files read as before it existed).
+fn insert_task_meta(meta: &mut HashMap<String, String>, task: &TaskMeta) {
+    if !task.is_empty() {
+        meta.insert(TASK_META_KEY.to_string(), erased::Json::to_json(task));
+    }
+}
+
 /// The [`TaskMeta`] of an opened file; empty when it has none (files written before it existed).
 pub(crate) fn read_task_meta(r: &Reader<'_>) -> Result<TaskMeta, RlError> {
     if r.meta(TASK_META_KEY).is_err() {
@@ -176,6 +183,12 @@ impl<E: VecEnv> Trainer<E> {
             }
         }
         Self::new_inner(env, cfg, opts)
+    }
+
+    /// The record written into checkpoints and policies: a resumed run's is its checkpoint's
+    /// until [`set_task_meta`](Trainer::set_task_meta).
+    pub fn task_meta(&self) -> &TaskMeta {
+        &self.task_meta
     }
 
     /// Records `meta` in every checkpoint and policy file written from now on (see [`TaskMeta`]).
@@ -429,9 +442,7 @@ impl<E: VecEnv> Trainer<E> {
         meta.insert("config".to_string(), json(&p.cfg));
         meta.insert("state".to_string(), json(&state));
         meta.insert("iteration".to_string(), self.iteration.to_string());
-        if !self.task_meta.is_empty() {
-            meta.insert(TASK_META_KEY.to_string(), json(&self.task_meta));
-        }
+        insert_task_meta(&mut meta, &self.task_meta);
         write_safetensors(path, &tensors, meta)?;
         tracing::info!(path = %path.display(), iteration = self.iteration, "checkpoint written");
         Ok(())
@@ -545,6 +556,7 @@ impl<E: VecEnv> Trainer<E> {
         t.total_steps = state.total_steps;
         tracing::info!(path = %checkpoint.display(), iteration = t.iteration, "resumed");
         t.recent = state.recent_episodes.into_iter().collect();
+        t.task_meta = read_task_meta(&r)?;
         Ok(t)
     }
 
@@ -615,12 +627,7 @@ fn write_policy(path: &Path, parts: &PolicyParts<'_>) -> Result<(), RlError> {
     );
     meta.insert("config".to_string(), erased::Json::to_json(parts.cfg));
     meta.insert("iteration".to_string(), parts.iteration.to_string());
-    if !parts.task_meta.is_empty() {
-        meta.insert(
-            TASK_META_KEY.to_string(),
-            erased::Json::to_json(parts.task_meta),
-        );
-    }
+    insert_task_meta(&mut meta, parts.task_meta);
     write_safetensors(path, &tensors, meta)?;
     tracing::info!(path = %path.display(), iteration = parts.iteration, "policy written");
     Ok(())

@@ -351,6 +351,15 @@ fn the_task_record_travels_from_the_run_to_its_checkpoints_policy_and_exports() 
     let exported = dir.join("exported.safetensors");
     quadwheel_rl::trainer::export_policy(&ckpt, &exported).unwrap();
     assert_eq!(Policy::load(&exported, &layout).unwrap().task_meta(), &meta);
+    // A resumed run carries its checkpoint's record on.
+    let resumed = Trainer::resume(
+        PointMass::new(8, 2),
+        &ckpt,
+        None,
+        TrainerOptions { out_dir: None },
+    )
+    .unwrap();
+    assert_eq!(resumed.task_meta(), &meta);
     // Checkpoints of two robots are not averaged into one policy.
     let mut other = meta.clone();
     other.insert("robot_hash".into(), "00000000000000ee".into());

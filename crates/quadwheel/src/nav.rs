@@ -123,17 +123,12 @@ impl StackArgs {
             return Ok(None);
         }
         let task = crate::poses::load_train_config(&self.recovery_config)?.task;
-        // read once for its robot record (warns when trained for another robot)
-        let policy = quadwheel_rl::policy::Policy::load(
-            &self.recovery_policy,
-            &quadwheel_tasks::recovery::recovery_layout(&task),
-        )
-        .with_context(|| format!("loading recovery policy {}", self.recovery_policy.display()))?;
-        crate::warn_if_other_robot(policy.task_meta(), robot, &self.recovery_policy);
-        Ok(Some(quadwheel_eval::nav::RecoveryController::load(
-            &self.recovery_policy,
-            task,
-        )?))
+        let rc = quadwheel_eval::nav::RecoveryController::load(&self.recovery_policy, task)
+            .with_context(|| {
+                format!("loading recovery policy {}", self.recovery_policy.display())
+            })?;
+        crate::warn_if_other_robot(rc.policy.task_meta(), robot, &self.recovery_policy);
+        Ok(Some(rc))
     }
 }
 
@@ -260,10 +255,6 @@ pub fn make_tracker(
         "wheels" => Ok(Box::new(WheelTracker::new(robot))),
         "policy" => {
             let cfg = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
-            if a.locomotion_policy.exists() {
-                // read once for its robot record (warns when trained for another robot)
-                crate::locomotion::load_policy(&a.locomotion_policy, &cfg, robot)?;
-            }
             let t = quadwheel_eval::nav_policy::PolicyTracker::load(
                 &a.locomotion_policy,
                 cfg.task,
@@ -276,6 +267,7 @@ pub fn make_tracker(
                     a.locomotion_policy.display()
                 )
             })?;
+            crate::warn_if_other_robot(t.task_meta(), robot, &a.locomotion_policy);
             Ok(Box::new(t))
         }
         other => anyhow::bail!("--tracker `{other}` is not one of policy, wheels"),

@@ -86,8 +86,6 @@ pub fn collect(
             lateral_push,
         } => {
             let loco = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
-            // read once for its robot record (warns when trained for another robot)
-            crate::locomotion::load_policy(locomotion_policy, &loco, robot)?;
             let walker = quadwheel_eval::nav_policy::PolicyTracker::load(
                 locomotion_policy,
                 loco.task,
@@ -97,6 +95,7 @@ pub fn collect(
             .with_context(|| {
                 format!("loading locomotion policy {}", locomotion_policy.display())
             })?;
+            crate::warn_if_other_robot(walker.task_meta(), robot, locomotion_policy);
             let mut pcfg = quadwheel_eval::push_falls::PushFallConfig::default();
             if let Some(v) = lateral_push {
                 if !(v.is_finite() && v > 0.0) {

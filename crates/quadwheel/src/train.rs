@@ -68,14 +68,12 @@ pub fn run_training<E: quadwheel_rl::VecEnv + Send>(
     let opts = TrainerOptions {
         out_dir: Some(a.out_dir().to_path_buf()),
     };
-    let layout = env.layout();
     let mut trainer = match &a.resume {
         Some(ckpt) => {
-            let before = quadwheel_rl::policy::Policy::load(ckpt, &layout)
+            let t = Trainer::resume(env, ckpt, Some(ppo), opts)
                 .with_context(|| format!("resuming from {}", ckpt.display()))?;
-            crate::warn_if_other_robot(before.task_meta(), robot, ckpt);
-            Trainer::resume(env, ckpt, Some(ppo), opts)
-                .with_context(|| format!("resuming from {}", ckpt.display()))?
+            crate::warn_if_other_robot(t.task_meta(), robot, ckpt);
+            t
         }
         None => Trainer::new(env, ppo, opts)?,
     };
