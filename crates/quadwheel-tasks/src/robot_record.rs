@@ -10,11 +10,16 @@ pub const ROBOT_KEY: &str = "robot";
 /// [`TaskMeta`] key: the robot's parameter hash ([`robot_hash`], hex), as pose files record it.
 pub const ROBOT_HASH_KEY: &str = "robot_hash";
 
+/// `robot`'s parameter hash as the record writes it.
+fn hash_hex(robot: &RobotConfig) -> String {
+    format!("{:016x}", robot_hash(robot))
+}
+
 /// The record a training run writes for `robot`.
 pub fn robot_meta(robot: &RobotConfig) -> TaskMeta {
     let mut m = TaskMeta::new();
     m.insert(ROBOT_KEY.into(), robot.name.clone());
-    m.insert(ROBOT_HASH_KEY.into(), format!("{:016x}", robot_hash(robot)));
+    m.insert(ROBOT_HASH_KEY.into(), hash_hex(robot));
     m
 }
 
@@ -22,7 +27,7 @@ pub fn robot_meta(robot: &RobotConfig) -> TaskMeta {
 /// for which robot it was (a file without a record predates it: the built-in robot is assumed, as
 /// every such file was trained for it).
 pub fn robot_mismatch(meta: &TaskMeta, robot: &RobotConfig) -> Option<String> {
-    let want = format!("{:016x}", robot_hash(robot));
+    let want = hash_hex(robot);
     match meta.get(ROBOT_HASH_KEY) {
         Some(h) if *h == want => None,
         Some(h) => Some(format!(

@@ -83,7 +83,7 @@ pub struct TerrainArgs {
 }
 
 /// The locomotion policy at `path` (warned about when trained for another robot than `robot`).
-pub fn load_policy(
+fn load_policy(
     path: &Path,
     cfg: &LocomotionTrainConfig,
     robot: &RobotConfig,
