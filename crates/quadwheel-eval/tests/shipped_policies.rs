@@ -189,3 +189,102 @@ fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them(
     assert_eq!(row.trials, poses.len());
     assert!(row.success_rate >= 0.85, "{:.3}", row.success_rate);
 }
+
+/// Leg-wheel odometry (`quadwheel_robot::odometry`) against the simulator's base velocity while the
+/// shipped locomotion policy drives forward, turns, and its legs pump at a trot's 2 Hz (the nav
+/// eval's shake), contacts from the simulator. Measured here: RMSE 0.068 / 0.025 / 0.022 m/s (x / y /
+/// z) against 0.86 / 0.09 / 0.11 m/s RMS of motion, 0.017 m/s forward on the 82 % of ticks whose wheels
+/// agree within 5 cm/s; 99.3 % or more of the errors within two of `velocity_std(0.03, 1.5)` on
+/// every axis (the localizer's measurement model).
+#[test]
+fn leg_wheel_odometry_follows_the_simulated_base_velocity() {
+    use quadwheel_eval::nav_tracker::ShakeTracker;
+    use quadwheel_robot::odometry::leg_wheel_odometry;
+    let cfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
+    let robot = RobotConfig::default();
+    let mut policy = PolicyTracker::load(
+        &repo("policies/locomotion.safetensors"),
+        cfg.task.clone(),
+        &robot,
+        7,
+    )
+    .unwrap();
+    let tc = TerrainConfig {
+        tile_size: 40.0,
+        ..TerrainConfig::default()
+    };
+    let world = SimWorld::new(
+        robot.clone(),
+        Ground::Terrain(Terrain::single(&tc, TerrainKind::Flat, 0.0)),
+        PhysicsConfig::default(),
+    )
+    .unwrap();
+    let mut sim = world.make_sim().unwrap();
+    sim.set_pose(
+        [0.0, 0.0, robot.nominal_base_height() + 0.02],
+        [1.0, 0.0, 0.0, 0.0],
+        &robot.default_joint_pos(),
+    );
+    let dt = PhysicsConfig::default().control_dt();
+    let mut tracker = ShakeTracker::new(&mut policy, 0.08, 2.0, dt);
+    let (mut se, mut motion, mut within, mut n) = ([0.0; 3], [0.0; 3], [0usize; 3], 0usize);
+    let (mut se_agree, mut n_agree) = (0.0, 0usize);
+    for step in 0..300 {
+        // 0-2 s forward 0.8 m/s, 2-4 s forward 0.5 m/s turning 0.8 rad/s, 4-6 s forward 1.2 m/s.
+        let cmd = match step {
+            0..=99 => [0.8, 0.0, 0.0],
+            100..=199 => [0.5, 0.0, 0.8],
+            _ => [1.2, 0.0, 0.0],
+        };
+        let t = tracker.targets(&sim, cmd);
+        assert!(sim.control_step(&t));
+        if step < 25 {
+            continue; // settling onto the wheels
+        }
+        let Some(o) = leg_wheel_odometry(
+            &robot,
+            &sim.joint_pos(),
+            &sim.joint_vel(),
+            sim.base_ang_vel(),
+            sim.projected_gravity(),
+            sim.contacts.foot_contact,
+        ) else {
+            continue;
+        };
+        let v = sim.base_lin_vel();
+        let std = o.velocity_std(0.03, 1.5);
+        for k in 0..3 {
+            let e = o.velocity[k] - v[k];
+            se[k] += e * e;
+            motion[k] += v[k] * v[k];
+            within[k] += (e.abs() < 2.0 * std[k]) as usize;
+        }
+        if o.spread[0] < 0.05 {
+            se_agree += (o.velocity[0] - v[0]).powi(2);
+            n_agree += 1;
+        }
+        n += 1;
+    }
+    assert!(n > 250, "an estimate on {n} of 275 ticks");
+    let rmse = se.map(|s| (s / n as f64).sqrt());
+    let rms_motion = motion.map(|s| (s / n as f64).sqrt());
+    let within = within.map(|w| w as f64 / n as f64);
+    let agree = (se_agree / n_agree.max(1) as f64).sqrt();
+    eprintln!(
+        "odometry RMSE {rmse:.4?} m/s, motion {rms_motion:.3?} m/s RMS, within 2 std {within:.3?}, \
+         forward {agree:.4} m/s on {n_agree} of {n} ticks that agree"
+    );
+    assert!(rms_motion[0] > 0.5, "the policy drove: {rms_motion:?}");
+    assert!(
+        rmse[0] < 0.1 && rmse[1] < 0.05 && rmse[2] < 0.05,
+        "RMSE {rmse:?} m/s"
+    );
+    assert!(
+        agree < 0.03 && n_agree * 10 > 7 * n,
+        "{agree} m/s on {n_agree} of {n}"
+    );
+    assert!(
+        within.iter().all(|w| *w > 0.97),
+        "within two std: {within:?}"
+    );
+}
