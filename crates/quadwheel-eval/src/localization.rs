@@ -359,6 +359,7 @@ pub fn record_trial(
         imu: Vec::new(),
         frames: Vec::new(),
         truth: Vec::new(),
+        odometry: Vec::new(),
     };
     let mut dist = 0.0;
     let mut prev = sim.base_pos();

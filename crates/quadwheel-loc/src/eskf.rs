@@ -205,6 +205,52 @@ fn velocity_update<const N: usize>(
     dx.iter().all(|x| x.is_finite()).then_some(dx)
 }
 
+/// Kalman update with a measured body-frame velocity `z = R^T v` (wheel odometry; per-axis std `std`)
+/// of an error state with the velocity error at 3..6 and the (right, body) orientation error at
+/// 6..9: `H = [0, R^T, [R^T v]x, 0...]`. Returns the correction (None when gated or singular) and the
+/// squared Mahalanobis distance (chi-square, 3 dof).
+fn body_velocity_update<const N: usize>(
+    cov: &mut SMatrix<f64, N, N>,
+    q: &UnitQuaternion<f64>,
+    v: &Vector3<f64>,
+    z: &Vector3<f64>,
+    std: &Vector3<f64>,
+    gate: Option<f64>,
+) -> (Option<SVector<f64, N>>, f64) {
+    let rt = q.to_rotation_matrix().into_inner().transpose();
+    let h_pred = rt * v;
+    let y = z - h_pred;
+    let mut h = SMatrix::<f64, 3, N>::zeros();
+    h.fixed_view_mut::<3, 3>(0, IV).copy_from(&rt);
+    h.fixed_view_mut::<3, 3>(0, ITH).copy_from(&skew(&h_pred));
+    let rm = Matrix3::from_diagonal(&std.component_mul(std));
+    let pht = *cov * h.transpose();
+    let s = h * pht + rm;
+    let s = 0.5 * (s + s.transpose());
+    let Some(s_inv) = s.try_inverse() else {
+        return (None, f64::INFINITY);
+    };
+    let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+    if !d2.is_finite() || gate.is_some_and(|g| d2 > g) {
+        return (None, d2);
+    }
+    let k = pht * s_inv;
+    let ikh = SMatrix::<f64, N, N>::identity() - k * h;
+    let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
+    *cov = 0.5 * (new + new.transpose());
+    let dx = k * y;
+    (dx.iter().all(|x| x.is_finite()).then_some(dx), d2)
+}
+
+/// What a body-velocity (odometry) correction did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityOutcome {
+    /// Whether the measurement was applied (false when gated out or singular).
+    pub applied: bool,
+    /// Squared Mahalanobis distance of the innovation (chi-square, 3 dof).
+    pub mahalanobis2: f64,
+}
+
 /// ESKF reset after injecting `dtheta`: `P <- G P G^T`, `G_theta = I - [dtheta / 2]x`.
 fn reset_jacobian<const N: usize>(cov: &mut SMatrix<f64, N, N>, dth: &Vector3<f64>) {
     let mut g = SMatrix::<f64, N, N>::identity();
@@ -378,6 +424,16 @@ impl Eskf {
                 innovation: y,
             };
         };
+        self.inject(&dx);
+        CorrectionOutcome {
+            applied: true,
+            mahalanobis2: d2,
+            innovation: y,
+        }
+    }
+
+    /// Inject an error-state correction into the nominal state and reset the covariance.
+    fn inject(&mut self, dx: &SVector<f64, 15>) {
         let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
         self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
         self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
@@ -385,10 +441,25 @@ impl Eskf {
         self.ba += Vector3::new(dx[IBA], dx[IBA + 1], dx[IBA + 2]);
         self.bg += Vector3::new(dx[IBG], dx[IBG + 1], dx[IBG + 2]);
         reset_jacobian(&mut self.cov, &dth);
-        CorrectionOutcome {
-            applied: true,
+    }
+
+    /// Correct with a measured body-frame velocity `v_body` (m/s; wheel odometry) of per-axis std
+    /// `std`; with `gate = Some(chi2)` (3 dof) a measurement that far from the prediction is refused
+    /// (a slipping or airborne wheel set). Through the cross-covariances it also corrects position,
+    /// orientation and biases.
+    pub fn correct_body_velocity(
+        &mut self,
+        v_body: &Vector3<f64>,
+        std: &Vector3<f64>,
+        gate: Option<f64>,
+    ) -> VelocityOutcome {
+        let (dx, d2) = body_velocity_update(&mut self.cov, &self.q, &self.v, v_body, std, gate);
+        if let Some(dx) = &dx {
+            self.inject(dx);
+        }
+        VelocityOutcome {
+            applied: dx.is_some(),
             mahalanobis2: d2,
-            innovation: y,
         }
     }
 
@@ -400,13 +471,7 @@ impl Eskf {
         let Some(dx) = velocity_update(&mut self.cov, &y, std) else {
             return false;
         };
-        let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
-        self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
-        self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
-        self.q *= so3_exp(&dth);
-        self.ba += Vector3::new(dx[IBA], dx[IBA + 1], dx[IBA + 2]);
-        self.bg += Vector3::new(dx[IBG], dx[IBG + 1], dx[IBG + 2]);
-        reset_jacobian(&mut self.cov, &dth);
+        self.inject(&dx);
         true
     }
 
@@ -577,16 +642,38 @@ impl ConstantVelocityFilter {
                 innovation: y,
             };
         };
+        self.inject(&dx);
+        CorrectionOutcome {
+            applied: true,
+            mahalanobis2: d2,
+            innovation: y,
+        }
+    }
+
+    /// Inject an error-state correction into the nominal state and reset the covariance.
+    fn inject(&mut self, dx: &SVector<f64, 12>) {
         let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
         self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
         self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
         self.q *= so3_exp(&dth);
         self.w += Vector3::new(dx[IW], dx[IW + 1], dx[IW + 2]);
         reset_jacobian(&mut self.cov, &dth);
-        CorrectionOutcome {
-            applied: true,
+    }
+
+    /// Correct with a measured body-frame velocity; see [`Eskf::correct_body_velocity`].
+    pub fn correct_body_velocity(
+        &mut self,
+        v_body: &Vector3<f64>,
+        std: &Vector3<f64>,
+        gate: Option<f64>,
+    ) -> VelocityOutcome {
+        let (dx, d2) = body_velocity_update(&mut self.cov, &self.q, &self.v, v_body, std, gate);
+        if let Some(dx) = &dx {
+            self.inject(dx);
+        }
+        VelocityOutcome {
+            applied: dx.is_some(),
             mahalanobis2: d2,
-            innovation: y,
         }
     }
 
@@ -596,12 +683,7 @@ impl ConstantVelocityFilter {
         let Some(dx) = velocity_update(&mut self.cov, &y, std) else {
             return false;
         };
-        let dth = Vector3::new(dx[ITH], dx[ITH + 1], dx[ITH + 2]);
-        self.p += Vector3::new(dx[IP], dx[IP + 1], dx[IP + 2]);
-        self.v += Vector3::new(dx[IV], dx[IV + 1], dx[IV + 2]);
-        self.q *= so3_exp(&dth);
-        self.w += Vector3::new(dx[IW], dx[IW + 1], dx[IW + 2]);
-        reset_jacobian(&mut self.cov, &dth);
+        self.inject(&dx);
         true
     }
 
@@ -721,6 +803,18 @@ impl PoseFilter {
             PoseFilter::VisionOnly(f) => f.correct_zero_velocity(std),
         }
     }
+    /// Correct with a measured body-frame velocity (wheel odometry).
+    pub fn correct_body_velocity(
+        &mut self,
+        v_body: &Vector3<f64>,
+        std: &Vector3<f64>,
+        gate: Option<f64>,
+    ) -> VelocityOutcome {
+        match self {
+            PoseFilter::Inertial(f) => f.correct_body_velocity(v_body, std, gate),
+            PoseFilter::VisionOnly(f) => f.correct_body_velocity(v_body, std, gate),
+        }
+    }
     /// Re-seed the pose after a relocalisation.
     pub fn reset_pose(&mut self, pose: &Isometry3<f64>, cov: &Matrix6<f64>, velocity_std: f64) {
         match self {
@@ -785,5 +879,45 @@ mod tests {
         cv.v = Vector3::new(0.5, 0.0, 0.0);
         assert!(cv.correct_zero_velocity(0.05));
         assert!(cv.velocity().norm() < 0.05, "{:?}", cv.velocity());
+    }
+
+    #[test]
+    fn body_velocity_update_corrects_velocity_and_heading() {
+        // The body drives forward at 1 m/s along world x; the filter believes it faces 0.2 rad left
+        // (yaw std 0.3 rad) with a velocity of zero (std 0.2 m/s at start).
+        let truth_yaw = 0.0;
+        let believed = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2),
+        );
+        let cfg = EskfConfig {
+            initial_rotation_std: 0.3,
+            ..EskfConfig::default()
+        };
+        let mut f = Eskf::new(cfg, &believed);
+        let z = Vector3::new(1.0, 0.0, 0.0);
+        let std = Vector3::new(0.02, 0.02, 0.02);
+        let out = f.correct_body_velocity(&z, &std, None);
+        assert!(out.applied && out.mahalanobis2 > 10.0, "{out:?}");
+        // Measured in the body frame: the world velocity follows the believed heading.
+        let body_v = f.q.inverse() * f.velocity();
+        assert!((body_v - z).norm() < 0.05, "{body_v:?}");
+        // Now the world velocity is known (1 m/s along x, tight) and the heading is not: the same
+        // measurement turns the heading toward the truth.
+        f.v = Vector3::new(1.0, 0.0, 0.0);
+        for i in 0..3 {
+            f.cov[(IV + i, IV + i)] = 1e-6;
+        }
+        let yaw0 = f.q.euler_angles().2;
+        let out = f.correct_body_velocity(&z, &std, Some(100.0));
+        let yaw1 = f.q.euler_angles().2;
+        assert!(out.applied, "{out:?}");
+        assert!(
+            (yaw1 - truth_yaw).abs() < 0.3 * (yaw0 - truth_yaw).abs(),
+            "yaw {yaw0} -> {yaw1}"
+        );
+        // A gate refuses a wildly inconsistent one.
+        let out = f.correct_body_velocity(&Vector3::new(-3.0, 0.0, 0.0), &std, Some(16.3));
+        assert!(!out.applied && out.mahalanobis2 > 16.3, "{out:?}");
     }
 }

@@ -6,9 +6,10 @@
 use crate::synthetic::{render_depth, BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
 use crate::{CameraMount, LocError, LocalizationUpdate, Localizer, LocalizerConfig};
 use nalgebra::Isometry3;
-use quadwheel_map::{CameraIntrinsics, DepthImage, ImuSample, SignedDistanceField};
+use quadwheel_map::{CameraIntrinsics, DepthImage, ImuSample, OdometrySample, SignedDistanceField};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
 /// Recorded sensor streams with the true body pose of every frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -19,6 +20,33 @@ pub struct SensorLog {
     pub frames: Vec<DepthImage>,
     /// True `T_world_body` at each frame.
     pub truth: Vec<Isometry3<f64>>,
+    /// Odometry samples (body velocity from the joints), time-ordered; empty when not recorded.
+    pub odometry: Vec<OdometrySample>,
+}
+
+/// A synthetic odometry stream: the true body-frame velocity with a scale error and white noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyntheticOdometry {
+    /// Rate (Hz).
+    pub hz: f64,
+    /// White noise per axis (m/s).
+    pub sigma: f64,
+    /// Relative scale error (e.g. 0.02: the wheels read 2 % fast).
+    pub scale_error: f64,
+    /// The std each sample reports (m/s per axis).
+    pub reported_std: f64,
+}
+
+impl Default for SyntheticOdometry {
+    /// 50 Hz (the control rate), 3 cm/s noise, 2 % scale error, 5 cm/s reported.
+    fn default() -> Self {
+        Self {
+            hz: 50.0,
+            sigma: 0.03,
+            scale_error: 0.02,
+            reported_std: 0.05,
+        }
+    }
 }
 
 /// How to record a [`SensorLog`].
@@ -46,6 +74,8 @@ pub struct Scenario {
     pub kidnap: Option<(f64, Isometry3<f64>)>,
     /// Depth render range (m).
     pub max_range: f64,
+    /// Odometry stream (`None` = not recorded).
+    pub odometry: Option<SyntheticOdometry>,
     /// Noise seed.
     pub seed: u64,
 }
@@ -76,6 +106,7 @@ impl Scenario {
             blind: None,
             kidnap: None,
             max_range: 6.0,
+            odometry: None,
             seed,
         }
     }
@@ -124,7 +155,33 @@ impl Scenario {
             frames.push(img);
             truth.push(body);
         }
-        SensorLog { imu, frames, truth }
+        let odometry = match &self.odometry {
+            None => Vec::new(),
+            Some(o) => {
+                let normal = Normal::new(0.0, o.sigma.max(0.0)).ok();
+                let n = (self.duration * o.hz).round() as usize;
+                (1..=n)
+                    .map(|k| {
+                        let t = k as f64 / o.hz;
+                        let st = self.traj.state(t);
+                        let v = st.pose.rotation.inverse() * st.velocity * (1.0 + o.scale_error);
+                        OdometrySample {
+                            stamp: t,
+                            velocity: std::array::from_fn(|i| {
+                                v[i] + normal.map_or(0.0, |n| n.sample(&mut rng))
+                            }),
+                            std: [o.reported_std; 3],
+                        }
+                    })
+                    .collect()
+            }
+        };
+        SensorLog {
+            imu,
+            frames,
+            truth,
+            odometry,
+        }
     }
 }
 
@@ -157,22 +214,58 @@ pub fn rmse(errors: &[f64]) -> f64 {
 }
 
 /// Feed a log into a new localizer started at `initial`: every IMU sample up to a frame's stamp,
-/// then the frame.
+/// then the frame. The log's odometry is not used ([`replay_with_odometry`] uses it).
 pub fn replay(
     log: &SensorLog,
     cfg: LocalizerConfig,
     initial: Isometry3<f64>,
     map: &dyn SignedDistanceField,
 ) -> Result<Replay, LocError> {
+    replay_inner(log, cfg, initial, map, false)
+}
+
+/// As [`replay`], with the log's odometry samples fed in time order between the IMU samples.
+pub fn replay_with_odometry(
+    log: &SensorLog,
+    cfg: LocalizerConfig,
+    initial: Isometry3<f64>,
+    map: &dyn SignedDistanceField,
+) -> Result<Replay, LocError> {
+    replay_inner(log, cfg, initial, map, true)
+}
+
+fn replay_inner(
+    log: &SensorLog,
+    cfg: LocalizerConfig,
+    initial: Isometry3<f64>,
+    map: &dyn SignedDistanceField,
+    use_odometry: bool,
+) -> Result<Replay, LocError> {
     let mut loc = Localizer::new(cfg, initial)?;
-    let mut k = 0;
+    let (mut k, mut ko) = (0, 0);
+    let odometry: &[OdometrySample] = if use_odometry { &log.odometry } else { &[] };
     let mut updates = Vec::with_capacity(log.frames.len());
     let mut errors = Vec::with_capacity(log.frames.len());
     let mut total = 0.0;
     for (img, truth) in log.frames.iter().zip(&log.truth) {
-        while k < log.imu.len() && log.imu[k].stamp <= img.stamp + 1e-9 {
-            loc.on_imu(&log.imu[k]);
-            k += 1;
+        loop {
+            let imu = log.imu.get(k).filter(|s| s.stamp <= img.stamp + 1e-9);
+            let odo = odometry.get(ko).filter(|s| s.stamp <= img.stamp + 1e-9);
+            match (imu, odo) {
+                (Some(i), Some(o)) if o.stamp < i.stamp => {
+                    loc.on_odometry(o);
+                    ko += 1;
+                }
+                (Some(i), _) => {
+                    loc.on_imu(i);
+                    k += 1;
+                }
+                (None, Some(o)) => {
+                    loc.on_odometry(o);
+                    ko += 1;
+                }
+                (None, None) => break,
+            }
         }
         let t0 = std::time::Instant::now();
         let u = loc.on_depth(img, map);
@@ -187,6 +280,21 @@ pub fn replay(
         localizer: loc,
         mean_frame_ms,
     })
+}
+
+/// The fused (visual-inertial) replays again with the logs' odometry fed to the localizer.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OdometryComparison {
+    /// Translation RMSE, vision + IMU + odometry (m).
+    pub rmse_fused_m: f64,
+    /// Losses declared.
+    pub losses_fused: usize,
+    /// Trials that ended lost.
+    pub unrecovered_fused: usize,
+    /// Odometry samples applied.
+    pub applied: usize,
+    /// Odometry samples refused by the gate.
+    pub refused: usize,
 }
 
 /// Fused vs vision-only over several recorded trials: what `quadwheel eval localization` reports
@@ -215,10 +323,14 @@ pub struct Comparison {
     pub unrecovered_vision: usize,
     /// Mean `on_depth` wall time, fused (ms).
     pub mean_frame_ms_fused: f64,
+    /// The fused mode again with the odometry fed, when every log has odometry.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry: Option<OdometryComparison>,
 }
 
 /// Replay every `(log, initial pose)` in both modes (`base` with its `mode` overridden) and
-/// compare. The first `skip` frames of each trial are left out of the RMSE (filter start-up).
+/// compare; when every log holds odometry, the fused mode again with it. The first `skip` frames of
+/// each trial are left out of the RMSE (filter start-up).
 pub fn compare(
     trials: &[(SensorLog, Isometry3<f64>)],
     base: &LocalizerConfig,
@@ -226,36 +338,68 @@ pub fn compare(
     skip: usize,
 ) -> Result<Comparison, LocError> {
     use crate::{FusionMode, LocalizationStatus};
-    let mut sums = [(0.0f64, 0usize, 0usize, 0usize, 0usize, 0.0f64); 2];
+    let with_odometry = !trials.is_empty() && trials.iter().all(|(l, _)| !l.odometry.is_empty());
+    let runs: &[(FusionMode, bool)] = if with_odometry {
+        &[
+            (FusionMode::Inertial, false),
+            (FusionMode::VisionOnly, false),
+            (FusionMode::Inertial, true),
+        ]
+    } else {
+        &[
+            (FusionMode::Inertial, false),
+            (FusionMode::VisionOnly, false),
+        ]
+    };
+    #[derive(Default, Clone, Copy)]
+    struct Sums {
+        se: f64,
+        n: usize,
+        losses: usize,
+        relocalizations: usize,
+        unrecovered: usize,
+        frame_ms: f64,
+        applied: usize,
+        refused: usize,
+    }
+    let mut sums = [Sums::default(); 3];
     for (log, init) in trials {
-        for (i, mode) in [FusionMode::Inertial, FusionMode::VisionOnly]
-            .into_iter()
-            .enumerate()
-        {
-            let r = replay(log, LocalizerConfig { mode, ..*base }, *init, map)?;
+        for (i, &(mode, odo)) in runs.iter().enumerate() {
+            let cfg = LocalizerConfig { mode, ..*base };
+            let r = replay_inner(log, cfg, *init, map, odo)?;
             let s = r.localizer.stats();
             let e = r.errors.get(skip..).unwrap_or(&[]);
-            sums[i].0 += e.iter().map(|x| x * x).sum::<f64>();
-            sums[i].1 += e.len();
-            sums[i].2 += s.losses;
-            sums[i].3 += s.relocalizations;
-            sums[i].4 += (r.localizer.status() == LocalizationStatus::Lost) as usize;
-            sums[i].5 += r.mean_frame_ms;
+            let m = &mut sums[i];
+            m.se += e.iter().map(|x| x * x).sum::<f64>();
+            m.n += e.len();
+            m.losses += s.losses;
+            m.relocalizations += s.relocalizations;
+            m.unrecovered += (r.localizer.status() == LocalizationStatus::Lost) as usize;
+            m.frame_ms += r.mean_frame_ms;
+            m.applied += s.odometry_applied;
+            m.refused += s.odometry_refused;
         }
     }
-    let rmse = |k: usize| (sums[k].0 / sums[k].1.max(1) as f64).sqrt();
+    let rmse = |k: usize| (sums[k].se / sums[k].n.max(1) as f64).sqrt();
     let (f, v) = (rmse(0), rmse(1));
     Ok(Comparison {
         trials: trials.len(),
         rmse_vision_m: v,
         rmse_fused_m: f,
         improvement: if v > 0.0 { 1.0 - f / v } else { 0.0 },
-        losses_fused: sums[0].2,
-        losses_vision: sums[1].2,
-        relocalizations_fused: sums[0].3,
-        relocalizations_vision: sums[1].3,
-        unrecovered_fused: sums[0].4,
-        unrecovered_vision: sums[1].4,
-        mean_frame_ms_fused: sums[0].5 / trials.len().max(1) as f64,
+        losses_fused: sums[0].losses,
+        losses_vision: sums[1].losses,
+        relocalizations_fused: sums[0].relocalizations,
+        relocalizations_vision: sums[1].relocalizations,
+        unrecovered_fused: sums[0].unrecovered,
+        unrecovered_vision: sums[1].unrecovered,
+        mean_frame_ms_fused: sums[0].frame_ms / trials.len().max(1) as f64,
+        odometry: with_odometry.then(|| OdometryComparison {
+            rmse_fused_m: rmse(2),
+            losses_fused: sums[2].losses,
+            unrecovered_fused: sums[2].unrecovered,
+            applied: sums[2].applied,
+            refused: sums[2].refused,
+        }),
     })
 }

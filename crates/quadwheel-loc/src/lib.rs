@@ -53,7 +53,7 @@ pub mod synthetic;
 pub use bench::{registration_bench, RegistrationBench};
 pub use eskf::{
     gravity_aligned_rotation, ConstantVelocityConfig, ConstantVelocityFilter, CorrectionOutcome,
-    Eskf, EskfConfig, FusionMode, PoseFilter,
+    Eskf, EskfConfig, FusionMode, PoseFilter, VelocityOutcome,
 };
 pub use localizer::{
     LocalizationEvent, LocalizationStatus, LocalizationUpdate, Localizer, LocalizerConfig,

@@ -9,7 +9,7 @@ use crate::registration::{
 };
 use crate::{CameraMount, LocError};
 use nalgebra::{Isometry3, Matrix6, Point3, UnitQuaternion, Vector3};
-use quadwheel_map::{angle_diff, DepthImage, ImuSample, SignedDistanceField};
+use quadwheel_map::{angle_diff, DepthImage, ImuSample, OdometrySample, SignedDistanceField};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -163,6 +163,10 @@ pub struct LocalizerConfig {
     /// register again from the prediction's position with the last corrected orientation, and use
     /// that result if it is trusted (still gated by the filter).
     pub retry_from_last_good: bool,
+    /// Odometry gate: squared Mahalanobis distance (chi-square, 3 dof) above which an odometry
+    /// sample ([`Localizer::on_odometry`]) is refused (wheels slipping, or a velocity the filter
+    /// rules out). `None` = no gating.
+    pub odometry_gate_chi2: Option<f64>,
 }
 
 impl Default for LocalizerConfig {
@@ -182,6 +186,7 @@ impl Default for LocalizerConfig {
             seed: 0,
             max_latency: 0.25,
             retry_from_last_good: false,
+            odometry_gate_chi2: Some(16.3),
         }
     }
 }
@@ -190,7 +195,7 @@ impl LocalizerConfig {
     /// Check ranges.
     pub fn validate(&self) -> Result<(), LocError> {
         let r = &self.registration;
-        let checks: [(&'static str, f64, bool, &'static str); 12] = [
+        let checks: [(&'static str, f64, bool, &'static str); 13] = [
             (
                 "registration.max_points",
                 r.max_points as f64,
@@ -259,6 +264,12 @@ impl LocalizerConfig {
                 ">= 0 (0 = off)",
             ),
             (
+                "odometry_gate_chi2",
+                self.odometry_gate_chi2.unwrap_or(1.0),
+                self.odometry_gate_chi2.is_none_or(|g| g > 0.0),
+                "> 0 (or absent: no gate)",
+            ),
+            (
                 "relocalization.global_candidates",
                 self.relocalization.global_candidates as f64,
                 self.relocalization.global_after == 0 || self.relocalization.global_candidates > 0,
@@ -323,6 +334,7 @@ pub struct LocalizationUpdate {
 
 /// Running counts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct LocalizerStats {
     /// Depth frames seen.
     pub frames: usize,
@@ -344,6 +356,26 @@ pub struct LocalizerStats {
     pub falls: usize,
     /// Depth frames left unused because the robot lay fallen.
     pub fallen_frames: usize,
+    /// Odometry samples applied.
+    pub odometry_applied: usize,
+    /// Odometry samples refused by the gate (or malformed).
+    pub odometry_refused: usize,
+}
+
+/// A sample kept in the history for late depth frames, in arrival order.
+#[derive(Debug, Clone, Copy)]
+enum Sample {
+    Imu(ImuSample),
+    Odometry(OdometrySample),
+}
+
+impl Sample {
+    fn stamp(&self) -> f64 {
+        match self {
+            Sample::Imu(s) => s.stamp,
+            Sample::Odometry(s) => s.stamp,
+        }
+    }
 }
 
 /// What tracking one frame did.
@@ -373,8 +405,9 @@ pub struct Localizer {
     /// A relocalisation candidate being confirmed: frames left, and the filter before it.
     probation: Option<(usize, Box<PoseFilter>)>,
     rng: ChaCha8Rng,
-    /// Recent IMU samples with the filter state after each (inertial mode), for late frames.
-    history: VecDeque<(ImuSample, PoseFilter)>,
+    /// Recent IMU and odometry samples with the filter state after each (inertial mode), for late
+    /// frames.
+    history: VecDeque<(Sample, PoseFilter)>,
     /// While fallen (between [`Localizer::on_fall`] and [`Localizer::on_upright`]): the position
     /// held, the last pose a depth frame corrected.
     fallen: Option<Vector3<f64>>,
@@ -426,16 +459,68 @@ impl Localizer {
             // Keep the pre-relocalisation filter current, to fall back on.
             backup.on_imu(sample);
         }
+        self.remember(Sample::Imu(*sample));
+    }
+
+    /// Keep `sample` and the filter state after it for late depth frames (inertial mode).
+    fn remember(&mut self, sample: Sample) {
         if matches!(self.filter, PoseFilter::Inertial(_)) && self.cfg.max_latency > 0.0 {
-            self.history.push_back((*sample, self.filter.clone()));
+            let stamp = sample.stamp();
+            self.history.push_back((sample, self.filter.clone()));
             while self
                 .history
                 .front()
-                .is_some_and(|(s, _)| s.stamp < sample.stamp - self.cfg.max_latency)
+                .is_some_and(|(s, _)| s.stamp() < stamp - self.cfg.max_latency)
             {
                 self.history.pop_front();
             }
         }
+    }
+
+    /// Feed one odometry sample: the body's linear velocity from its joints (leg-wheel odometry),
+    /// in time order with the IMU. The filter is predicted to its stamp and corrected with it
+    /// (refused past `odometry_gate_chi2`: slipping wheels). Ignored in vision-only mode (a body
+    /// velocity needs the gyro's orientation to say where the body went: fed to the
+    /// constant-velocity filter through a blind stretch, the measurement turned its free heading
+    /// and the error grew as without it, 0.37 against 0.43 m RMSE), while fallen (wheels in the air
+    /// say nothing of the base), and refused when malformed (a non-finite value, a std not > 0).
+    /// Returns whether it was applied.
+    pub fn on_odometry(&mut self, sample: &OdometrySample) -> bool {
+        match self.apply_odometry(sample) {
+            Some(true) => {
+                self.stats.odometry_applied += 1;
+                true
+            }
+            Some(false) => {
+                self.stats.odometry_refused += 1;
+                false
+            }
+            None => false,
+        }
+    }
+
+    /// [`Localizer::on_odometry`] without the counts: `None` when ignored (fallen), else whether
+    /// it was applied.
+    fn apply_odometry(&mut self, sample: &OdometrySample) -> Option<bool> {
+        if self.fallen.is_some() || !matches!(self.filter, PoseFilter::Inertial(_)) {
+            return None;
+        }
+        let finite = sample.velocity.iter().all(|v| v.is_finite())
+            && sample.std.iter().all(|s| s.is_finite() && *s > 0.0)
+            && sample.stamp.is_finite();
+        if !finite {
+            return Some(false);
+        }
+        let (z, std) = (Vector3::from(sample.velocity), Vector3::from(sample.std));
+        let gate = self.cfg.odometry_gate_chi2;
+        self.filter.predict_to(sample.stamp);
+        let out = self.filter.correct_body_velocity(&z, &std, gate);
+        if let Some((_, backup)) = &mut self.probation {
+            backup.predict_to(sample.stamp);
+            backup.correct_body_velocity(&z, &std, gate);
+        }
+        self.remember(Sample::Odometry(*sample));
+        Some(out.applied)
     }
 
     /// Process one depth frame against the prior map `sdf`. A frame older than the IMU already
@@ -452,14 +537,20 @@ impl Localizer {
         // States before this frame are stale now (they lack its correction).
         self.history.clear();
         for s in replay {
-            self.on_imu(&s);
+            match s {
+                Sample::Imu(s) => self.on_imu(&s),
+                // Counted once, when it arrived.
+                Sample::Odometry(s) => {
+                    self.apply_odometry(&s);
+                }
+            }
         }
         update
     }
 
-    /// Restore the filter state at `stamp` from the IMU history; returns the samples to integrate
-    /// again afterwards (empty when the frame is not late or the history does not reach back).
-    fn rewind_to(&mut self, stamp: f64) -> Vec<ImuSample> {
+    /// Restore the filter state at `stamp` from the history; returns the samples to apply again
+    /// afterwards (empty when the frame is not late or the history does not reach back).
+    fn rewind_to(&mut self, stamp: f64) -> Vec<Sample> {
         let late = self.filter.stamp().is_some_and(|t| t > stamp + 1e-9);
         if !late || self.history.is_empty() {
             return Vec::new();
@@ -467,7 +558,7 @@ impl Localizer {
         let Some(i) = self
             .history
             .iter()
-            .rposition(|(s, _)| s.stamp <= stamp + 1e-9)
+            .rposition(|(s, _)| s.stamp() <= stamp + 1e-9)
         else {
             tracing::debug!(
                 stamp,
@@ -475,7 +566,7 @@ impl Localizer {
             );
             return Vec::new();
         };
-        let later: Vec<(ImuSample, PoseFilter)> = self.history.drain(i + 1..).collect();
+        let later: Vec<(Sample, PoseFilter)> = self.history.drain(i + 1..).collect();
         self.filter = self.history[i].1.clone();
         later.into_iter().map(|(s, _)| s).collect()
     }

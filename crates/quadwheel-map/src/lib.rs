@@ -49,7 +49,7 @@ pub use costmap::{Costmap2D, DistanceMap2D, InflationConfig, Slice2D, SliceConfi
 pub use esdf::{EsdfConfig, EsdfLayer};
 pub use map::{MapBuildReport, MapConfig, MapOutputError, VoxelMap};
 pub use mapfile::MapFileError;
-pub use msgs::{CameraIntrinsics, DepthImage, ImuSample};
+pub use msgs::{CameraIntrinsics, DepthImage, ImuSample, OdometrySample};
 pub use synthetic::{render_depth, Scene, SceneBox};
 pub use tsdf::{TsdfConfig, TsdfLayer};
 

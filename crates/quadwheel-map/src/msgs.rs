@@ -56,3 +56,16 @@ pub struct ImuSample {
     /// Specific force (m/s^2), body frame.
     pub accel: [f64; 3],
 }
+
+/// One odometry sample: the body's (`base`) linear velocity measured by the robot's own joints, e.g.
+/// leg-wheel odometry from the wheel encoders and leg joint states
+/// (`quadwheel_robot::odometry::leg_wheel_odometry`), with its per-axis uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OdometrySample {
+    /// Sample time (s), on the IMU's clock.
+    pub stamp: f64,
+    /// Linear velocity (m/s), body frame.
+    pub velocity: [f64; 3],
+    /// Standard deviation per axis (m/s), body frame.
+    pub std: [f64; 3],
+}
