@@ -12,8 +12,9 @@
 use nalgebra::Isometry3;
 use quadwheel_loc::eval::{compare, Comparison, SensorLog};
 use quadwheel_loc::{CameraMount, ConstantVelocityConfig, LocalizerConfig, RegistrationConfig};
-use quadwheel_map::{DepthImage, ImuSample, VoxelMap};
+use quadwheel_map::{DepthImage, ImuSample, OdometrySample, VoxelMap};
 use quadwheel_nav::{plan, PlannerConfig};
+use quadwheel_robot::odometry::leg_wheel_odometry_with_radius;
 use quadwheel_robot::{RobotConfig, World};
 use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
 use quadwheel_sim::{Ground, PhysicsConfig, RobotSim, SimWorld};
@@ -127,6 +128,9 @@ pub struct LocalizationEvalConfig {
     pub skip_frames: usize,
     /// Global planner for the routes.
     pub planner: PlannerConfig,
+    /// Leg-wheel odometry recorded with the streams; the fused mode is then replayed a second time
+    /// with it (the `odometry` rows).
+    pub odometry: WheelOdometryConfig,
 }
 
 impl Default for LocalizationEvalConfig {
@@ -158,6 +162,7 @@ impl Default for LocalizationEvalConfig {
             shake: ShakeConfig::default(),
             skip_frames: 3,
             planner: PlannerConfig::default(),
+            odometry: WheelOdometryConfig::default(),
         }
     }
 }
@@ -199,6 +204,18 @@ pub struct LocalizationEval {
     pub max_tilt_rate: f64,
     /// Mean `on_depth` time, fused (ms).
     pub mean_frame_ms_fused: f64,
+    /// Translation RMSE, fused with leg-wheel odometry too (m); absent when odometry is off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rmse_fused_odometry_m: Option<f64>,
+    /// Losses declared, fused with odometry.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub losses_fused_odometry: Option<usize>,
+    /// Trials that ended lost, fused with odometry.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unrecovered_fused_odometry: Option<usize>,
+    /// Odometry samples applied / refused by the localizer's gate (all trials).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry_applied_refused: Option<[usize; 2]>,
     /// Each trial's comparison.
     pub per_trial: Vec<Comparison>,
 }
@@ -282,6 +299,78 @@ impl ImuNoise {
     }
 }
 
+/// Leg-wheel odometry from the simulated joint states ([`quadwheel_robot::odometry`]): what a real
+/// robot's driver would send the localizer ([`quadwheel_loc::Localizer::on_odometry`]) at the
+/// control rate. Joint velocities get white encoder noise; contacts are the simulator's (a real
+/// robot estimates them from the legs' load); the gyro is the noisy IMU's; the ground normal is the
+/// simulator's gravity direction (the filter's roll and pitch are within a degree of it).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WheelOdometryConfig {
+    /// Send odometry to the localizer.
+    pub enabled: bool,
+    /// Measurement std floor per axis (m/s); see [`quadwheel_robot::odometry::LegWheelOdometry::velocity_std`].
+    pub std_floor: f64,
+    /// Measurement std gain on the wheels' disagreement.
+    pub spread_gain: f64,
+    /// White noise on every joint velocity (rad/s).
+    pub joint_vel_noise: f64,
+    /// The wheels' effective rolling radius as a fraction of the robot's nominal one (the
+    /// calibration a real robot gets from a straight drive against a measured distance). 0.9865:
+    /// with the nominal radius the simulated robot's odometry read 1.4 % high while driving (its soft
+    /// wheel contacts sink ~1 mm; test `leg_wheel_odometry_follows_the_simulated_base_velocity`).
+    pub rolling_radius_scale: f64,
+}
+
+impl Default for WheelOdometryConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            std_floor: 0.03,
+            spread_gain: 1.5,
+            joint_vel_noise: 0.1,
+            rolling_radius_scale: 0.9865,
+        }
+    }
+}
+
+impl WheelOdometryConfig {
+    /// One odometry sample of `sim` at `stamp` (`None` when disabled or no wheel touches).
+    pub fn sample<R: Rng>(
+        &self,
+        sim: &RobotSim,
+        robot: &RobotConfig,
+        gyro: [f64; 3],
+        stamp: f64,
+        rng: &mut R,
+    ) -> Option<OdometrySample> {
+        if !self.enabled {
+            return None;
+        }
+        let noise = Normal::new(0.0, self.joint_vel_noise)
+            .ok()
+            .filter(|_| self.joint_vel_noise > 0.0);
+        let mut dq = sim.joint_vel();
+        for v in &mut dq {
+            *v += noise.map_or(0.0, |n| n.sample(rng));
+        }
+        let o = leg_wheel_odometry_with_radius(
+            robot,
+            robot.wheel.radius * self.rolling_radius_scale,
+            &sim.joint_pos(),
+            &dq,
+            gyro,
+            sim.projected_gravity(),
+            sim.contacts.foot_contact,
+        )?;
+        Some(OdometrySample {
+            stamp,
+            velocity: o.velocity,
+            std: o.velocity_std(self.std_floor, self.spread_gain),
+        })
+    }
+}
+
 /// Localizer settings with the camera extrinsic of the simulated camera.
 pub fn localizer_config_for(base: &LocalizerConfig, camera: &DepthCameraConfig) -> LocalizerConfig {
     LocalizerConfig {
@@ -350,6 +439,9 @@ pub fn record_trial(
         }
     }
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
+    // Odometry noise on a stream of its own: the other streams are the same with it or without.
+    let mut odo_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0d0_e7e5);
+    odo_rng.set_stream(trial as u64 + 1);
     let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
@@ -386,6 +478,10 @@ pub fn record_trial(
             }
             t += dt_sub;
             log.imu.push(noise.sample(&sim, t, &mut rng));
+        }
+        let gyro = log.imu.last().map_or([0.0; 3], |s| s.gyro);
+        if let Some(o) = cfg.odometry.sample(&sim, &robot, gyro, t, &mut odo_rng) {
+            log.odometry.push(o);
         }
         let w = sim.base_ang_vel();
         max_tilt_rate = max_tilt_rate.max(w[0].abs()).max(w[1].abs());
@@ -432,7 +528,7 @@ pub fn eval_localization(
     }
     // Per trial (for the report), then pooled over all frames as `compare` pools them.
     let mut per_trial = Vec::with_capacity(trials);
-    let (mut se_f, mut se_v, mut n_all) = (0.0, 0.0, 0usize);
+    let (mut se_f, mut se_v, mut se_o, mut n_all) = (0.0, 0.0, 0.0, 0usize);
     for (log, init) in &logs {
         let c = compare(
             std::slice::from_ref(&(log.clone(), *init)),
@@ -443,10 +539,23 @@ pub fn eval_localization(
         let n = log.frames.len().saturating_sub(cfg.skip_frames);
         se_f += c.rmse_fused_m.powi(2) * n as f64;
         se_v += c.rmse_vision_m.powi(2) * n as f64;
+        se_o += c
+            .odometry
+            .map_or(0.0, |o| o.rmse_fused_m.powi(2) * n as f64);
         n_all += n;
         per_trial.push(c);
     }
     let sum = |f: fn(&Comparison) -> usize| per_trial.iter().map(f).sum::<usize>();
+    let with_odometry = !per_trial.is_empty() && per_trial.iter().all(|c| c.odometry.is_some());
+    let odo_sum = |f: fn(&quadwheel_loc::eval::OdometryComparison) -> usize| {
+        with_odometry.then(|| {
+            per_trial
+                .iter()
+                .filter_map(|c| c.odometry)
+                .map(|o| f(&o))
+                .sum()
+        })
+    };
     let (rf, rv) = (
         (se_f / n_all.max(1) as f64).sqrt(),
         (se_v / n_all.max(1) as f64).sqrt(),
@@ -475,6 +584,12 @@ pub fn eval_localization(
         max_tilt_rate: tilt,
         mean_frame_ms_fused: per_trial.iter().map(|c| c.mean_frame_ms_fused).sum::<f64>()
             / trials.max(1) as f64,
+        rmse_fused_odometry_m: with_odometry.then(|| (se_o / n_all.max(1) as f64).sqrt()),
+        losses_fused_odometry: odo_sum(|o| o.losses_fused),
+        unrecovered_fused_odometry: odo_sum(|o| o.unrecovered_fused),
+        odometry_applied_refused: odo_sum(|o| o.applied)
+            .zip(odo_sum(|o| o.refused))
+            .map(|(a, r)| [a, r]),
         per_trial,
     })
 }

@@ -50,7 +50,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::localization::{
     eval_camera, eval_localizer_config, localizer_config_for, make_substep_sim, yaw_quat, ImuNoise,
-    ShakeConfig,
+    ShakeConfig, WheelOdometryConfig,
 };
 use crate::mapbuild::{camera_intrinsics, footprint_distance, EvalError};
 use crate::nav_tracker::{ShakeTracker, VelocityTracker};
@@ -253,6 +253,9 @@ pub struct NavEvalConfig {
     pub shake: ShakeConfig,
     /// Trajectories are recorded every this many control ticks.
     pub record_every: usize,
+    /// Leg-wheel odometry sent to the localizer every control tick while the robot is not
+    /// recovering from a fall (off by default).
+    pub odometry: WheelOdometryConfig,
 }
 
 impl Default for NavEvalConfig {
@@ -305,6 +308,15 @@ impl Default for NavEvalConfig {
                 frequency: 2.5,
             },
             record_every: 5,
+            // Off: the paper's localization is depth + IMU. On (`--odometry-config` with
+            // `enabled = true`), session 21, seed 0: unpushed 50 trials, RMSE 0.85 cm against 0.95 cm
+            // (46 of 50 trials better), 20.67 s against 20.70 s; pushed 50 of 50, 23.29 s against
+            // 22.86 s, RMSE 0.43 m against 0.39 m (11 relocalisations took over 3 s after standing
+            // against 8).
+            odometry: WheelOdometryConfig {
+                enabled: false,
+                ..WheelOdometryConfig::default()
+            },
         }
     }
 }
@@ -363,6 +375,8 @@ pub struct NavTrial {
     pub loc_losses: usize,
     /// Relocalisations.
     pub loc_relocalizations: usize,
+    /// Odometry samples the localizer applied / refused (gate).
+    pub odometry_applied_refused: [usize; 2],
     /// Localization translation error per depth frame: (time s, error m).
     pub loc_error: Vec<[f64; 2]>,
     /// Global plans made.
@@ -441,7 +455,8 @@ pub struct NavEval {
     pub falls: usize,
     /// Falls followed by a passed clearance test.
     pub recoveries: usize,
-    /// Pose source of the loop: "localizer_fused" (never ground truth).
+    /// Pose source of the loop: "localizer_fused" (depth + IMU), "localizer_fused_odometry" (depth +
+    /// IMU + leg-wheel odometry); never ground truth.
     pub localization: String,
     /// Localization RMSE over all trials' frames (m).
     pub loc_rmse_m: f64,
@@ -473,6 +488,9 @@ pub struct NavTrialSummary {
     pub loc_max_error_m: f64,
     pub loc_losses: usize,
     pub loc_relocalizations: usize,
+    /// Odometry samples the localizer applied / refused.
+    #[serde(default)]
+    pub odometry_applied_refused: [usize; 2],
 }
 
 impl NavTrialSummary {
@@ -505,6 +523,7 @@ impl NavTrialSummary {
             loc_max_error_m: r.loc_max_error_m,
             loc_losses: r.loc_losses,
             loc_relocalizations: r.loc_relocalizations,
+            odometry_applied_refused: r.odometry_applied_refused,
         }
     }
 }
@@ -647,6 +666,9 @@ fn run_trial<'p>(
     )?;
     let body_cam = loc_cfg.camera.body_cam();
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
+    // Odometry noise on a stream of its own: the other streams are the same with it or without.
+    let mut odo_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0d0_e7e5);
+    odo_rng.set_stream(trial as u64 + 1);
     let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
@@ -702,6 +724,7 @@ fn run_trial<'p>(
     let mut recovered = false;
     let mut loc_event: Option<LocalizationEvent> = None;
     let mut gyro_z = 0.0;
+    let mut gyro = [0.0; 3];
     let ticks = (cfg.time_limit_s / dt).ceil() as usize;
     let mut failure: Option<FailureCause> = Some(FailureCause::Timeout);
     let mut t = 0.0;
@@ -941,7 +964,16 @@ fn run_trial<'p>(
             saturate(&mut s.accel, cfg.imu_accel_range);
             saturate(&mut s.gyro, cfg.imu_gyro_range);
             gyro_z = s.gyro[2];
+            gyro = s.gyro;
             loc.on_imu(&s);
+        }
+        // Leg-wheel odometry at the control rate, unless a fall is being recovered from (the
+        // localizer also ignores it while it holds a fall).
+        if out.mode != Mode::Recover {
+            let robot = &st.sim.robot;
+            if let Some(o) = cfg.odometry.sample(&st.sim, robot, gyro, t, &mut odo_rng) {
+                loc.on_odometry(&o);
+            }
         }
         tick += 1;
         let p = st.sim.base_pos();
@@ -975,6 +1007,7 @@ fn run_trial<'p>(
         loc_max_error_m: max_err,
         loc_losses: stats.losses,
         loc_relocalizations: stats.relocalizations,
+        odometry_applied_refused: [stats.odometry_applied, stats.odometry_refused],
         loc_error,
         replans,
         mppi_ms: mppi_s * 1e3 / mppi_n.max(1) as f64,
@@ -1085,7 +1118,11 @@ pub fn eval_nav_trials(
         push,
         falls,
         recoveries: per_trial.iter().filter(|r| r.recovered).count(),
-        localization: "localizer_fused".into(),
+        localization: if cfg.odometry.enabled {
+            "localizer_fused_odometry".into()
+        } else {
+            "localizer_fused".into()
+        },
         loc_rmse_m: (per_trial.iter().map(|r| r.loc_rmse_m.powi(2)).sum::<f64>() / n).sqrt(),
         mppi_ms: per_trial.iter().map(|r| r.mppi_ms).sum::<f64>() / n,
         trial_summaries: per_trial.iter().map(NavTrialSummary::of).collect(),

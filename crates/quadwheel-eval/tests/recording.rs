@@ -238,6 +238,7 @@ fn hand_built_trial_recording_reads_back() {
         loc_max_error_m: 0.08,
         loc_losses: 0,
         loc_relocalizations: 1,
+        odometry_applied_refused: [0, 0],
         loc_error: (0..100).map(|i| [i as f64 * 0.1, 0.03]).collect(),
         replans: 2,
         mppi_ms: 2.0,

@@ -98,6 +98,7 @@ fn hand_trial(world: &World) -> NavTrial {
         loc_max_error_m: 0.11,
         loc_losses: 0,
         loc_relocalizations: 1,
+        odometry_applied_refused: [0, 0],
         loc_error: (0..200)
             .map(|i| [i as f64 * 0.1, 0.03 + 0.02 * (i as f64 * 0.3).sin().abs()])
             .collect(),

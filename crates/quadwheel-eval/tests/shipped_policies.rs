@@ -194,8 +194,9 @@ fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them(
 /// shipped locomotion policy drives forward, turns, and its legs pump at a trot's 2 Hz (the nav
 /// eval's shake), contacts from the simulator. Measured here: RMSE 0.068 / 0.025 / 0.022 m/s (x / y /
 /// z) against 0.86 / 0.09 / 0.11 m/s RMS of motion, 0.017 m/s forward on the 82 % of ticks whose wheels
-/// agree within 5 cm/s; 99.3 % or more of the errors within two of `velocity_std(0.03, 1.5)` on
-/// every axis (the localizer's measurement model).
+/// agree within 5 cm/s, reading 1.4 % high there (the calibration of `WheelOdometryConfig`); 99.3 %
+/// or more of the errors within two of `velocity_std(0.03, 1.5)` on every axis (the localizer's
+/// measurement model).
 #[test]
 fn leg_wheel_odometry_follows_the_simulated_base_velocity() {
     use quadwheel_eval::nav_tracker::ShakeTracker;
@@ -229,6 +230,7 @@ fn leg_wheel_odometry_follows_the_simulated_base_velocity() {
     let mut tracker = ShakeTracker::new(&mut policy, 0.08, 2.0, dt);
     let (mut se, mut motion, mut within, mut n) = ([0.0; 3], [0.0; 3], [0usize; 3], 0usize);
     let (mut se_agree, mut n_agree) = (0.0, 0usize);
+    let (mut scale_num, mut scale_den) = (0.0, 0.0);
     for step in 0..300 {
         // 0-2 s forward 0.8 m/s, 2-4 s forward 0.5 m/s turning 0.8 rad/s, 4-6 s forward 1.2 m/s.
         let cmd = match step {
@@ -262,6 +264,8 @@ fn leg_wheel_odometry_follows_the_simulated_base_velocity() {
         if o.spread[0] < 0.05 {
             se_agree += (o.velocity[0] - v[0]).powi(2);
             n_agree += 1;
+            scale_num += o.velocity[0] * v[0];
+            scale_den += v[0] * v[0];
         }
         n += 1;
     }
@@ -272,7 +276,8 @@ fn leg_wheel_odometry_follows_the_simulated_base_velocity() {
     let agree = (se_agree / n_agree.max(1) as f64).sqrt();
     eprintln!(
         "odometry RMSE {rmse:.4?} m/s, motion {rms_motion:.3?} m/s RMS, within 2 std {within:.3?}, \
-         forward {agree:.4} m/s on {n_agree} of {n} ticks that agree"
+         forward {agree:.4} m/s on {n_agree} of {n} ticks that agree, reading {:.4} of the truth there",
+        scale_num / scale_den.max(1e-9)
     );
     assert!(rms_motion[0] > 0.5, "the policy drove: {rms_motion:?}");
     assert!(

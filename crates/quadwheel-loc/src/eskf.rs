@@ -207,7 +207,13 @@ fn velocity_update<const N: usize>(
 
 /// Kalman update with a measured body-frame velocity `z = R^T v` (wheel odometry; per-axis std `std`)
 /// of an error state with the velocity error at 3..6 and the (right, body) orientation error at
-/// 6..9: `H = [0, R^T, [R^T v]x, 0...]`. Returns the correction (None when gated or singular) and the
+/// 6..9: `H = [0, R^T, [R^T v]x, 0...]`. The orientation's uncertainty counts in the innovation's,
+/// but the gain's rows of the orientation and of every state after it (the biases) are zeroed (a
+/// consider update; the Joseph form keeps the covariance right for that gain): odometry corrects
+/// velocity, and through it position, never the attitude or the IMU's biases. A lateral push slides the wheels sideways, which the no-slip model reads as
+/// no lateral motion; with the full gain that conflict turned the heading, the heading the
+/// relocalisation after the fall searches from (eval nav --push: 2.0 s from standing to
+/// relocalised instead of 1.3 s). Returns the correction (None when gated or singular) and the
 /// squared Mahalanobis distance (chi-square, 3 dof).
 fn body_velocity_update<const N: usize>(
     cov: &mut SMatrix<f64, N, N>,
@@ -234,7 +240,11 @@ fn body_velocity_update<const N: usize>(
     if !d2.is_finite() || gate.is_some_and(|g| d2 > g) {
         return (None, d2);
     }
-    let k = pht * s_inv;
+    let mut k = pht * s_inv;
+    // Rows from the orientation on: the attitude and what follows it (the ESKF's biases).
+    for r in ITH..N {
+        k.row_mut(r).fill(0.0);
+    }
     let ikh = SMatrix::<f64, N, N>::identity() - k * h;
     let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
     *cov = 0.5 * (new + new.transpose());
@@ -882,10 +892,9 @@ mod tests {
     }
 
     #[test]
-    fn body_velocity_update_corrects_velocity_and_heading() {
-        // The body drives forward at 1 m/s along world x; the filter believes it faces 0.2 rad left
-        // (yaw std 0.3 rad) with a velocity of zero (std 0.2 m/s at start).
-        let truth_yaw = 0.0;
+    fn body_velocity_update_corrects_velocity_not_heading() {
+        // The body drives forward at 1 m/s; the filter believes it faces 0.2 rad left (yaw std
+        // 0.3 rad) with a velocity of zero (std 0.2 m/s at start).
         let believed = Isometry3::from_parts(
             Translation3::identity(),
             UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2),
@@ -902,20 +911,22 @@ mod tests {
         // Measured in the body frame: the world velocity follows the believed heading.
         let body_v = f.q.inverse() * f.velocity();
         assert!((body_v - z).norm() < 0.05, "{body_v:?}");
-        // Now the world velocity is known (1 m/s along x, tight) and the heading is not: the same
-        // measurement turns the heading toward the truth.
+        // Now the world velocity is known (1 m/s along x, tight) and disagrees with the believed
+        // heading: the heading is left alone (the orientation rows of the gain are zero).
         f.v = Vector3::new(1.0, 0.0, 0.0);
         for i in 0..3 {
             f.cov[(IV + i, IV + i)] = 1e-6;
         }
-        let yaw0 = f.q.euler_angles().2;
+        let q0 = f.q;
         let out = f.correct_body_velocity(&z, &std, Some(100.0));
-        let yaw1 = f.q.euler_angles().2;
         assert!(out.applied, "{out:?}");
         assert!(
-            (yaw1 - truth_yaw).abs() < 0.3 * (yaw0 - truth_yaw).abs(),
-            "yaw {yaw0} -> {yaw1}"
+            f.q.angle_to(&q0) < 1e-12,
+            "heading turned by {}",
+            f.q.angle_to(&q0)
         );
+        // The covariance stays symmetric positive definite.
+        assert!(f.cov.cholesky().is_some());
         // A gate refuses a wildly inconsistent one.
         let out = f.correct_body_velocity(&Vector3::new(-3.0, 0.0, 0.0), &std, Some(16.3));
         assert!(!out.applied && out.mahalanobis2 > 16.3, "{out:?}");

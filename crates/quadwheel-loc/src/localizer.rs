@@ -502,7 +502,7 @@ impl Localizer {
     /// [`Localizer::on_odometry`] without the counts: `None` when ignored (fallen), else whether
     /// it was applied.
     fn apply_odometry(&mut self, sample: &OdometrySample) -> Option<bool> {
-        if self.fallen.is_some() || !matches!(self.filter, PoseFilter::Inertial(_)) {
+        if self.fallen.is_some() || self.still || !matches!(self.filter, PoseFilter::Inertial(_)) {
             return None;
         }
         let finite = sample.velocity.iter().all(|v| v.is_finite())

@@ -63,7 +63,7 @@ impl LegChain {
     fn of(cfg: &RobotConfig, leg: usize) -> Self {
         let l = &cfg.leg;
         let sx = if leg < 2 { 1.0 } else { -1.0 };
-        let sy = if leg % 2 == 0 { 1.0 } else { -1.0 };
+        let sy = if leg.is_multiple_of(2) { 1.0 } else { -1.0 };
         let wy = sy * (l.link_radius + cfg.wheel.width / 2.0 + 0.005);
         Self {
             hip: [sx * l.hip_offset[0], sy * l.hip_offset[1], l.hip_offset[2]],
@@ -141,7 +141,32 @@ pub fn leg_wheel_odometry(
     projected_gravity: V3,
     contact: [bool; NUM_WHEELS],
 ) -> Option<LegWheelOdometry> {
-    let r = cfg.wheel.radius;
+    leg_wheel_odometry_with_radius(
+        cfg,
+        cfg.wheel.radius,
+        q,
+        dq,
+        gyro,
+        projected_gravity,
+        contact,
+    )
+}
+
+/// As [`leg_wheel_odometry`], with the wheels' effective rolling radius (m) instead of the nominal
+/// one: a loaded tyre (or the simulator's soft contact) rolls on a slightly smaller radius, which
+/// reads the speed high by the same ratio unless calibrated (a straight drive against a measured
+/// distance).
+#[allow(clippy::too_many_arguments)]
+pub fn leg_wheel_odometry_with_radius(
+    cfg: &RobotConfig,
+    rolling_radius: f64,
+    q: &[f64; NUM_JOINTS],
+    dq: &[f64; NUM_JOINTS],
+    gyro: V3,
+    projected_gravity: V3,
+    contact: [bool; NUM_WHEELS],
+) -> Option<LegWheelOdometry> {
+    let r = rolling_radius;
     let n = scale(projected_gravity, -1.0);
     let per_wheel: [V3; NUM_WHEELS] = std::array::from_fn(|i| {
         let chain = LegChain::of(cfg, i);

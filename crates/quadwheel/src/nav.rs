@@ -72,6 +72,13 @@ pub struct StackArgs {
     /// localization` has its own: degeneracy-aware registration).
     #[arg(long)]
     pub localizer_config: Option<PathBuf>,
+    /// Leg-wheel odometry settings to change (TOML, the fields of `WheelOdometryConfig`:
+    /// `enabled`, `std_floor`, `spread_gain`, `joint_vel_noise`, `rolling_radius_scale`). Off in
+    /// `eval nav` and the demo (the paper's localization is depth + IMU: `enabled = true` adds it);
+    /// on in `eval localization`, which replays the fused mode a second time with it (the
+    /// `*_odometry` keys; `enabled = false` leaves them out).
+    #[arg(long)]
+    pub odometry_config: Option<PathBuf>,
 }
 
 impl StackArgs {
@@ -89,7 +96,19 @@ impl StackArgs {
             cfg.supervisor = with_overrides(&cfg.supervisor, p, "supervisor config")?;
         }
         cfg.localizer = self.localizer_config(&cfg.localizer)?;
+        cfg.odometry = self.odometry_config(&cfg.odometry)?;
         Ok(cfg)
+    }
+
+    /// `base` with the `--odometry-config` overlay (`base` itself without one).
+    pub fn odometry_config(
+        &self,
+        base: &quadwheel_eval::localization::WheelOdometryConfig,
+    ) -> Result<quadwheel_eval::localization::WheelOdometryConfig> {
+        match &self.odometry_config {
+            None => Ok(*base),
+            Some(p) => with_overrides(base, p, "odometry config"),
+        }
     }
 
     /// `base` with the `--localizer-config` overlay, validated (`base` itself without one).
@@ -286,6 +305,7 @@ pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
         ..Default::default()
     };
     cfg.localizer = a.stack.localizer_config(&cfg.localizer)?;
+    cfg.odometry = a.stack.odometry_config(&cfg.odometry)?;
     if a.stack.mppi_config.is_some() || a.stack.supervisor_config.is_some() {
         // Its routes are driven by pure pursuit on the global path (steered from ground truth).
         tracing::warn!(
