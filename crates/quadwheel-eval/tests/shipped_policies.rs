@@ -14,13 +14,12 @@ fn repo(p: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
 }
 
-/// The shipped locomotion policy follows a 0.5 m/s forward command on flat ground after 2 s, within
-/// the locomotion issue's 0.1 m/s (fixed seed). Measured at shipping (iteration 3600): 0.578 m/s.
-#[test]
-fn shipped_locomotion_policy_follows_half_a_metre_per_second() {
+/// The shipped locomotion policy (fixed noise seed 7) and a sim of the built-in robot standing on a
+/// 40 m flat tile.
+fn locomotion_on_flat_ground() -> (PolicyTracker, quadwheel_sim::RobotSim, RobotConfig) {
     let cfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
     let robot = RobotConfig::default();
-    let mut tracker = PolicyTracker::load(
+    let tracker = PolicyTracker::load(
         &repo("policies/locomotion.safetensors"),
         cfg.task.clone(),
         &robot,
@@ -43,6 +42,14 @@ fn shipped_locomotion_policy_follows_half_a_metre_per_second() {
         [1.0, 0.0, 0.0, 0.0],
         &robot.default_joint_pos(),
     );
+    (tracker, sim, robot)
+}
+
+/// The shipped locomotion policy follows a 0.5 m/s forward command on flat ground after 2 s, within
+/// the locomotion issue's 0.1 m/s (fixed seed). Measured at shipping (iteration 3600): 0.578 m/s.
+#[test]
+fn shipped_locomotion_policy_follows_half_a_metre_per_second() {
+    let (mut tracker, mut sim, _) = locomotion_on_flat_ground();
     let mut vx = Vec::new();
     for step in 0..150 {
         let t = tracker.targets(&sim, [0.5, 0.0, 0.0]);
@@ -201,31 +208,7 @@ fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them(
 fn leg_wheel_odometry_follows_the_simulated_base_velocity() {
     use quadwheel_eval::nav_tracker::ShakeTracker;
     use quadwheel_robot::odometry::leg_wheel_odometry;
-    let cfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
-    let robot = RobotConfig::default();
-    let mut policy = PolicyTracker::load(
-        &repo("policies/locomotion.safetensors"),
-        cfg.task.clone(),
-        &robot,
-        7,
-    )
-    .unwrap();
-    let tc = TerrainConfig {
-        tile_size: 40.0,
-        ..TerrainConfig::default()
-    };
-    let world = SimWorld::new(
-        robot.clone(),
-        Ground::Terrain(Terrain::single(&tc, TerrainKind::Flat, 0.0)),
-        PhysicsConfig::default(),
-    )
-    .unwrap();
-    let mut sim = world.make_sim().unwrap();
-    sim.set_pose(
-        [0.0, 0.0, robot.nominal_base_height() + 0.02],
-        [1.0, 0.0, 0.0, 0.0],
-        &robot.default_joint_pos(),
-    );
+    let (mut policy, mut sim, robot) = locomotion_on_flat_ground();
     let dt = PhysicsConfig::default().control_dt();
     let mut tracker = ShakeTracker::new(&mut policy, 0.08, 2.0, dt);
     let (mut se, mut motion, mut within, mut n) = ([0.0; 3], [0.0; 3], [0usize; 3], 0usize);

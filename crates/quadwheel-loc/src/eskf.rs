@@ -455,8 +455,9 @@ impl Eskf {
 
     /// Correct with a measured body-frame velocity `v_body` (m/s; wheel odometry) of per-axis std
     /// `std`; with `gate = Some(chi2)` (3 dof) a measurement that far from the prediction is refused
-    /// (a slipping or airborne wheel set). Through the cross-covariances it also corrects position,
-    /// orientation and biases.
+    /// (a slipping or airborne wheel set). It corrects the velocity and, through the
+    /// cross-covariances, the position; never the attitude or the biases (see
+    /// `body_velocity_update`).
     pub fn correct_body_velocity(
         &mut self,
         v_body: &Vector3<f64>,
@@ -670,23 +671,6 @@ impl ConstantVelocityFilter {
         reset_jacobian(&mut self.cov, &dth);
     }
 
-    /// Correct with a measured body-frame velocity; see [`Eskf::correct_body_velocity`].
-    pub fn correct_body_velocity(
-        &mut self,
-        v_body: &Vector3<f64>,
-        std: &Vector3<f64>,
-        gate: Option<f64>,
-    ) -> VelocityOutcome {
-        let (dx, d2) = body_velocity_update(&mut self.cov, &self.q, &self.v, v_body, std, gate);
-        if let Some(dx) = &dx {
-            self.inject(dx);
-        }
-        VelocityOutcome {
-            applied: dx.is_some(),
-            mahalanobis2: d2,
-        }
-    }
-
     /// Zero-velocity update; see [`Eskf::correct_zero_velocity`].
     pub fn correct_zero_velocity(&mut self, std: f64) -> bool {
         let y = -self.v;
@@ -813,16 +797,18 @@ impl PoseFilter {
             PoseFilter::VisionOnly(f) => f.correct_zero_velocity(std),
         }
     }
-    /// Correct with a measured body-frame velocity (wheel odometry).
+    /// Correct with a measured body-frame velocity (wheel odometry; inertial mode only: the
+    /// vision-only filter has no gyro to say which way a body velocity points, and is left alone,
+    /// `None`).
     pub fn correct_body_velocity(
         &mut self,
         v_body: &Vector3<f64>,
         std: &Vector3<f64>,
         gate: Option<f64>,
-    ) -> VelocityOutcome {
+    ) -> Option<VelocityOutcome> {
         match self {
-            PoseFilter::Inertial(f) => f.correct_body_velocity(v_body, std, gate),
-            PoseFilter::VisionOnly(f) => f.correct_body_velocity(v_body, std, gate),
+            PoseFilter::Inertial(f) => Some(f.correct_body_velocity(v_body, std, gate)),
+            PoseFilter::VisionOnly(_) => None,
         }
     }
     /// Re-seed the pose after a relocalisation.

@@ -185,6 +185,18 @@ impl Scenario {
     }
 }
 
+/// The localizer's defaults in `mode` with the ESKF's noise densities matched to a simulated IMU's
+/// per-sample noise at `imu_hz` (density = per-sample std / sqrt(rate)).
+pub fn config_for_imu(mode: crate::FusionMode, imu: &ImuNoise, imu_hz: f64) -> LocalizerConfig {
+    let mut cfg = LocalizerConfig {
+        mode,
+        ..Default::default()
+    };
+    cfg.eskf.accel_noise_density = imu.accel_sigma / imu_hz.sqrt();
+    cfg.eskf.gyro_noise_density = imu.gyro_sigma / imu_hz.sqrt();
+    cfg
+}
+
 /// The outcome of a replay.
 #[derive(Debug, Clone)]
 pub struct Replay {

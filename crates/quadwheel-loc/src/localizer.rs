@@ -502,6 +502,8 @@ impl Localizer {
     /// [`Localizer::on_odometry`] without the counts: `None` when ignored (fallen), else whether
     /// it was applied.
     fn apply_odometry(&mut self, sample: &OdometrySample) -> Option<bool> {
+        // Vision-only: no gyro says which way a body velocity points (and no prediction step is
+        // taken for it, so the filter's steps stay the camera's).
         if self.fallen.is_some() || self.still || !matches!(self.filter, PoseFilter::Inertial(_)) {
             return None;
         }
@@ -514,7 +516,7 @@ impl Localizer {
         let (z, std) = (Vector3::from(sample.velocity), Vector3::from(sample.std));
         let gate = self.cfg.odometry_gate_chi2;
         self.filter.predict_to(sample.stamp);
-        let out = self.filter.correct_body_velocity(&z, &std, gate);
+        let out = self.filter.correct_body_velocity(&z, &std, gate)?;
         if let Some((_, backup)) = &mut self.probation {
             backup.predict_to(sample.stamp);
             backup.correct_body_velocity(&z, &std, gate);

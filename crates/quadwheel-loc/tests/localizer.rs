@@ -15,13 +15,7 @@ fn intr() -> CameraIntrinsics {
 
 /// Filter noise densities matched to a simulated IMU's per-sample noise at 200 Hz.
 fn config(mode: FusionMode, imu: &ImuNoise) -> LocalizerConfig {
-    let mut cfg = LocalizerConfig {
-        mode,
-        ..Default::default()
-    };
-    cfg.eskf.accel_noise_density = imu.accel_sigma / 200f64.sqrt();
-    cfg.eskf.gyro_noise_density = imu.gyro_sigma / 200f64.sqrt();
-    cfg
+    quadwheel_loc::eval::config_for_imu(mode, imu, 200.0)
 }
 
 #[test]
