@@ -115,6 +115,12 @@ pub struct SupervisorConfig {
     /// 2-3 s, but others that relocalise within a second when still lost 4-7 s; 150 pushed trials
     /// (seeds 0 and 1) took 23.5 and 23.6 s on average instead of 22.9 and 23.0 s.
     pub relocalize_spin_after_s: f64,
+    /// The turn's yaw rate (rad/s). 1.2 (session 21; 0.4 before): after a fall the robot often
+    /// stands facing a wall that leaves the pose ambiguous along it, and the faster turn brings a
+    /// constraining view sooner. `eval nav --trials 50 --push` (seed 0): 0.4 / 0.8 / 1.2 / 1.6 rad/s
+    /// took 22.86 / 22.56 / 22.46 / 22.41 s (no trial slower at 0.8-1.6, 9 faster by up to 3.6-5.3
+    /// s; standing to relocalised 1.26 -> 0.94 s on average at 1.2, the slowest 6.4 -> 3.4 s);
+    /// `--trials 100 --push --seed 1`: 23.03 / 22.65 / 22.55 s at 0.4 / 0.8 / 1.2, 100 of 100 each.
     pub relocalize_spin_speed: f64,
 }
 
@@ -137,7 +143,7 @@ impl Default for SupervisorConfig {
             recover_settle_s: 0.0,
             relocalize_timeout_s: 15.0,
             relocalize_spin_after_s: 2.0,
-            relocalize_spin_speed: 0.4,
+            relocalize_spin_speed: 1.2,
         }
     }
 }
@@ -671,9 +677,10 @@ mod tests {
             localization: LocalizationStatus::Lost,
             ..input(3.0)
         });
+        let spin = SupervisorConfig::default().relocalize_spin_speed;
         assert_eq!(
             out.policy,
-            PolicyCommand::Locomotion(Twist::new(0.0, 0.0, 0.4))
+            PolicyCommand::Locomotion(Twist::new(0.0, 0.0, spin))
         );
         let out = s.tick(&SupervisorInput {
             localization: LocalizationStatus::Lost,
