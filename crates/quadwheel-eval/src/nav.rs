@@ -309,7 +309,8 @@ impl Default for NavEvalConfig {
             },
             record_every: 5,
             // Off: the paper's localization is depth + IMU. On (`--odometry-config` with
-            // `enabled = true`), session 21, seed 0: unpushed 50 trials, RMSE 0.85 cm against 0.95 cm
+            // `enabled = true`), session 21, seed 0, with RELOCALIZE turning at 0.4 rad/s: unpushed 50
+            // trials, RMSE 0.85 cm against 0.95 cm
             // (46 of 50 trials better), 20.67 s against 20.70 s; pushed 50 of 50, 23.29 s against
             // 22.86 s, RMSE 0.43 m against 0.39 m (11 relocalisations took over 3 s after standing
             // against 8).
