@@ -479,12 +479,15 @@ impl Localizer {
 
     /// Feed one odometry sample: the body's linear velocity from its joints (leg-wheel odometry),
     /// in time order with the IMU. The filter is predicted to its stamp and corrected with it
-    /// (refused past `odometry_gate_chi2`: slipping wheels). Ignored in vision-only mode (a body
-    /// velocity needs the gyro's orientation to say where the body went: fed to the
-    /// constant-velocity filter through a blind stretch, the measurement turned its free heading
-    /// and the error grew as without it, 0.37 against 0.43 m RMSE), while fallen (wheels in the air
-    /// say nothing of the base), and refused when malformed (a non-finite value, a std not > 0).
-    /// Returns whether it was applied.
+    /// (refused past `odometry_gate_chi2`: slipping wheels). It corrects velocity and position, never
+    /// the attitude or the IMU's biases. Ignored in vision-only mode (a body velocity needs the
+    /// gyro's orientation to say where the body went: fed to the constant-velocity filter through a
+    /// blind stretch, the measurement turned its free heading and the error grew about as fast as
+    /// without it, 0.37 against 0.43 m RMSE over the run), while fallen (wheels in the air say
+    /// nothing of the base) and while held still for a relocalisation after
+    /// [`Localizer::on_upright`] or [`Localizer::on_standing`] (the zero-velocity updates hold it
+    /// then); refused when malformed (a non-finite value, a std not > 0). Returns whether it was
+    /// applied.
     pub fn on_odometry(&mut self, sample: &OdometrySample) -> bool {
         match self.apply_odometry(sample) {
             Some(true) => {
@@ -499,8 +502,8 @@ impl Localizer {
         }
     }
 
-    /// [`Localizer::on_odometry`] without the counts: `None` when ignored (fallen), else whether
-    /// it was applied.
+    /// [`Localizer::on_odometry`] without the counts: `None` when ignored (fallen, held still,
+    /// vision-only), else whether it was applied.
     fn apply_odometry(&mut self, sample: &OdometrySample) -> Option<bool> {
         // Vision-only: no gyro says which way a body velocity points (and no prediction step is
         // taken for it, so the filter's steps stay the camera's).

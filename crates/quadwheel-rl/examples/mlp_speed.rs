@@ -1,0 +1,50 @@
+//! Per-network on-CPU time of forward+backward at the PPO minibatch size (robust on a busy machine).
+use quadwheel_rl::mlp::*;
+use rand::SeedableRng;
+fn cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
+}
+fn main() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut a = CpuMlp::new(
+        MlpSpec::new(57, &[512, 256, 128], 16, Activation::Elu),
+        &mut rng,
+    );
+    let mut c = CpuMlp::new(
+        MlpSpec::new(244, &[512, 256, 128], 1, Activation::Elu),
+        &mut rng,
+    );
+    let b = 6144;
+    let xa = vec![0.3f32; b * 57];
+    let xc = vec![0.2f32; b * 244];
+    let ga = vec![0.01f32; b * 16];
+    let gc = vec![0.01f32; b];
+    let (mut best_a, mut best_c, mut best_f) = (f64::MAX, f64::MAX, f64::MAX);
+    for _ in 0..8 {
+        let t = cpu_ns();
+        a.forward(&xa, b);
+        a.backward(&xa, &ga, b);
+        best_a = best_a.min((cpu_ns() - t) as f64 / 1e6);
+        let t = cpu_ns();
+        c.forward(&xc, b);
+        c.backward(&xc, &gc, b);
+        best_c = best_c.min((cpu_ns() - t) as f64 / 1e6);
+        let t = std::time::Instant::now();
+        a.forward(&xa[..1024 * 57], 1024);
+        best_f = best_f.min(t.elapsed().as_secs_f64() * 1e3);
+    }
+    for rb in [128usize, 256, 512, 1024, 128, 256, 512, 1024] {
+        a.set_row_block(rb);
+        let mut best = f64::MAX;
+        for _ in 0..50 {
+            let t = std::time::Instant::now();
+            a.forward(&xa[..1024 * 57], 1024);
+            best = best.min(t.elapsed().as_secs_f64() * 1e3);
+        }
+        println!("actor fwd 1024, row block {rb}: {best:.2} ms (best wall)");
+    }
+    println!("cpu ms (best of 8): actor fwd+bwd {best_a:.1}, critic fwd+bwd {best_c:.1}, actor fwd 1024 {best_f:.2}");
+}
