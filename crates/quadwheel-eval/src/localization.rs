@@ -335,6 +335,39 @@ impl Default for WheelOdometryConfig {
 }
 
 impl WheelOdometryConfig {
+    /// Checks the ranges, naming the first bad field.
+    pub fn validate(&self) -> Result<(), EvalError> {
+        let checks = [
+            ("std_floor", self.std_floor, self.std_floor > 0.0, "> 0"),
+            (
+                "spread_gain",
+                self.spread_gain,
+                self.spread_gain >= 0.0,
+                ">= 0",
+            ),
+            (
+                "joint_vel_noise",
+                self.joint_vel_noise,
+                self.joint_vel_noise >= 0.0,
+                ">= 0",
+            ),
+            (
+                "rolling_radius_scale",
+                self.rolling_radius_scale,
+                self.rolling_radius_scale > 0.0,
+                "> 0",
+            ),
+        ];
+        for (field, value, ok, want) in checks {
+            if !ok || !value.is_finite() {
+                return Err(EvalError::Config(format!(
+                    "odometry.{field} = {value} (must be {want})"
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// One odometry sample of `sim` at `stamp` (`None` when disabled or no wheel touches).
     pub fn sample<R: Rng>(
         &self,
@@ -512,6 +545,7 @@ pub fn eval_localization(
 ) -> Result<LocalizationEval, EvalError> {
     let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
     loc_cfg.validate()?;
+    cfg.odometry.validate()?;
     let mut logs = Vec::with_capacity(trials);
     let (mut distance, mut tilt) = (0.0, 0.0f64);
     for trial in 0..trials {
@@ -597,6 +631,26 @@ pub fn eval_localization(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn odometry_settings_out_of_range_are_named() {
+        assert!(WheelOdometryConfig::default().validate().is_ok());
+        let bad = WheelOdometryConfig {
+            rolling_radius_scale: 0.0,
+            ..Default::default()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("odometry.rolling_radius_scale"), "{e}");
+        let bad = WheelOdometryConfig {
+            std_floor: f64::NAN,
+            ..Default::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("std_floor"));
+    }
 
     #[test]
     fn the_eval_sim_is_of_the_configured_robot() {

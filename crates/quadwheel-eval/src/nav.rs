@@ -309,11 +309,11 @@ impl Default for NavEvalConfig {
             },
             record_every: 5,
             // Off: the paper's localization is depth + IMU. On (`--odometry-config` with
-            // `enabled = true`), session 21, seed 0, with RELOCALIZE turning at 0.4 rad/s: unpushed 50
-            // trials, RMSE 0.85 cm against 0.95 cm
-            // (46 of 50 trials better), 20.67 s against 20.70 s; pushed 50 of 50, 23.29 s against
-            // 22.86 s, RMSE 0.43 m against 0.39 m (11 relocalisations took over 3 s after standing
-            // against 8).
+            // `enabled = true`), session 21, seed 0, with RELOCALIZE turning at 0.4 rad/s: unpushed
+            // 50 trials, RMSE 0.85 cm against 0.95 cm (46 of 50 trials better), 20.67 s against
+            // 20.70 s; pushed 50 of 50, 23.29 s against 22.86 s, RMSE 0.43 m against 0.39 m (11
+            // relocalisations took over 3 s after standing against 8); at 1.2 rad/s, pushed 22.71 s
+            // against 22.46 s; seed 1 (0.4 rad/s), 100 pushed trials: 22.33 s against 23.03 s.
             odometry: WheelOdometryConfig {
                 enabled: false,
                 ..WheelOdometryConfig::default()
@@ -1061,6 +1061,7 @@ pub fn eval_nav_trials(
     push: bool,
     seed: u64,
 ) -> Result<NavEval, EvalError> {
+    cfg.odometry.validate()?;
     let slice = prior_map.slice();
     let costmap = slice.costmap(prior_map.inflation());
     let mut per_trial = Vec::with_capacity(trials.len());

@@ -105,10 +105,14 @@ impl StackArgs {
         &self,
         base: &quadwheel_eval::localization::WheelOdometryConfig,
     ) -> Result<quadwheel_eval::localization::WheelOdometryConfig> {
-        match &self.odometry_config {
-            None => Ok(*base),
-            Some(p) => with_overrides(base, p, "odometry config"),
-        }
+        let Some(p) = &self.odometry_config else {
+            return Ok(*base);
+        };
+        let cfg: quadwheel_eval::localization::WheelOdometryConfig =
+            with_overrides(base, p, "odometry config")?;
+        cfg.validate()
+            .with_context(|| format!("odometry config {}", p.display()))?;
+        Ok(cfg)
     }
 
     /// `base` with the `--localizer-config` overlay, validated (`base` itself without one).
