@@ -1,6 +1,6 @@
-//! Record-and-replay harness on synthetic sensors: record IMU samples and depth frames along a
-//! trajectory in a [`BoxWorld`], replay them into a [`Localizer`] and measure the translation error
-//! against ground truth. Used by the tests, and usable by `quadwheel eval localization` until the
+//! Record-and-replay harness on synthetic sensors: record IMU samples, depth frames and (optionally)
+//! odometry along a trajectory in a [`BoxWorld`], replay them into a [`Localizer`] and measure the
+//! translation error against ground truth. Used by the tests, and usable by `quadwheel eval localization` until the
 //! simulator provides the sensor streams (the replay side works on any [`SensorLog`]).
 
 use crate::synthetic::{render_depth, BoxWorld, DepthNoise, ImuNoise, ShakingCircle};
