@@ -151,6 +151,36 @@ fn pose_innovation(
     Vector6::new(dp.x, dp.y, dp.z, dth.x, dth.y, dth.z)
 }
 
+/// `P H^T` and `S^-1 = (H P H^T + R)^-1` (`S` symmetrised) of a measurement with Jacobian `h` and
+/// noise covariance `rm`; None when `S` is singular.
+fn innovation<const M: usize, const N: usize>(
+    cov: &SMatrix<f64, N, N>,
+    h: &SMatrix<f64, M, N>,
+    rm: &SMatrix<f64, M, M>,
+) -> Option<(SMatrix<f64, N, M>, SMatrix<f64, M, M>)> {
+    let pht = *cov * h.transpose();
+    let s = h * pht + rm;
+    let s = 0.5 * (s + s.transpose());
+    Some((pht, s.try_inverse()?))
+}
+
+/// Squared Mahalanobis distance `y^T S^-1 y`.
+fn mahalanobis2<const M: usize>(y: &SVector<f64, M>, s_inv: &SMatrix<f64, M, M>) -> f64 {
+    (y.transpose() * s_inv * y)[(0, 0)]
+}
+
+/// Joseph-form covariance update for gain `k` (valid for any gain, the optimal one or not).
+fn joseph_update<const M: usize, const N: usize>(
+    cov: &mut SMatrix<f64, N, N>,
+    k: &SMatrix<f64, N, M>,
+    h: &SMatrix<f64, M, N>,
+    rm: &SMatrix<f64, M, M>,
+) {
+    let ikh = SMatrix::<f64, N, N>::identity() - k * h;
+    let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
+    *cov = 0.5 * (new + new.transpose());
+}
+
 /// Kalman update of an error state whose position error sits at 0..3 and orientation error at 6..9.
 /// Returns the error-state correction (None when gated or singular) and the Mahalanobis distance.
 fn pose_update<const N: usize>(
@@ -164,20 +194,15 @@ fn pose_update<const N: usize>(
         h[(i, IP + i)] = 1.0;
         h[(3 + i, ITH + i)] = 1.0;
     }
-    let pht = *cov * h.transpose();
-    let s = h * pht + rm;
-    let s = 0.5 * (s + s.transpose());
-    let Some(s_inv) = s.try_inverse() else {
+    let Some((pht, s_inv)) = innovation(cov, &h, rm) else {
         return (None, f64::INFINITY);
     };
-    let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+    let d2 = mahalanobis2(y, &s_inv);
     if !d2.is_finite() || gate.is_some_and(|g| d2 > g) {
         return (None, d2);
     }
     let k = pht * s_inv;
-    let ikh = SMatrix::<f64, N, N>::identity() - k * h;
-    let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
-    *cov = 0.5 * (new + new.transpose());
+    joseph_update(cov, &k, &h, rm);
     (Some(k * y), d2)
 }
 
@@ -193,14 +218,9 @@ fn velocity_update<const N: usize>(
         h[(i, IV + i)] = 1.0;
     }
     let rm = Matrix3::identity() * std * std;
-    let pht = *cov * h.transpose();
-    let s = h * pht + rm;
-    let s = 0.5 * (s + s.transpose());
-    let s_inv = s.try_inverse()?;
+    let (pht, s_inv) = innovation(cov, &h, &rm)?;
     let k = pht * s_inv;
-    let ikh = SMatrix::<f64, N, N>::identity() - k * h;
-    let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
-    *cov = 0.5 * (new + new.transpose());
+    joseph_update(cov, &k, &h, &rm);
     let dx = k * y;
     dx.iter().all(|x| x.is_finite()).then_some(dx)
 }
@@ -210,11 +230,12 @@ fn velocity_update<const N: usize>(
 /// 6..9: `H = [0, R^T, [R^T v]x, 0...]`. The orientation's uncertainty counts in the innovation's,
 /// but the gain's rows of the orientation and of every state after it (the biases) are zeroed (a
 /// consider update; the Joseph form keeps the covariance right for that gain): odometry corrects
-/// velocity, and through it position, never the attitude or the IMU's biases. A lateral push slides the wheels sideways, which the no-slip model reads as
-/// no lateral motion; with the full gain that conflict turned the heading, the heading the
-/// relocalisation after the fall searches from (eval nav --push: 2.0 s from standing to
-/// relocalised instead of 1.3 s). Returns the correction (None when gated or singular) and the
-/// squared Mahalanobis distance (chi-square, 3 dof).
+/// velocity, and through it position, never the attitude or the IMU's biases. A lateral push
+/// slides the wheels sideways, which the no-slip model reads as no lateral motion; with the full
+/// gain that conflict turned the heading, the heading the relocalisation after the fall searches
+/// from (eval nav --push: 2.0 s from standing to relocalised instead of 1.3 s). Returns the
+/// correction (None when gated or singular) and the squared Mahalanobis distance (chi-square, 3
+/// dof).
 fn body_velocity_update<const N: usize>(
     cov: &mut SMatrix<f64, N, N>,
     q: &UnitQuaternion<f64>,
@@ -230,13 +251,10 @@ fn body_velocity_update<const N: usize>(
     h.fixed_view_mut::<3, 3>(0, IV).copy_from(&rt);
     h.fixed_view_mut::<3, 3>(0, ITH).copy_from(&skew(&h_pred));
     let rm = Matrix3::from_diagonal(&std.component_mul(std));
-    let pht = *cov * h.transpose();
-    let s = h * pht + rm;
-    let s = 0.5 * (s + s.transpose());
-    let Some(s_inv) = s.try_inverse() else {
+    let Some((pht, s_inv)) = innovation(cov, &h, &rm) else {
         return (None, f64::INFINITY);
     };
-    let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+    let d2 = mahalanobis2(&y, &s_inv);
     if !d2.is_finite() || gate.is_some_and(|g| d2 > g) {
         return (None, d2);
     }
@@ -245,9 +263,7 @@ fn body_velocity_update<const N: usize>(
     for r in ITH..N {
         k.row_mut(r).fill(0.0);
     }
-    let ikh = SMatrix::<f64, N, N>::identity() - k * h;
-    let new = ikh * *cov * ikh.transpose() + k * rm * k.transpose();
-    *cov = 0.5 * (new + new.transpose());
+    joseph_update(cov, &k, &h, &rm);
     let dx = k * y;
     (dx.iter().all(|x| x.is_finite()).then_some(dx), d2)
 }
