@@ -15,7 +15,7 @@ fn config(mode: FusionMode, imu: &ImuNoise) -> LocalizerConfig {
 
 /// 5 s blind (camera covered, 2-7 s) on the shaking circle at 0.5 m/s, an accelerometer bias of
 /// 0.15 m/s^2 the filter has had 2 s of frames to start estimating. Odometry at 50 Hz with 2 % scale
-/// error and 3 cm/s noise. Measured: worst error while blind 4.2 cm with odometry, 35.5 cm without.
+/// error and 3 cm/s noise. Measured: worst error while blind 4.0 cm with odometry, 35.5 cm without.
 #[test]
 fn odometry_holds_the_estimate_through_a_blind_stretch() {
     let world = BoxWorld::test_room();
