@@ -813,20 +813,6 @@ impl PoseFilter {
             PoseFilter::VisionOnly(f) => f.correct_zero_velocity(std),
         }
     }
-    /// Correct with a measured body-frame velocity (wheel odometry; inertial mode only: the
-    /// vision-only filter has no gyro to say which way a body velocity points, and is left alone,
-    /// `None`).
-    pub fn correct_body_velocity(
-        &mut self,
-        v_body: &Vector3<f64>,
-        std: &Vector3<f64>,
-        gate: Option<f64>,
-    ) -> Option<VelocityOutcome> {
-        match self {
-            PoseFilter::Inertial(f) => Some(f.correct_body_velocity(v_body, std, gate)),
-            PoseFilter::VisionOnly(_) => None,
-        }
-    }
     /// Re-seed the pose after a relocalisation.
     pub fn reset_pose(&mut self, pose: &Isometry3<f64>, cov: &Matrix6<f64>, velocity_std: f64) {
         match self {

@@ -505,11 +505,14 @@ impl Localizer {
     /// [`Localizer::on_odometry`] without the counts: `None` when ignored (fallen, held still,
     /// vision-only), else whether it was applied.
     fn apply_odometry(&mut self, sample: &OdometrySample) -> Option<bool> {
-        // Vision-only: no gyro says which way a body velocity points (and no prediction step is
-        // taken for it, so the filter's steps stay the camera's).
-        if self.fallen.is_some() || self.still || !matches!(self.filter, PoseFilter::Inertial(_)) {
+        if self.fallen.is_some() || self.still {
             return None;
         }
+        // Vision-only: no gyro says which way a body velocity points (and no prediction step is
+        // taken for it, so the filter's steps stay the camera's).
+        let PoseFilter::Inertial(filter) = &mut self.filter else {
+            return None;
+        };
         let finite = sample.velocity.iter().all(|v| v.is_finite())
             && sample.std.iter().all(|s| s.is_finite() && *s > 0.0)
             && sample.stamp.is_finite();
@@ -518,11 +521,13 @@ impl Localizer {
         }
         let (z, std) = (Vector3::from(sample.velocity), Vector3::from(sample.std));
         let gate = self.cfg.odometry_gate_chi2;
-        self.filter.predict_to(sample.stamp);
-        let out = self.filter.correct_body_velocity(&z, &std, gate)?;
+        filter.predict_to(sample.stamp);
+        let out = filter.correct_body_velocity(&z, &std, gate);
         if let Some((_, backup)) = &mut self.probation {
-            backup.predict_to(sample.stamp);
-            backup.correct_body_velocity(&z, &std, gate);
+            if let PoseFilter::Inertial(b) = backup.as_mut() {
+                b.predict_to(sample.stamp);
+                b.correct_body_velocity(&z, &std, gate);
+            }
         }
         self.remember(Sample::Odometry(*sample));
         Some(out.applied)
