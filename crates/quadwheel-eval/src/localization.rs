@@ -368,6 +368,14 @@ impl WheelOdometryConfig {
         Ok(())
     }
 
+    /// The encoder noise's RNG of `trial`: a stream of its own, so the other streams (IMU, depth,
+    /// pushes) are the same with odometry or without.
+    pub fn noise_rng(seed: u64, trial: usize) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0d0_e7e5);
+        rng.set_stream(trial as u64 + 1);
+        rng
+    }
+
     /// One odometry sample of `sim` at `stamp` (`None` when disabled or no wheel touches).
     pub fn sample<R: Rng>(
         &self,
@@ -472,9 +480,7 @@ pub fn record_trial(
         }
     }
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
-    // Odometry noise on a stream of its own: the other streams are the same with it or without.
-    let mut odo_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0d0_e7e5);
-    odo_rng.set_stream(trial as u64 + 1);
+    let mut odo_rng = WheelOdometryConfig::noise_rng(seed, trial);
     let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];

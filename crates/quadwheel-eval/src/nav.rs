@@ -667,9 +667,7 @@ fn run_trial<'p>(
     )?;
     let body_cam = loc_cfg.camera.body_cam();
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
-    // Odometry noise on a stream of its own: the other streams are the same with it or without.
-    let mut odo_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0d0_e7e5);
-    odo_rng.set_stream(trial as u64 + 1);
+    let mut odo_rng = WheelOdometryConfig::noise_rng(seed, trial);
     let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
@@ -724,7 +722,6 @@ fn run_trial<'p>(
     let mut velocity = Vec::new();
     let mut recovered = false;
     let mut loc_event: Option<LocalizationEvent> = None;
-    let mut gyro_z = 0.0;
     let mut gyro = [0.0; 3];
     let ticks = (cfg.time_limit_s / dt).ceil() as usize;
     let mut failure: Option<FailureCause> = Some(FailureCause::Timeout);
@@ -814,7 +811,7 @@ fn run_trial<'p>(
         let est = pose2(&est_iso);
         let vw = loc.velocity();
         let (s, c) = est.yaw.sin_cos();
-        let vel = Twist::new(c * vw.x + s * vw.y, -s * vw.x + c * vw.y, gyro_z);
+        let vel = Twist::new(c * vw.x + s * vw.y, -s * vw.x + c * vw.y, gyro[2]);
         let loc_status = match (loc.status(), loc_event.take()) {
             (LocStatus::Lost, _) => LocalizationStatus::Lost,
             (_, Some(LocalizationEvent::Relocalized)) => LocalizationStatus::Relocalized,
@@ -964,7 +961,6 @@ fn run_trial<'p>(
             let mut s = noise.sample(&st.sim, t, &mut st.rng);
             saturate(&mut s.accel, cfg.imu_accel_range);
             saturate(&mut s.gyro, cfg.imu_gyro_range);
-            gyro_z = s.gyro[2];
             gyro = s.gyro;
             loc.on_imu(&s);
         }

@@ -179,7 +179,7 @@ pub const KIDNAP_AT: f64 = 2.0;
 pub fn kidnap_run(global_after: usize, seed: u64) -> KidnapRun {
     use crate::eval::Scenario;
     use crate::synthetic::{ImuNoise, ShakingCircle};
-    use crate::{FusionMode, LocalizationEvent, LocalizationStatus, Localizer, LocalizerConfig};
+    use crate::{FusionMode, LocalizationEvent, LocalizationStatus, Localizer};
     let world = BoxWorld::long_hall();
     let sc = Scenario {
         traj: ShakingCircle::smooth(Vector3::new(3.5, 0.0, 0.3), 1.0, 0.4),
@@ -192,20 +192,8 @@ pub fn kidnap_run(global_after: usize, seed: u64) -> KidnapRun {
         ..Scenario::shaking_circle(7.0, seed)
     };
     let log = sc.record(&world);
-    let base = LocalizerConfig::default();
-    let cfg = LocalizerConfig {
-        mode: FusionMode::Inertial,
-        eskf: crate::EskfConfig {
-            accel_noise_density: sc.imu_noise.accel_sigma / 200f64.sqrt(),
-            gyro_noise_density: sc.imu_noise.gyro_sigma / 200f64.sqrt(),
-            ..base.eskf
-        },
-        relocalization: crate::RelocalizationConfig {
-            global_after,
-            ..base.relocalization
-        },
-        ..base
-    };
+    let mut cfg = crate::eval::config_for_imu(FusionMode::Inertial, &sc.imu_noise, sc.imu_hz);
+    cfg.relocalization.global_after = global_after;
     let mut loc = Localizer::new(cfg, sc.truth(0.0)).expect("the default config is valid");
     let mut run = KidnapRun {
         global_after,

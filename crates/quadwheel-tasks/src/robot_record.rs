@@ -37,7 +37,7 @@ pub fn robot_mismatch(meta: &TaskMeta, robot: &RobotConfig) -> Option<String> {
         )),
         None => {
             let builtin = RobotConfig::default();
-            (robot_hash(&builtin) != robot_hash(robot)).then(|| {
+            (hash_hex(&builtin) != want).then(|| {
                 format!(
                     "has no robot record (written before policies recorded one: trained for the built-in `{}`), not this `{}`",
                     builtin.name, robot.name

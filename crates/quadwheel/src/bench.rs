@@ -136,16 +136,19 @@ pub fn loc(a: SimpleArgs) -> Result<()> {
             );
         }
         for k in &kidnap {
+            let at = k
+                .relocalized_at
+                .map_or("never".into(), |t| format!("{t:.2} s"));
             println!(
-                    "kidnapped 6 m, global_after {:>2}: relocalised at {}, final error {:.2} m; {} searching frames, {:.1} ms each for the first {}, {:.1} ms after",
-                    k.global_after,
-                    k.relocalized_at.map_or("never".into(), |t| format!("{t:.2} s")),
-                    k.final_error_m,
-                    k.searching_frames,
-                    k.early_search_ms,
-                    quadwheel_loc::bench::KIDNAP_SPLIT,
-                    k.late_search_ms,
-                );
+                "kidnapped 6 m, global_after {:>2}: relocalised at {at}, final error {:.2} m; \
+                 {} searching frames, {:.1} ms each for the first {}, {:.1} ms after",
+                k.global_after,
+                k.final_error_m,
+                k.searching_frames,
+                k.early_search_ms,
+                quadwheel_loc::bench::KIDNAP_SPLIT,
+                k.late_search_ms,
+            );
         }
     }
     Ok(())
