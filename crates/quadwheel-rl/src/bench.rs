@@ -31,6 +31,24 @@ pub struct PpoBench {
     pub actor_fwd_ms: BTreeMap<String, f64>,
     /// Seconds of a full PPO update (5 epochs x 4 minibatches over 24,576 samples) on the largest thread count.
     pub update_s: f64,
+    /// On the largest thread count, the minibatch step with each network's batch cut into parallel chunks
+    /// (the default) against one chunk per network (actor and critic each on one thread, as before
+    /// session 22), interleaved in the same run; by minibatch rows (12,288 is a 6,144-sample minibatch
+    /// with symmetry augmentation).
+    pub chunking: Vec<ChunkingBench>,
+}
+
+/// One row of [`PpoBench::chunking`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChunkingBench {
+    /// Minibatch rows.
+    pub rows: usize,
+    /// Best step time with the default chunks (ms).
+    pub chunked_ms: f64,
+    /// Best step time with one chunk per network (ms).
+    pub one_chunk_ms: f64,
+    /// `one_chunk_ms / chunked_ms` (above 1: chunking is faster).
+    pub speedup: f64,
 }
 
 /// Benchmark knobs.
@@ -109,6 +127,7 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         step_ms: BTreeMap::new(),
         actor_fwd_ms: BTreeMap::new(),
         update_s: 0.0,
+        chunking: Vec::new(),
     };
     for &t in &opts.threads {
         let p = pool(t)?;
@@ -156,9 +175,42 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         });
         res.actor_fwd_ms.insert(t.to_string(), fwd_ms);
     }
+    let t = opts.threads.iter().copied().max().unwrap_or(1);
+    let p = pool(t)?;
+    let mut all: Vec<usize> = (0..total).collect();
+    rand::seq::SliceRandom::shuffle(all.as_mut_slice(), &mut rng);
+    for rows in [mb, 2 * mb] {
+        let idx = &all[..rows.min(total)];
+        let set = |ppo: &mut Ppo, chunk: usize| {
+            ppo.actor.set_chunk_rows(chunk);
+            ppo.critic.set_chunk_rows(chunk);
+            ppo.train_minibatch(idx); // warm-up: buffers sized
+        };
+        let (mut chunked, mut one) = (f64::INFINITY, f64::INFINITY);
+        p.install(|| {
+            for _ in 0..opts.step_reps.max(1) {
+                for (chunk, best) in [
+                    (crate::mlp::DEFAULT_CHUNK_ROWS, &mut chunked),
+                    (usize::MAX, &mut one),
+                ] {
+                    set(&mut ppo, chunk);
+                    let t0 = Instant::now();
+                    ppo.train_minibatch(idx);
+                    *best = best.min(t0.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+        });
+        res.chunking.push(ChunkingBench {
+            rows: idx.len(),
+            chunked_ms: chunked,
+            one_chunk_ms: one,
+            speedup: one / chunked,
+        });
+    }
+    for net in [&mut ppo.actor, &mut ppo.critic] {
+        net.set_chunk_rows(crate::mlp::DEFAULT_CHUNK_ROWS);
+    }
     if opts.full_update {
-        let t = opts.threads.iter().copied().max().unwrap_or(1);
-        let p = pool(t)?;
         res.update_s = p.install(|| {
             let t0 = Instant::now();
             ppo.update();
@@ -189,5 +241,9 @@ mod tests {
             }
         }
         assert!(j["update_s"].is_number());
+        assert_eq!(r.chunking.len(), 2);
+        for c in &r.chunking {
+            assert!(c.chunked_ms > 0.0 && c.one_chunk_ms > 0.0, "{c:?}");
+        }
     }
 }

@@ -8,10 +8,11 @@
 //!
 //! The network math sits behind the [`MlpBackend`] trait so that another backend (e.g. a GPU one) can be added
 //! without touching PPO. [`CpuMlp`] is the CPU implementation; every GEMM runs single-threaded
-//! (`gemm::Parallelism::None`), parallelism comes from running independent networks on separate rayon tasks,
-//! which also keeps results independent of the thread count.
+//! (`gemm::Parallelism::None`), parallelism comes from fixed chunks of the batch run as rayon tasks (and
+//! from running independent networks side by side), which keeps results independent of the thread count.
 
 use rand::Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Hidden-layer activation.
@@ -80,6 +81,8 @@ pub trait MlpBackend: Send {
     fn clone_box(&self) -> Box<dyn MlpBackend>;
     /// Performance hint: rows pushed through all layers at once (backends may ignore it).
     fn set_row_block(&mut self, _rows: usize) {}
+    /// Performance hint: rows per parallel chunk of a batch (backends may ignore it).
+    fn set_chunk_rows(&mut self, _rows: usize) {}
     /// Flat parameters (layout in the module docs).
     fn params(&self) -> &[f32];
     /// Mutable flat parameters.
@@ -381,22 +384,49 @@ pub fn sum_sq(x: &[f32]) -> f32 {
     s
 }
 
-/// CPU MLP on `gemm`. Buffers grow to the largest batch seen and are then reused: no allocation per call.
+/// CPU MLP on `gemm`. Buffers grow to the largest batch seen and are then reused (no allocation per call
+/// beyond a few pointers).
+///
+/// A batch is cut into chunks of `chunk_rows` rows that run as rayon tasks (each chunk pushes its rows
+/// through all layers in blocks of `row_block`), so a network uses every thread of the pool it runs in,
+/// and two networks run side by side (PPO's actor and critic under `rayon::join`) share the threads by
+/// work stealing instead of each holding one. The chunks are fixed by the batch size alone: forward
+/// outputs are the same to the bit for any chunking, and the weight gradients (each chunk's partial sum,
+/// then added in chunk order) are the same for any thread count.
 #[derive(Debug, Clone)]
 pub struct CpuMlp {
     spec: MlpSpec,
     params: Vec<f32>,
     grads: Vec<f32>,
-    /// Post-activation output of every layer, `[cap x out_l]`.
+    /// Working buffers of each chunk.
+    chunks: Vec<Chunk>,
+    /// Gradient partial sums of chunks 1.. (chunk 0 sums into `grads`).
+    partial_grads: Vec<Vec<f32>>,
+    /// The output `[cap x out]`, gathered from the chunks.
+    out: Vec<f32>,
+    cap: usize,
+    row_block: usize,
+    chunk_rows: usize,
+}
+
+/// One chunk's buffers.
+#[derive(Debug, Clone, Default)]
+struct Chunk {
+    /// Post-activation output of every layer for the chunk's rows, `[rows x out_l]`.
     acts: Vec<Vec<f32>>,
     buf_a: Vec<f32>,
     buf_b: Vec<f32>,
-    cap: usize,
-    row_block: usize,
 }
 
 /// Default number of batch rows processed through all layers at once (keeps activations in L2 cache).
 pub const DEFAULT_ROW_BLOCK: usize = 256;
+/// Default rows per parallel chunk of a batch: a 1,024-env rollout step is one chunk per network (actor
+/// and critic run side by side), a PPO minibatch of 6,144 rows (12,288 with symmetry augmentation) 6 (12).
+/// `bench ppo`'s `chunking` (session 22, 2 threads): 1.10-1.15x (6,144 rows) and 1.11-1.12x (12,288) the
+/// step of one chunk per network; 2,048 rows gave 1.04x and 1.11-1.12x.
+pub const DEFAULT_CHUNK_ROWS: usize = 1024;
+/// Parameters per task of the chunk-gradient reduction.
+const REDUCE_BLOCK: usize = 16 * 1024;
 
 impl CpuMlp {
     /// New network with torch's default `nn.Linear` initialisation: weights and biases
@@ -421,16 +451,16 @@ impl CpuMlp {
     pub fn from_params(spec: MlpSpec, params: Vec<f32>) -> Self {
         assert_eq!(params.len(), spec.num_params(), "parameter count");
         let n = spec.num_params();
-        let acts = vec![Vec::new(); spec.num_layers()];
         Self {
             spec,
             params,
             grads: vec![0.0; n],
-            acts,
-            buf_a: Vec::new(),
-            buf_b: Vec::new(),
+            chunks: Vec::new(),
+            partial_grads: Vec::new(),
+            out: Vec::new(),
             cap: 0,
             row_block: DEFAULT_ROW_BLOCK,
+            chunk_rows: DEFAULT_CHUNK_ROWS,
         }
     }
 
@@ -439,14 +469,118 @@ impl CpuMlp {
         if batch <= self.cap {
             return;
         }
-        for (l, a) in self.acts.iter_mut().enumerate() {
-            a.resize(batch * self.spec.sizes[l + 1], 0.0);
-        }
+        let nc = batch.div_ceil(self.chunk_rows);
+        let chunk_cap = self.chunk_rows.min(batch);
         let widest = self.spec.sizes[1..].iter().copied().max().unwrap_or(0);
-        let rows = batch.min(self.row_block);
-        self.buf_a.resize(rows * widest, 0.0);
-        self.buf_b.resize(rows * widest, 0.0);
+        let scratch = chunk_cap.min(self.row_block) * widest;
+        self.chunks.resize_with(nc, Chunk::default);
+        for c in &mut self.chunks {
+            c.acts.resize_with(self.spec.num_layers(), Vec::new);
+            for (l, a) in c.acts.iter_mut().enumerate() {
+                a.resize(chunk_cap * self.spec.sizes[l + 1], 0.0);
+            }
+            c.buf_a.resize(scratch, 0.0);
+            c.buf_b.resize(scratch, 0.0);
+        }
+        let n = self.spec.num_params();
+        self.partial_grads.resize_with(nc - 1, || vec![0.0; n]);
+        self.out.resize(batch * self.spec.output_dim(), 0.0);
         self.cap = batch;
+    }
+}
+
+impl Chunk {
+    /// Forward `rows` rows of `input` through all layers, `rb` rows at a time.
+    fn forward(&mut self, spec: &MlpSpec, params: &[f32], input: &[f32], rows: usize, rb: usize) {
+        let nl = spec.num_layers();
+        let mut r0 = 0;
+        while r0 < rows {
+            let n = rb.min(rows - r0);
+            for l in 0..nl {
+                let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
+                let (wo, bo) = spec.layer_offsets(l);
+                let (prev, rest) = self.acts.split_at_mut(l);
+                let x: &[f32] = if l == 0 {
+                    &input[r0 * fi..(r0 + n) * fi]
+                } else {
+                    &prev[l - 1][r0 * fi..(r0 + n) * fi]
+                };
+                let y = &mut rest[0][r0 * fo..(r0 + n) * fo];
+                matmul(y, x, &params[wo..bo], n, fo, fi, false, false);
+                let act = if l + 1 < nl {
+                    Some(spec.activation)
+                } else {
+                    None
+                };
+                bias_act_rows(y, &params[bo..bo + fo], act);
+            }
+            r0 += n;
+        }
+    }
+
+    /// Backward through the latest [`Chunk::forward`] of the same rows; writes the chunk's gradient
+    /// (summed over its rows) into `grads`.
+    #[allow(clippy::too_many_arguments)]
+    fn backward(
+        &mut self,
+        spec: &MlpSpec,
+        params: &[f32],
+        input: &[f32],
+        grad_out: &[f32],
+        rows: usize,
+        rb: usize,
+        grads: &mut [f32],
+    ) {
+        let nl = spec.num_layers();
+        let Self { acts, buf_a, buf_b } = self;
+        let mut r0 = 0;
+        while r0 < rows {
+            let n = rb.min(rows - r0);
+            let acc = r0 > 0;
+            // `cur` holds dL/dZ of layer l for this row block; grad_out itself for the (linear) last layer.
+            let mut use_a = true;
+            for l in (0..nl).rev() {
+                let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
+                let (wo, bo) = spec.layer_offsets(l);
+                let (cur, next): (&[f32], &mut [f32]) = if l + 1 == nl {
+                    (&grad_out[r0 * fo..(r0 + n) * fo], &mut buf_a[..])
+                } else if use_a {
+                    (&buf_a[..n * fo], &mut buf_b[..])
+                } else {
+                    (&buf_b[..n * fo], &mut buf_a[..])
+                };
+                let x: &[f32] = if l == 0 {
+                    &input[r0 * fi..(r0 + n) * fi]
+                } else {
+                    &acts[l - 1][r0 * fi..(r0 + n) * fi]
+                };
+                {
+                    let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
+                    // dW (+)= X^T dZ; the bias gradient of hidden layers was summed in the activation pass.
+                    matmul_acc(gw, x, cur, fi, fo, n, true, false, acc);
+                    if l + 1 == nl {
+                        col_sum_acc(gb, cur, acc);
+                    }
+                }
+                if l > 0 {
+                    // dX = dZ W^T, then through the activation of layer l-1, summing its bias gradient.
+                    let dx = &mut next[..n * fi];
+                    matmul(dx, cur, &params[wo..bo], n, fi, fo, false, true);
+                    let (_, pbo) = spec.layer_offsets(l - 1);
+                    mul_act_grad_colsum(
+                        dx,
+                        &acts[l - 1][r0 * fi..(r0 + n) * fi],
+                        spec.activation,
+                        &mut grads[pbo..pbo + fi],
+                        acc,
+                    );
+                    if l + 1 != nl {
+                        use_a = !use_a;
+                    }
+                }
+            }
+            r0 += n;
+        }
     }
 }
 
@@ -461,8 +595,15 @@ impl MlpBackend for CpuMlp {
     /// floating-point summation order of the weight gradients).
     fn set_row_block(&mut self, rows: usize) {
         self.row_block = rows.max(1);
-        self.buf_a.clear();
-        self.buf_b.clear();
+        self.chunks.clear();
+        self.cap = 0;
+    }
+    /// Rows per parallel chunk (see the type's docs). Results depend on it only through the
+    /// floating-point summation order of the weight gradients.
+    fn set_chunk_rows(&mut self, rows: usize) {
+        self.chunk_rows = rows.max(1);
+        self.chunks.clear();
+        self.partial_grads.clear();
         self.cap = 0;
     }
     fn params(&self) -> &[f32] {
@@ -482,37 +623,29 @@ impl MlpBackend for CpuMlp {
     }
 
     fn forward(&mut self, input: &[f32], batch: usize) -> &[f32] {
-        self.reserve(batch);
-        let nl = self.spec.num_layers();
         assert!(
             input.len() >= batch * self.spec.sizes[0],
             "forward: input too short"
         );
-        let rb = self.row_block;
-        let mut r0 = 0;
-        while r0 < batch {
-            let rows = rb.min(batch - r0);
-            for l in 0..nl {
-                let (fi, fo) = (self.spec.sizes[l], self.spec.sizes[l + 1]);
-                let (wo, bo) = self.spec.layer_offsets(l);
-                let (prev, rest) = self.acts.split_at_mut(l);
-                let x: &[f32] = if l == 0 {
-                    &input[r0 * fi..(r0 + rows) * fi]
-                } else {
-                    &prev[l - 1][r0 * fi..(r0 + rows) * fi]
-                };
-                let y = &mut rest[0][r0 * fo..(r0 + rows) * fo];
-                matmul(y, x, &self.params[wo..bo], rows, fo, fi, false, false);
-                let act = if l + 1 < nl {
-                    Some(self.spec.activation)
-                } else {
-                    None
-                };
-                bias_act_rows(y, &self.params[bo..bo + fo], act);
-            }
-            r0 += rows;
+        let out_dim = self.spec.output_dim();
+        if batch == 0 {
+            return &self.out[..0];
         }
-        &self.acts[nl - 1][..batch * self.spec.sizes[nl]]
+        self.reserve(batch);
+        let (spec, params, rb, cr) = (&self.spec, &self.params, self.row_block, self.chunk_rows);
+        let (fi, nl) = (spec.sizes[0], spec.num_layers());
+        let nc = batch.div_ceil(cr);
+        self.chunks[..nc]
+            .par_iter_mut()
+            .zip(self.out[..batch * out_dim].par_chunks_mut(cr * out_dim))
+            .enumerate()
+            .for_each(|(c, (chunk, out))| {
+                let r0 = c * cr;
+                let rows = cr.min(batch - r0);
+                chunk.forward(spec, params, &input[r0 * fi..(r0 + rows) * fi], rows, rb);
+                out.copy_from_slice(&chunk.acts[nl - 1][..rows * out_dim]);
+            });
+        &self.out[..batch * out_dim]
     }
 
     fn backward(&mut self, input: &[f32], grad_out: &[f32], batch: usize) {
@@ -526,64 +659,59 @@ impl MlpBackend for CpuMlp {
             input.len() >= batch * self.spec.sizes[0],
             "backward: input too short"
         );
+        if batch == 0 {
+            self.grads.fill(0.0);
+            return;
+        }
         let Self {
             spec,
             params,
             grads,
-            acts,
-            buf_a,
-            buf_b,
+            chunks,
+            partial_grads,
             row_block,
+            chunk_rows,
             ..
         } = self;
-        let rb = *row_block;
-        let mut r0 = 0;
-        while r0 < batch {
-            let rows = rb.min(batch - r0);
-            let acc = r0 > 0;
-            // `cur` holds dL/dZ of layer l for this row block; grad_out itself for the (linear) last layer.
-            let mut use_a = true;
-            for l in (0..nl).rev() {
-                let (fi, fo) = (spec.sizes[l], spec.sizes[l + 1]);
-                let (wo, bo) = spec.layer_offsets(l);
-                let (cur, next): (&[f32], &mut [f32]) = if l + 1 == nl {
-                    (&grad_out[r0 * fo..(r0 + rows) * fo], &mut buf_a[..])
-                } else if use_a {
-                    (&buf_a[..rows * fo], &mut buf_b[..])
-                } else {
-                    (&buf_b[..rows * fo], &mut buf_a[..])
-                };
-                let x: &[f32] = if l == 0 {
-                    &input[r0 * fi..(r0 + rows) * fi]
-                } else {
-                    &acts[l - 1][r0 * fi..(r0 + rows) * fi]
-                };
-                {
-                    let (gw, gb) = grads[wo..bo + fo].split_at_mut(fi * fo);
-                    // dW (+)= X^T dZ; the bias gradient of hidden layers was summed in the activation pass.
-                    matmul_acc(gw, x, cur, fi, fo, rows, true, false, acc);
-                    if l + 1 == nl {
-                        col_sum_acc(gb, cur, acc);
+        let (rb, cr) = (*row_block, *chunk_rows);
+        let (fi, fo) = (spec.sizes[0], spec.sizes[nl]);
+        let nc = batch.div_ceil(cr);
+        let partial = &mut partial_grads[..nc - 1];
+        let targets: Vec<&mut [f32]> = std::iter::once(&mut grads[..])
+            .chain(partial.iter_mut().map(|g| &mut g[..]))
+            .collect();
+        let (spec, params) = (&*spec, &*params);
+        chunks[..nc]
+            .par_iter_mut()
+            .zip(targets)
+            .enumerate()
+            .for_each(|(c, (chunk, g))| {
+                let r0 = c * cr;
+                let rows = cr.min(batch - r0);
+                chunk.backward(
+                    spec,
+                    params,
+                    &input[r0 * fi..(r0 + rows) * fi],
+                    &grad_out[r0 * fo..(r0 + rows) * fo],
+                    rows,
+                    rb,
+                    g,
+                );
+            });
+        if nc > 1 {
+            // grads = chunk 0 + chunk 1 + ... in chunk order, whatever the threads.
+            let partial = &*partial;
+            grads
+                .par_chunks_mut(REDUCE_BLOCK)
+                .enumerate()
+                .for_each(|(i, dst)| {
+                    let range = i * REDUCE_BLOCK..i * REDUCE_BLOCK + dst.len();
+                    for g in partial {
+                        for (d, &s) in dst.iter_mut().zip(&g[range.clone()]) {
+                            *d += s;
+                        }
                     }
-                }
-                if l > 0 {
-                    // dX = dZ W^T, then through the activation of layer l-1, summing its bias gradient.
-                    let dx = &mut next[..rows * fi];
-                    matmul(dx, cur, &params[wo..bo], rows, fi, fo, false, true);
-                    let (_, pbo) = spec.layer_offsets(l - 1);
-                    mul_act_grad_colsum(
-                        dx,
-                        &acts[l - 1][r0 * fi..(r0 + rows) * fi],
-                        spec.activation,
-                        &mut grads[pbo..pbo + fi],
-                        acc,
-                    );
-                    if l + 1 != nl {
-                        use_a = !use_a;
-                    }
-                }
-            }
-            r0 += rows;
+                });
         }
     }
 }
@@ -815,6 +943,51 @@ mod tests {
             dy < 1e-6 && dg < 1e-5,
             "blocked differs: out {dy}, grads {dg}"
         );
+    }
+
+    #[test]
+    fn chunked_pass_equals_one_chunk_for_any_thread_count() {
+        let spec = MlpSpec::new(6, &[9, 7], 3, Activation::Elu);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut one = CpuMlp::new(spec.clone(), &mut rng);
+        one.set_chunk_rows(usize::MAX);
+        one.set_row_block(2);
+        let mut chunked = one.clone();
+        chunked.set_chunk_rows(3); // 11 rows: chunks of 3, 3, 3, 2
+        let batch = 11;
+        let x: Vec<f32> = (0..batch * 6).map(|_| rng.gen_range(-2.0..2.0)).collect();
+        let w: Vec<f32> = (0..batch * 3).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let y1 = one.forward(&x, batch).to_vec();
+        one.backward(&x, &w, batch);
+        let mut by_threads = Vec::new();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut net = chunked.clone();
+            let (y, g) = pool.install(|| {
+                let y = net.forward(&x, batch).to_vec();
+                net.backward(&x, &w, batch);
+                (y, net.grads().to_vec())
+            });
+            // Forward rows are computed alone: the same to the bit whatever the chunks.
+            assert_eq!(y, y1, "{threads} threads");
+            by_threads.push(g);
+        }
+        assert!(
+            by_threads.windows(2).all(|p| p[0] == p[1]),
+            "gradients depend on the thread count"
+        );
+        let dg = by_threads[0]
+            .iter()
+            .zip(one.grads())
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max);
+        assert!(dg < 1e-5, "chunked gradients differ by {dg}");
+        // A smaller batch after a larger one reuses the buffers and gives the one-chunk result too.
+        let y_small = chunked.forward(&x[..4 * 6], 4).to_vec();
+        assert_eq!(y_small, y1[..4 * 3]);
     }
 
     #[test]

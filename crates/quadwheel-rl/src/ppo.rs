@@ -451,7 +451,7 @@ impl Ppo {
     }
 
     /// Rollout step: normalise and store the observations, sample actions `[num_envs x action_dim]` into
-    /// `actions`, store means, log-probs and values. Actor and critic run on separate rayon tasks.
+    /// `actions`, store means, log-probs and values. Actor and critic run side by side (`rayon::join`).
     pub fn act(&mut self, obs: &[f32], critic_obs: &[f32], actions: &mut [f32]) {
         let st = &mut self.storage;
         let (n, od, cd, ad) = (st.num_envs, st.obs_dim, st.critic_obs_dim, st.action_dim);

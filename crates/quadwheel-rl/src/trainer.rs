@@ -1,8 +1,9 @@
 //! Training loop: rollouts on a [`VecEnv`], PPO updates, per-iteration callback and CSV log, atomic
 //! checkpoints, bit-identical resume and the final policy file.
 //!
-//! Threads: the trainer runs actor and critic on separate rayon tasks (`rayon::join`), in whatever rayon pool
-//! it is called from (`pool.install(|| trainer.run(..))`). Results do not depend on the thread count.
+//! Threads: the trainer runs actor and critic side by side (`rayon::join`), each network's batch cut into fixed
+//! chunks that run as rayon tasks ([`crate::mlp::CpuMlp`]), in whatever rayon pool it is called from
+//! (`pool.install(|| trainer.run(..))`). Results do not depend on the thread count.
 
 use crate::config::PpoConfig;
 use crate::env::{EpisodeStats, PolicyLayout, StepResult, VecEnv};
