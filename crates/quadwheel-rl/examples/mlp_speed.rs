@@ -2,10 +2,7 @@
 use quadwheel_rl::mlp::*;
 use rand::SeedableRng;
 fn cpu_ns() -> u64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
-        .unwrap_or(0)
+    quadwheel_rl::bench::thread_cpu_ns().unwrap_or(0)
 }
 fn main() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);

@@ -1,10 +1,7 @@
 //! Single-thread timing of one minibatch step in wall and on-CPU time (robust to a busy machine).
 use std::time::Instant;
 fn cpu_ns() -> u64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
-        .unwrap_or(0)
+    quadwheel_rl::bench::thread_cpu_ns().unwrap_or(0)
 }
 fn main() {
     let mut ppo = quadwheel_rl::bench::bench_learner().unwrap();

@@ -75,6 +75,13 @@ impl Default for BenchOptions {
     }
 }
 
+/// This thread's on-CPU time in ns (Linux `/proc/thread-self/schedstat`), `None` elsewhere: timings that a busy
+/// machine does not inflate (the examples use it).
+pub fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
 fn pool(threads: usize) -> Result<rayon::ThreadPool, RlError> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
