@@ -1,10 +1,19 @@
-//! Per-network on-CPU time of forward+backward at the PPO minibatch size (robust on a busy machine).
+//! Per-network on-CPU time of forward+backward at the PPO minibatch size (robust on a busy machine), on one
+//! thread: a network's batch chunks run on the rayon pool it is called in, so the timings run in a 1-thread pool.
 use quadwheel_rl::mlp::*;
 use rand::SeedableRng;
 fn cpu_ns() -> u64 {
     quadwheel_rl::bench::thread_cpu_ns().unwrap_or(0)
 }
 fn main() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    pool.install(timings);
+}
+
+fn timings() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut a = CpuMlp::new(
         MlpSpec::new(57, &[512, 256, 128], 16, Activation::Elu),
