@@ -627,7 +627,7 @@ fn run_trial<'p>(
         last_action: [0.0; NUM_JOINTS],
         step: 0,
         ret: 0.0,
-        term_sums: [0.0; 7],
+        term_sums: [0.0; quadwheel_tasks::recovery::NUM_REWARD_TERMS],
         pose_index: 0,
         success_streak: 0,
     };

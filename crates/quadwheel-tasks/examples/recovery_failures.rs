@@ -47,7 +47,7 @@ fn main() -> anyhow::Result<()> {
         last_action: [0.0; 16],
         step: 0,
         ret: 0.0,
-        term_sums: [0.0; 7],
+        term_sums: [0.0; quadwheel_tasks::recovery::NUM_REWARD_TERMS],
         pose_index: 0,
         success_streak: 0,
     };

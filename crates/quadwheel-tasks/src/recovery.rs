@@ -35,6 +35,11 @@ pub struct RecoveryRewards {
     pub orientation: f64,
     pub joint_track: f64,
     pub standing: f64,
+    /// Ours, not in the paper's table (0: off): r_base_lin_vel_xy, the squared horizontal speed of
+    /// the base (world frame, m^2/s^2), a travel penalty. Why: the slow tail of the stairs row is
+    /// the robot going over a step edge while it gets up and tumbling down the flight; a get-up
+    /// that travels less goes over fewer edges.
+    pub base_lin_vel_xy: f64,
     /// Multiply every term by the control dt (Isaac Lab's convention).
     pub scale_by_dt: bool,
 }
@@ -49,13 +54,17 @@ impl Default for RecoveryRewards {
             orientation: 0.5,
             joint_track: 1.0,
             standing: 50.0,
+            base_lin_vel_xy: 0.0,
             scale_by_dt: true,
         }
     }
 }
 
+/// Number of reward terms: the paper's seven and our optional travel penalty.
+pub const NUM_REWARD_TERMS: usize = 8;
+
 /// Names of the reward terms, in the order of [`reward_terms`].
-pub const REWARD_TERMS: [&str; 7] = [
+pub const REWARD_TERMS: [&str; NUM_REWARD_TERMS] = [
     "r_dof_torq",
     "r_dof_acc",
     "r_action_rate",
@@ -63,6 +72,7 @@ pub const REWARD_TERMS: [&str; 7] = [
     "r_orientation",
     "r_joint_track",
     "r_standing",
+    "r_base_lin_vel_xy",
 ];
 
 /// The recovery task's settings (everything the paper leaves open is chosen here, in one place).
@@ -372,7 +382,7 @@ pub struct RecoveryEnvState {
     pub last_action: [f32; NUM_JOINTS],
     pub step: u32,
     pub ret: f32,
-    pub term_sums: [f32; 7],
+    pub term_sums: [f32; NUM_REWARD_TERMS],
     pub pose_index: usize,
     /// Consecutive control ticks the success test has passed (see `success_hold_s`).
     pub success_streak: u32,
@@ -386,7 +396,7 @@ pub fn reward_terms(
     h_star: f64,
     cfg: &RecoveryConfig,
     default_q: &[f64; NUM_JOINTS],
-) -> [f64; 7] {
+) -> [f64; NUM_REWARD_TERMS] {
     let tau2: f64 = sim.torques.iter().map(|t| t * t).sum();
     let acc2: f64 = sim.joint_acc().iter().map(|a| a * a).sum();
     let rate: f64 = action
@@ -409,7 +419,18 @@ pub fn reward_terms(
     // tilted between the two thresholds and collect +50 every step without ever succeeding (seen
     // here after ~300 iterations).
     let standing = cfg.success_test(sim, h_star) as u8 as f64;
-    [tau2, acc2, rate, wheel, orientation, joint_track, standing]
+    let v = sim.base_lin_vel_world();
+    let lin_vel_xy = v[0] * v[0] + v[1] * v[1];
+    [
+        tau2,
+        acc2,
+        rate,
+        wheel,
+        orientation,
+        joint_track,
+        standing,
+        lin_vel_xy,
+    ]
 }
 
 /// The vectorised recovery environment.
@@ -523,7 +544,7 @@ impl RecoveryEnv {
                 last_action: [0.0; NUM_JOINTS],
                 step: 0,
                 ret: 0.0,
-                term_sums: [0.0; 7],
+                term_sums: [0.0; NUM_REWARD_TERMS],
                 pose_index: 0,
                 success_streak: 0,
             });
@@ -565,7 +586,7 @@ fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset, sampler: &ResetSampl
     e.last_action = [0.0; NUM_JOINTS];
     e.step = 0;
     e.ret = 0.0;
-    e.term_sums = [0.0; 7];
+    e.term_sums = [0.0; NUM_REWARD_TERMS];
     e.success_streak = 0;
 }
 
@@ -780,7 +801,18 @@ impl VecEnv for RecoveryEnv {
             e.sim.restore(&r.f64s()?).map_err(|x| x.to_string())?;
             e.rng = r.rng()?;
             r.f32s_into(&mut e.last_action)?;
-            r.f32s_into(&mut e.term_sums)?;
+            // Checkpoints from before r_base_lin_vel_xy hold the paper's seven sums.
+            let sums = r.f64s()?;
+            if sums.len() != NUM_REWARD_TERMS && sums.len() != NUM_REWARD_TERMS - 1 {
+                return Err(format!(
+                    "env state: expected {NUM_REWARD_TERMS} reward sums, found {}",
+                    sums.len()
+                ));
+            }
+            e.term_sums = [0.0; NUM_REWARD_TERMS];
+            for (o, x) in e.term_sums.iter_mut().zip(sums) {
+                *o = x as f32;
+            }
             let v = r.f64s()?;
             if v.len() != 4 {
                 return Err("env state corrupt".into());
@@ -882,6 +914,7 @@ impl VecEnv for RecoveryEnv {
             w.orientation,
             w.joint_track,
             w.standing,
+            w.base_lin_vel_xy,
         ];
         let scale = if w.scale_by_dt { dt } else { 1.0 };
         self.pool.install(|| {
@@ -932,7 +965,7 @@ impl VecEnv for RecoveryEnv {
                     };
                     let success = e.success_streak >= hold;
                     let mut r = 0.0;
-                    for k in 0..7 {
+                    for k in 0..NUM_REWARD_TERMS {
                         let v = weights[k] * terms[k] * scale;
                         e.term_sums[k] += v as f32;
                         r += v;
@@ -1363,7 +1396,7 @@ pub fn evaluate_recovery_from(
                     last_action: [0.0; NUM_JOINTS],
                     step: 0,
                     ret: 0.0,
-                    term_sums: [0.0; 7],
+                    term_sums: [0.0; NUM_REWARD_TERMS],
                     pose_index: 0,
                     success_streak: 0,
                 };
@@ -1758,7 +1791,7 @@ mod tests {
                 last_action: la,
                 step: 0,
                 ret: 0.0,
-                term_sums: [0.0; 7],
+                term_sums: [0.0; NUM_REWARD_TERMS],
                 pose_index: 0,
                 success_streak: 0,
             };

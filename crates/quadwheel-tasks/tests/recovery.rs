@@ -4,7 +4,7 @@
 use quadwheel_robot::RobotConfig;
 use quadwheel_tasks::poses::{DropConfig, PoseDataset};
 use quadwheel_tasks::recovery::{
-    clearance, reward_terms, HoldBreaks, RecoveryConfig, RecoveryTrainConfig,
+    clearance, reward_terms, HoldBreaks, RecoveryConfig, RecoveryTrainConfig, REWARD_TERMS,
 };
 
 fn small_config() -> RecoveryTrainConfig {
@@ -78,6 +78,28 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
         assert_eq!(gated.success_test_failures(&sim, h), speed_only);
         assert_eq!(paper.success_test_failures(&sim, h), HoldBreaks::default());
     }
+}
+
+#[test]
+fn r_base_lin_vel_xy_is_the_squared_horizontal_base_speed_and_off_by_default() {
+    let (mut sim, h, q, _, _) = stood_on_the_first_tile();
+    let (qpos, mut qvel) = sim.state();
+    // The free joint's first three velocities are the base's world-frame linear velocity.
+    (qvel[0], qvel[1], qvel[2]) = (0.6, -0.8, 1.5);
+    sim.set_state(&qpos, &qvel).unwrap();
+    let cfg = RecoveryConfig::default();
+    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &cfg, &q);
+    assert_eq!(REWARD_TERMS[7], "r_base_lin_vel_xy");
+    // 0.6^2 + 0.8^2 = 1.0; the vertical speed does not count.
+    assert!(
+        (terms[7] - 1.0).abs() < 1e-9,
+        "r_base_lin_vel_xy = {}",
+        terms[7]
+    );
+    assert_eq!(
+        cfg.rewards.base_lin_vel_xy, 0.0,
+        "not in the paper's table: off"
+    );
 }
 
 #[test]
