@@ -35,11 +35,14 @@ pub struct RecoveryRewards {
     pub orientation: f64,
     pub joint_track: f64,
     pub standing: f64,
-    /// Ours, not in the paper's table (0: off): r_base_lin_vel_xy, the squared horizontal speed of
-    /// the base (world frame, m^2/s^2), a travel penalty. Why: the slow tail of the stairs row is
-    /// the robot going over a step edge while it gets up and tumbling down the flight; a get-up
-    /// that travels less goes over fewer edges.
-    pub base_lin_vel_xy: f64,
+    /// Ours, not in the paper's table (0: off): r_base_displacement, how far (m) the base has
+    /// moved horizontally from where the episode started, beyond `displacement_free` (a get-up
+    /// in place costs nothing), paid each tick. Why: the slow tail of the stairs row is the robot
+    /// going over a step edge while it gets up and tumbling down the flight, which ends far from
+    /// the start. (A speed penalty, |v_xy|^2, was tried first and dropped: it pays a slow get-up.)
+    pub base_displacement: f64,
+    /// Horizontal displacement (m) that r_base_displacement lets pass free.
+    pub displacement_free: f64,
     /// Multiply every term by the control dt (Isaac Lab's convention).
     pub scale_by_dt: bool,
 }
@@ -54,13 +57,14 @@ impl Default for RecoveryRewards {
             orientation: 0.5,
             joint_track: 1.0,
             standing: 50.0,
-            base_lin_vel_xy: 0.0,
+            base_displacement: 0.0,
+            displacement_free: 0.3,
             scale_by_dt: true,
         }
     }
 }
 
-/// Number of reward terms: the paper's seven and our optional travel penalty.
+/// Number of reward terms: the paper's seven and our optional displacement penalty.
 pub const NUM_REWARD_TERMS: usize = 8;
 
 /// Names of the reward terms, in the order of [`reward_terms`].
@@ -72,7 +76,7 @@ pub const REWARD_TERMS: [&str; NUM_REWARD_TERMS] = [
     "r_orientation",
     "r_joint_track",
     "r_standing",
-    "r_base_lin_vel_xy",
+    "r_base_displacement",
 ];
 
 /// The recovery task's settings (everything the paper leaves open is chosen here, in one place).
@@ -388,9 +392,11 @@ pub struct RecoveryEnvState {
     pub success_streak: u32,
 }
 
-/// Reward terms of one step, unweighted (paper formulas).
+/// Reward terms of one step, unweighted (paper formulas, then ours). `start_xy` is the base's
+/// horizontal position at the episode's start (for r_base_displacement).
 pub fn reward_terms(
     sim: &RobotSim,
+    start_xy: [f64; 2],
     action: &[f32],
     last: &[f32],
     h_star: f64,
@@ -419,8 +425,9 @@ pub fn reward_terms(
     // tilted between the two thresholds and collect +50 every step without ever succeeding (seen
     // here after ~300 iterations).
     let standing = cfg.success_test(sim, h_star) as u8 as f64;
-    let v = sim.base_lin_vel_world();
-    let lin_vel_xy = v[0] * v[0] + v[1] * v[1];
+    let p = sim.base_pos();
+    let moved = (p[0] - start_xy[0]).hypot(p[1] - start_xy[1]);
+    let displacement = (moved - cfg.rewards.displacement_free).max(0.0);
     [
         tau2,
         acc2,
@@ -429,7 +436,7 @@ pub fn reward_terms(
         orientation,
         joint_track,
         standing,
-        lin_vel_xy,
+        displacement,
     ]
 }
 
@@ -801,7 +808,7 @@ impl VecEnv for RecoveryEnv {
             e.sim.restore(&r.f64s()?).map_err(|x| x.to_string())?;
             e.rng = r.rng()?;
             r.f32s_into(&mut e.last_action)?;
-            // Checkpoints from before r_base_lin_vel_xy hold the paper's seven sums.
+            // Checkpoints from before r_base_displacement hold the paper's seven sums.
             let sums = r.f64s()?;
             if sums.len() != NUM_REWARD_TERMS && sums.len() != NUM_REWARD_TERMS - 1 {
                 return Err(format!(
@@ -914,7 +921,7 @@ impl VecEnv for RecoveryEnv {
             w.orientation,
             w.joint_track,
             w.standing,
-            w.base_lin_vel_xy,
+            w.base_displacement,
         ];
         let scale = if w.scale_by_dt { dt } else { 1.0 };
         self.pool.install(|| {
@@ -948,7 +955,9 @@ impl VecEnv for RecoveryEnv {
                         reset_env(e, &poses, sampler);
                         return;
                     }
-                    let terms = reward_terms(&e.sim, a, &e.last_action, h_star, cfg, &dq);
+                    let q0 = &poses.poses[e.pose_index].qpos;
+                    let terms =
+                        reward_terms(&e.sim, [q0[0], q0[1]], a, &e.last_action, h_star, cfg, &dq);
                     // r_standing is the tick's test (the reward table's indicator), paid on each
                     // tick it passes. With a hold the episode ends at the first streak: a success
                     // if it lasts the hold, else a failure (terminal) on the tick it breaks, so a

@@ -69,7 +69,7 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
             !gated.success_test(&sim, h),
             "the gate fails a moving base (qvel[{index}] = {speed})"
         );
-        let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &gated, &q);
+        let terms = reward_terms(&sim, [0.0, 0.0], &[0.0; 16], &[0.0; 16], h, &gated, &q);
         assert_eq!(terms[6], 0.0, "no r_standing for a pass through the test");
         let speed_only = HoldBreaks {
             speed: 1,
@@ -81,25 +81,27 @@ fn the_speed_gate_fails_a_pass_through_the_test_and_keeps_a_still_stand() {
 }
 
 #[test]
-fn r_base_lin_vel_xy_is_the_squared_horizontal_base_speed_and_off_by_default() {
-    let (mut sim, h, q, _, _) = stood_on_the_first_tile();
-    let (qpos, mut qvel) = sim.state();
-    // The free joint's first three velocities are the base's world-frame linear velocity.
-    (qvel[0], qvel[1], qvel[2]) = (0.6, -0.8, 1.5);
-    sim.set_state(&qpos, &qvel).unwrap();
-    let cfg = RecoveryConfig::default();
-    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &cfg, &q);
-    assert_eq!(REWARD_TERMS[7], "r_base_lin_vel_xy");
-    // 0.6^2 + 0.8^2 = 1.0; the vertical speed does not count.
-    assert!(
-        (terms[7] - 1.0).abs() < 1e-9,
-        "r_base_lin_vel_xy = {}",
-        terms[7]
-    );
+fn r_base_displacement_counts_the_distance_from_the_start_beyond_the_free_radius() {
+    let (sim, h, q, _, _) = stood_on_the_first_tile();
+    let p = sim.base_pos();
+    let mut cfg = RecoveryConfig::default();
+    assert_eq!(REWARD_TERMS[7], "r_base_displacement");
     assert_eq!(
-        cfg.rewards.base_lin_vel_xy, 0.0,
+        cfg.rewards.base_displacement, 0.0,
         "not in the paper's table: off"
     );
+    let at = |start: [f64; 2], cfg: &RecoveryConfig| {
+        reward_terms(&sim, start, &[0.0; 16], &[0.0; 16], h, cfg, &q)[7]
+    };
+    // Started where it stands: nothing. 0.3 m away is the free radius: nothing.
+    assert_eq!(at([p[0], p[1]], &cfg), 0.0);
+    assert_eq!(at([p[0] - 0.3, p[1]], &cfg), 0.0);
+    // 0.6 m and 0.8 m away (1.0 m): 1.0 - 0.3 = 0.7 m beyond the free radius.
+    let d = at([p[0] - 0.6, p[1] + 0.8], &cfg);
+    assert!((d - 0.7).abs() < 1e-9, "r_base_displacement = {d}");
+    cfg.rewards.displacement_free = 0.0;
+    let d = at([p[0] - 0.6, p[1] + 0.8], &cfg);
+    assert!((d - 1.0).abs() < 1e-9, "no free radius: {d}");
 }
 
 #[test]
@@ -112,7 +114,7 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
         "standing robot: c = {c:?}, feet {}",
         sim.contacts.feet_in_contact()
     );
-    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &paper, &q);
+    let terms = reward_terms(&sim, [0.0, 0.0], &[0.0; 16], &[0.0; 16], h, &paper, &q);
     assert_eq!(terms[6], 1.0, "r_standing fires when standing");
     assert!(
         (terms[4] - 1.0).abs() < 0.01,
@@ -133,7 +135,7 @@ fn standing_robot_passes_the_clearance_test_and_a_fallen_one_does_not() {
     assert!(!ok);
     let f = paper.success_test_failures(&sim, h);
     assert_eq!((f.orientation, f.speed), (1, 0), "upside down: {f:?}");
-    let terms = reward_terms(&sim, &[0.0; 16], &[0.0; 16], h, &paper, &q);
+    let terms = reward_terms(&sim, [0.0, 0.0], &[0.0; 16], &[0.0; 16], h, &paper, &q);
     assert_eq!(terms[6], 0.0);
     assert!((terms[4] - (-2.0f64).exp()).abs() < 0.02, "{}", terms[4]);
     assert_eq!(terms[5], 0.0, "joint tracking is gated on g_bz < -3/4");
