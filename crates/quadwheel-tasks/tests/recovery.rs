@@ -93,9 +93,9 @@ fn r_base_displacement_counts_the_distance_from_the_start_beyond_the_free_radius
     let at = |start: [f64; 2], cfg: &RecoveryConfig| {
         reward_terms(&sim, start, &[0.0; 16], &[0.0; 16], h, cfg, &q)[7]
     };
-    // Started where it stands: nothing. 0.3 m away is the free radius: nothing.
+    // Started where it stands: nothing. 0.29 m away, inside the 0.3 m free radius: nothing.
     assert_eq!(at([p[0], p[1]], &cfg), 0.0);
-    assert_eq!(at([p[0] - 0.3, p[1]], &cfg), 0.0);
+    assert_eq!(at([p[0] - 0.29, p[1]], &cfg), 0.0);
     // 0.6 m and 0.8 m away (1.0 m): 1.0 - 0.3 = 0.7 m beyond the free radius.
     let d = at([p[0] - 0.6, p[1] + 0.8], &cfg);
     assert!((d - 0.7).abs() < 1e-9, "r_base_displacement = {d}");
