@@ -131,6 +131,7 @@ impl RecoveryPolicy for RecoveryController {
         let default_q = world.robot.default_joint_pos();
         write_obs(st, &self.config, world, &default_q, &mut obs, &mut critic);
         self.policy.act(&obs, &mut action);
+        st.record_history(&self.config, &default_q);
         st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
         st.noise_step += 1;
         let c = &self.config;
@@ -619,18 +620,11 @@ fn run_trial<'p>(
     let substeps = cfg.imu_substeps.max(1);
     let dt_sub = sw.physics.dt;
     let dt = dt_sub * substeps as f64;
-    let mut st = RecoveryEnvState {
+    let mut st = RecoveryEnvState::new(
         sim,
-        noise_seed: seed ^ 0x0b5e_7a71_0000_0000 ^ trial as u64,
-        noise_step: 0,
-        rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7ec0_7e11),
-        last_action: [0.0; NUM_JOINTS],
-        step: 0,
-        ret: 0.0,
-        term_sums: [0.0; quadwheel_tasks::recovery::NUM_REWARD_TERMS],
-        pose_index: 0,
-        success_streak: 0,
-    };
+        seed ^ 0x0b5e_7a71_0000_0000 ^ trial as u64,
+        ChaCha8Rng::seed_from_u64(seed ^ 0x7ec0_7e11),
+    );
     // Start pose.
     let j = cfg.start_jitter;
     let sx = world.start.x + rng.gen_range(-j..=j);
@@ -949,7 +943,7 @@ fn run_trial<'p>(
             },
         };
         if !matches!(out.policy, PolicyCommand::Recovery) {
-            st.last_action = [0.0; NUM_JOINTS];
+            st.clear_memory();
         }
         for _ in 0..substeps {
             if !st.sim.control_step(&targets) {

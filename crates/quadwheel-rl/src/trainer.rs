@@ -766,6 +766,98 @@ pub fn export_policy_averaged(
     Ok(a.iteration)
 }
 
+/// Rewrites a training checkpoint for an actor with more observation terms: `layout` must keep the
+/// checkpoint's actor terms as its first terms, add terms after them, and keep its critic and action
+/// terms. The new inputs' first-layer weights start at zero, so the widened actor acts exactly as the
+/// checkpoint's until training moves them; their Adam first moments start at zero and their second
+/// moments repeat the old inputs' in order (input `i` takes input `i mod d_old`'s), so their first
+/// steps are as large as the old weights' (with zero second moments and the run's bias correction near
+/// 1, Adam's first steps on them would be ~30x larger: a 8950 widened so had a KL of 0.15 against the
+/// 0.01 target and lost a third of its training success in three iterations). Everything else
+/// (critic, log-std, optimiser, learning rate, RNG, env state) carries over, so `--resume` from `out`
+/// goes on from the same iteration. Refused with empirical normalisation (its statistics are per input). Returns the
+/// old and new actor input widths.
+pub fn widen_checkpoint_obs(
+    checkpoint: &Path,
+    layout: &PolicyLayout,
+    out: &Path,
+) -> Result<(usize, usize), RlError> {
+    let bytes =
+        std::fs::read(checkpoint).map_err(|e| RlError::Io(checkpoint.display().to_string(), e))?;
+    let r = Reader::new(checkpoint, &bytes)?;
+    check_checkpoint_header(&r)?;
+    let cfg: PpoConfig = r.meta_json("config")?;
+    let mut state: CheckpointState = r.meta_json("state")?;
+    if cfg.empirical_normalization {
+        return Err(r.err("uses empirical normalisation: its actor input cannot be widened".into()));
+    }
+    let old = &state.layout;
+    let keeps_prefix = layout.obs_terms.len() > old.obs_terms.len()
+        && layout.obs_terms[..old.obs_terms.len()] == old.obs_terms[..];
+    if !keeps_prefix
+        || layout.critic_obs_terms != old.critic_obs_terms
+        || layout.action_terms != old.action_terms
+    {
+        let what = layout
+            .diff(old, true)
+            .unwrap_or_else(|| "the same layout".into());
+        return Err(r.err(format!(
+            "cannot widen: the new layout must add actor observation terms after the checkpoint's and keep its critic and action terms ({what})"
+        )));
+    }
+    let (d_old, d_new) = (old.obs_dim(), layout.obs_dim());
+    let old_spec = MlpSpec::new(d_old, &cfg.actor_hidden, old.action_dim(), cfg.activation);
+    let new_spec = MlpSpec::new(d_new, &cfg.actor_hidden, old.action_dim(), cfg.activation);
+    let (na_old, na_new) = (old_spec.num_params(), new_spec.num_params());
+    // W_0 is stored [in x out]: the new inputs are rows appended after the old ones.
+    let h0 = old_spec.sizes[1];
+    let widen = |v: &[f32], repeat_rows: bool| -> Vec<f32> {
+        let mut w = Vec::with_capacity(na_new + v.len() - na_old);
+        w.extend_from_slice(&v[..d_old * h0]);
+        for i in d_old..d_new {
+            if repeat_rows {
+                let j = i % d_old;
+                w.extend_from_slice(&v[j * h0..(j + 1) * h0]);
+            } else {
+                w.resize(w.len() + h0, 0.0);
+            }
+        }
+        w.extend_from_slice(&v[d_old * h0..]);
+        w
+    };
+    let actor = widen(&r.f32("actor", &[na_old])?, false);
+    let critic = r.f32(
+        "critic",
+        &[MlpSpec::new(old.critic_obs_dim(), &cfg.critic_hidden, 1, cfg.activation).num_params()],
+    )?;
+    let log_std = r.f32("log_std", &[old.action_dim()])?;
+    let n_adam = na_old + critic.len() + log_std.len();
+    let adam_m = widen(&r.f32("adam.m", &[n_adam])?, false);
+    let adam_v = widen(&r.f32("adam.v", &[n_adam])?, true);
+    let mut tensors = vec![
+        OwnedTensor::f32("actor", vec![actor.len()], &actor),
+        OwnedTensor::f32("critic", vec![critic.len()], &critic),
+        OwnedTensor::f32("log_std", vec![log_std.len()], &log_std),
+        OwnedTensor::f32("adam.m", vec![adam_m.len()], &adam_m),
+        OwnedTensor::f32("adam.v", vec![adam_v.len()], &adam_v),
+    ];
+    if state.env_state {
+        tensors.push(OwnedTensor::u8("env_state", &r.u8("env_state")?));
+    }
+    state.layout = layout.clone();
+    let mut meta = r.meta.clone();
+    meta.insert("state".to_string(), erased::Json::to_json(&state));
+    write_safetensors(out, &tensors, meta)?;
+    tracing::info!(
+        from = %checkpoint.display(),
+        to = %out.display(),
+        d_old,
+        d_new,
+        "actor input widened (new inputs start at weight 0)"
+    );
+    Ok((d_old, d_new))
+}
+
 /// Keep the header and the rows of iterations `<= iteration` (a resumed run re-logs the later ones).
 fn truncate_csv(path: &Path, iteration: usize) -> Result<(), RlError> {
     let Ok(text) = std::fs::read_to_string(path) else {

@@ -373,3 +373,84 @@ fn the_task_record_travels_from_the_run_to_its_checkpoints_policy_and_exports() 
     assert!(e.contains("task record"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The point mass whose actor also sees its velocity a second time (a stand-in for a history term).
+struct Widened(PointMass);
+impl VecEnv for Widened {
+    fn num_envs(&self) -> usize {
+        self.0.num_envs()
+    }
+    fn layout(&self) -> PolicyLayout {
+        let mut l = self.0.layout();
+        l.obs_terms.push(Term::new("velocity_again", 2));
+        l
+    }
+    fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
+        let n = self.0.num_envs();
+        let mut narrow = vec![0.0; 4 * n];
+        self.0.observe(&mut narrow, critic_obs);
+        for e in 0..n {
+            obs[6 * e..6 * e + 4].copy_from_slice(&narrow[4 * e..4 * e + 4]);
+            obs[6 * e + 4] = narrow[4 * e + 2];
+            obs[6 * e + 5] = narrow[4 * e + 3];
+        }
+    }
+    fn save_state(&self) -> Option<Vec<u8>> {
+        self.0.save_state()
+    }
+    fn load_state(&mut self, state: &[u8]) -> Result<(), String> {
+        self.0.load_state(state)
+    }
+    fn step(&mut self, actions: &[f32], out: &mut quadwheel_rl::StepResult) {
+        self.0.step(actions, out)
+    }
+}
+
+#[test]
+fn widened_checkpoint_acts_as_the_original_and_resumes() {
+    let dir = tmp_dir("widen");
+    trained(&dir, vec![16, 8]);
+    let ckpt = dir.join("model_2.safetensors");
+    let wide = dir.join("wide.safetensors");
+    let wide_layout = Widened(PointMass::new(8, 2)).layout();
+    let dims = quadwheel_rl::trainer::widen_checkpoint_obs(&ckpt, &wide_layout, &wide).unwrap();
+    assert_eq!(dims, (4, 6));
+    // The new inputs start at weight zero: whatever they hold, the action is the original's.
+    let wide_policy = dir.join("wide-policy.safetensors");
+    quadwheel_rl::trainer::export_policy(&wide, &wide_policy).unwrap();
+    let mut narrow = Policy::load(
+        &dir.join("policy.safetensors"),
+        &PointMass::new(1, 2).layout(),
+    )
+    .unwrap();
+    let mut widened = Policy::load(&wide_policy, &wide_layout).unwrap();
+    let (mut a, mut b) = ([0.0f32; 2], [0.0f32; 2]);
+    narrow.act(&[0.7, -0.4, 0.3, -0.1], &mut a);
+    widened.act(&[0.7, -0.4, 0.3, -0.1, 5.0, -3.0], &mut b);
+    for i in 0..2 {
+        assert!(
+            (a[i] - b[i]).abs() < 1e-6,
+            "action {i}: {} vs {}",
+            a[i],
+            b[i]
+        );
+    }
+    // It resumes at the checkpoint's iteration and trains on.
+    let mut t = Trainer::resume(
+        Widened(PointMass::new(8, 2)),
+        &wide,
+        None,
+        TrainerOptions::default(),
+    )
+    .unwrap();
+    t.run(3, |_| {}).unwrap();
+    assert!(t.ppo.actor.params().iter().all(|x| x.is_finite()));
+    // A layout that changes the critic (or drops an actor term) is refused.
+    let e = err_of(quadwheel_rl::trainer::widen_checkpoint_obs(
+        &ckpt,
+        &Renamed(PointMass::new(8, 2)).layout(),
+        &dir.join("bad.safetensors"),
+    ));
+    assert!(e.contains("cannot widen"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -39,18 +39,11 @@ fn main() -> anyhow::Result<()> {
         world.robot.default_joint_pos(),
         world.robot.joint_limits(),
     );
-    let mut st = RecoveryEnvState {
-        sim: world.make_sim()?,
-        noise_seed: 7,
-        noise_step: 0,
-        rng: rand_chacha::ChaCha8Rng::seed_from_u64(7),
-        last_action: [0.0; 16],
-        step: 0,
-        ret: 0.0,
-        term_sums: [0.0; quadwheel_tasks::recovery::NUM_REWARD_TERMS],
-        pose_index: 0,
-        success_streak: 0,
-    };
+    let mut st = RecoveryEnvState::new(
+        world.make_sim()?,
+        7,
+        rand_chacha::ChaCha8Rng::seed_from_u64(7),
+    );
     let mut obs = vec![0.0f32; layout.obs_dim()];
     let mut critic = vec![0.0f32; layout.critic_obs_dim()];
     let mut act = vec![0.0f32; layout.action_dim()];
@@ -70,7 +63,7 @@ fn main() -> anyhow::Result<()> {
         };
         tot += 1;
         let diff = terrain.tiles[pose.tile as usize].difficulty;
-        st.last_action = [0.0; 16];
+        st.clear_memory();
         let z0 = st.sim.base_pos()[2];
         let (mut up3, mut up_steps) = (0usize, 0usize);
         let (mut feet4, mut upright, mut clear, mut ok) = (0, 0, 0, false);
@@ -85,6 +78,7 @@ fn main() -> anyhow::Result<()> {
             st.noise_step += 1;
             write_obs(&mut st, &cfg.task, &world, &dq, &mut obs, &mut critic);
             pol.act(&obs, &mut act);
+            st.record_history(&cfg.task, &dq);
             // Wheel velocity targets at the action clip (the policy asks for more wheel speed
             // than the action space gives).
             let clip = 0.95 * cfg.task.action_clip as f32;

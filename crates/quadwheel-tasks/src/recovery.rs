@@ -131,7 +131,18 @@ pub struct RecoveryConfig {
     pub success_max_lin_vel: f64,
     /// Ours (0: off): likewise the base's angular speed (rad/s).
     pub success_max_ang_vel: f64,
+    /// Ours (0: off, the paper's 57-value actor): the actor also sees its last this many
+    /// [`PROPRIO_OBS`]-value observations, most recent first (as observed: noisy), after the
+    /// current one; the critic's input is unchanged. Before a history is full its missing frames
+    /// repeat the current one. Contact timing over a few ticks is what a blind actor can tell a
+    /// step edge by.
+    pub actor_history: usize,
 }
+
+/// Values in the actor's proprioceptive observation (paper Table I).
+pub const PROPRIO_OBS: usize = 9 + 3 * NUM_JOINTS;
+/// The most frames [`RecoveryConfig::actor_history`] accepts.
+pub const MAX_ACTOR_HISTORY: usize = 16;
 
 /// Episodes between two steps of [`RecoveryConfig::success_hold_curriculum`] at least.
 pub const HOLD_CURRICULUM_MIN_EPISODES: u64 = 500;
@@ -199,6 +210,7 @@ impl Default for RecoveryConfig {
             success_hold_curriculum: 0.0,
             success_max_lin_vel: 0.0,
             success_max_ang_vel: 0.0,
+            actor_history: 0,
         }
     }
 }
@@ -390,6 +402,53 @@ pub struct RecoveryEnvState {
     pub pose_index: usize,
     /// Consecutive control ticks the success test has passed (see `success_hold_s`).
     pub success_streak: u32,
+    /// The actor's past observations, most recent first (`actor_history` frames of
+    /// [`PROPRIO_OBS`]); the first `history_len` are valid.
+    pub history: Vec<f32>,
+    pub history_len: usize,
+}
+
+impl RecoveryEnvState {
+    /// A fresh state on `sim`: no last action, no history, step 0.
+    pub fn new(sim: RobotSim, noise_seed: u64, rng: ChaCha8Rng) -> Self {
+        RecoveryEnvState {
+            sim,
+            noise_seed,
+            noise_step: 0,
+            rng,
+            last_action: [0.0; NUM_JOINTS],
+            step: 0,
+            ret: 0.0,
+            term_sums: [0.0; NUM_REWARD_TERMS],
+            pose_index: 0,
+            success_streak: 0,
+            history: Vec::new(),
+            history_len: 0,
+        }
+    }
+
+    /// Starts a new episode's observations: no last action, no history.
+    pub fn clear_memory(&mut self) {
+        self.last_action = [0.0; NUM_JOINTS];
+        self.history_len = 0;
+    }
+
+    /// Pushes the actor's current observation (the frame [`write_obs`] gives now) into the history;
+    /// call it once per control step, after the policy has acted on that observation and before
+    /// the step. Nothing without `actor_history`.
+    pub fn record_history(&mut self, cfg: &RecoveryConfig, default_q: &[f64; NUM_JOINTS]) {
+        let k = cfg.actor_history;
+        if k == 0 {
+            return;
+        }
+        self.history.resize(k * PROPRIO_OBS, 0.0);
+        self.history
+            .copy_within(0..(k - 1) * PROPRIO_OBS, PROPRIO_OBS);
+        let mut frame = [0.0f32; PROPRIO_OBS];
+        actor_frame(self, cfg, default_q, &mut frame);
+        self.history[..PROPRIO_OBS].copy_from_slice(&frame);
+        self.history_len = (self.history_len + 1).min(k);
+    }
 }
 
 /// Reward terms of one step, unweighted (paper formulas, then ours). `start_xy` is the base's
@@ -482,8 +541,12 @@ pub fn recovery_layout(cfg: &RecoveryConfig) -> PolicyLayout {
     ];
     let mut critic = proprio.clone();
     critic.push(Term::new("height_scan", cfg.height_scan.len()));
+    let mut actor = proprio;
+    for j in 1..=cfg.actor_history {
+        actor.push(Term::new(&format!("history_{j}"), PROPRIO_OBS));
+    }
     PolicyLayout {
-        obs_terms: proprio,
+        obs_terms: actor,
         critic_obs_terms: critic,
         action_terms: vec![
             Term::new("leg_pos", NUM_LEG_JOINTS),
@@ -543,18 +606,11 @@ impl RecoveryEnv {
         for i in 0..num_envs {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(i as u64 + 1);
-            envs.push(RecoveryEnvState {
-                sim: world.make_sim()?,
-                noise_seed: seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(i as u64 + 1)),
-                noise_step: 0,
+            envs.push(RecoveryEnvState::new(
+                world.make_sim()?,
+                seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(i as u64 + 1)),
                 rng,
-                last_action: [0.0; NUM_JOINTS],
-                step: 0,
-                ret: 0.0,
-                term_sums: [0.0; NUM_REWARD_TERMS],
-                pose_index: 0,
-                success_streak: 0,
-            });
+            ));
         }
         let mut env = RecoveryEnv {
             cfg,
@@ -590,7 +646,7 @@ fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset, sampler: &ResetSampl
     // Poses were validated against this model when loaded; a size mismatch cannot happen here.
     let _ = e.sim.set_state(&p.qpos, &p.qvel);
     e.pose_index = i;
-    e.last_action = [0.0; NUM_JOINTS];
+    e.clear_memory();
     e.step = 0;
     e.ret = 0.0;
     e.term_sums = [0.0; NUM_REWARD_TERMS];
@@ -647,7 +703,21 @@ fn proprio_obs(
     k + NUM_JOINTS
 }
 
-/// Writes the actor (noisy) and critic (clean + height scan) observations of one env.
+/// The actor's current proprioceptive frame, as [`write_obs`] writes it (the same noise draws).
+fn actor_frame(
+    e: &RecoveryEnvState,
+    cfg: &RecoveryConfig,
+    default_q: &[f64; NUM_JOINTS],
+    out: &mut [f32; PROPRIO_OBS],
+) {
+    let p = Proprio::read(&e.sim, default_q);
+    let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
+    noise.set_stream(e.noise_step);
+    proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), out);
+}
+
+/// Writes the actor (noisy, then its history when `actor_history` is set) and critic (clean +
+/// height scan) observations of one env.
 pub fn write_obs(
     e: &mut RecoveryEnvState,
     cfg: &RecoveryConfig,
@@ -660,7 +730,15 @@ pub fn write_obs(
     let n = &cfg.noise;
     let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
     noise.set_stream(e.noise_step);
-    proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), obs);
+    let k = proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), obs);
+    for j in 0..cfg.actor_history {
+        let o = k * (j + 1);
+        if j < e.history_len {
+            obs[o..o + k].copy_from_slice(&e.history[j * k..(j + 1) * k]);
+        } else {
+            obs.copy_within(0..k, o);
+        }
+    }
     // Critic: the same terms without noise, then the privileged height scan.
     let c = proprio_obs(&p, &e.last_action, cfg, None, critic);
     let scan = &mut critic[c..c + cfg.height_scan.len()];
@@ -736,9 +814,16 @@ pub fn recovery_symmetry(cfg: &RecoveryConfig) -> Symmetry {
         index.extend(joints.index.iter().map(|&i| base + i));
         sign.extend(&joints.sign);
     }
+    // The actor's history frames mirror as its current frame does.
+    let (mut actor_index, mut actor_sign) = (index.clone(), sign.clone());
+    for j in 1..=cfg.actor_history {
+        let base = j * PROPRIO_OBS;
+        actor_index.extend(index.iter().map(|&i| base + i));
+        actor_sign.extend(&sign);
+    }
     let obs = SignedPermutation {
-        index: index.clone(),
-        sign: sign.clone(),
+        index: actor_index,
+        sign: actor_sign,
     };
     let (nx, ny) = (cfg.height_scan.nx, cfg.height_scan.ny);
     let base = index.len();
@@ -796,6 +881,10 @@ impl VecEnv for RecoveryEnv {
             self.hold_ema,
             self.episodes_since_hold as f64,
         ]);
+        for e in &self.envs {
+            w.put_u64(e.history_len as u64);
+            w.put_f32s(&e.history);
+        }
         Some(w.bytes)
     }
 
@@ -869,6 +958,20 @@ impl VecEnv for RecoveryEnv {
                 (self.hold_ema, self.episodes_since_hold) = (h[1], h[2] as u64);
             }
         }
+        // Checkpoints from before the actor history (or without one) end here: no history yet.
+        if !r.at_end() {
+            let k = self.cfg.actor_history * PROPRIO_OBS;
+            for e in self.envs.iter_mut() {
+                let len = r.u64()? as usize;
+                let h = r.f64s()?;
+                if h.len() == k {
+                    e.history = h.into_iter().map(|x| x as f32).collect();
+                    e.history_len = len.min(self.cfg.actor_history);
+                } else {
+                    e.history_len = 0;
+                }
+            }
+        }
         // Resumed on a smaller pose dataset (e.g. a 100,000-drop run continued on the first
         // 16,220): an episode begun from a pose the new dataset does not hold starts afresh from
         // one it does, so that its end is recorded against a pose that exists.
@@ -931,6 +1034,7 @@ impl VecEnv for RecoveryEnv {
                 .zip(actions.par_chunks(ad))
                 .zip(self.scratch.par_iter_mut())
                 .for_each(|((e, a), s)| {
+                    e.record_history(cfg, &dq);
                     let targets = action_to_targets(
                         a,
                         cfg.action_clip,
@@ -1081,8 +1185,15 @@ impl RecoveryTrainConfig {
     /// Checks the values a TOML file can get wrong, naming the field.
     pub fn validate(&self) -> Result<(), String> {
         let (t, d) = (&self.terrain, &self.drop);
-        let checks: [(bool, String); 11] = [
+        let checks: [(bool, String); 12] = [
             (self.num_envs > 0, "num_envs must be at least 1".into()),
+            (
+                self.task.actor_history <= MAX_ACTOR_HISTORY,
+                format!(
+                    "task.actor_history must be at most {MAX_ACTOR_HISTORY} frames, got {}",
+                    self.task.actor_history
+                ),
+            ),
             (
                 self.task.success_max_lin_vel >= 0.0 && self.task.success_max_ang_vel >= 0.0,
                 format!(
@@ -1397,18 +1508,11 @@ pub fn evaluate_recovery_from(
             .par_chunks(32)
             .map(|chunk| -> Result<Vec<Option<TrialOutcome>>, TaskError> {
                 let mut pol = policy.clone();
-                let mut state = RecoveryEnvState {
-                    sim: world.make_sim()?,
-                    noise_seed: eval_seed ^ chunk[0] as u64,
-                    noise_step: 0,
-                    rng: ChaCha8Rng::seed_from_u64(eval_seed),
-                    last_action: [0.0; NUM_JOINTS],
-                    step: 0,
-                    ret: 0.0,
-                    term_sums: [0.0; NUM_REWARD_TERMS],
-                    pose_index: 0,
-                    success_streak: 0,
-                };
+                let mut state = RecoveryEnvState::new(
+                    world.make_sim()?,
+                    eval_seed ^ chunk[0] as u64,
+                    ChaCha8Rng::seed_from_u64(eval_seed),
+                );
                 let mut obs = vec![0.0f32; layout.obs_dim()];
                 let mut critic = vec![0.0f32; layout.critic_obs_dim()];
                 let mut action = vec![0.0f32; layout.action_dim()];
@@ -1438,7 +1542,7 @@ pub fn evaluate_recovery_from(
                             p.tile
                         }
                     };
-                    state.last_action = [0.0; NUM_JOINTS];
+                    state.clear_memory();
                     let start = state.sim.base_pos();
                     let mut result = (false, f64::NAN);
                     let mut stepped =
@@ -1446,6 +1550,7 @@ pub fn evaluate_recovery_from(
                             state.noise_step += 1;
                             write_obs(state, cfg, world, &default_q, &mut obs, &mut critic);
                             pol.act(&obs, &mut action);
+                            state.record_history(cfg, &default_q);
                             let targets = action_to_targets(
                                 &action,
                                 cfg.action_clip,
@@ -1652,6 +1757,12 @@ mod tests {
         assert_eq!(load("recovery-settled.toml"), want);
         want.task.reset_weighting = 0.5;
         assert_eq!(load("recovery-settled-stage2.toml"), want);
+        let mut want = load("recovery-settled-time-big.toml");
+        want.task.actor_history = 3;
+        assert_eq!(load("recovery-settled-time-big-history.toml"), want);
+        let mut want = base.clone();
+        want.task.actor_history = 3;
+        assert_eq!(load("recovery-history-eval.toml"), want);
     }
 
     #[test]
@@ -1679,6 +1790,7 @@ mod tests {
         assert!(bad(&|c| c.task.success_hold_s = -0.1).contains("success_hold_s"));
         assert!(bad(&|c| c.task.success_hold_curriculum = 1.5).contains("success_hold_curriculum"));
         assert!(bad(&|c| c.task.success_max_lin_vel = -1.0).contains("success_max_lin_vel"));
+        assert!(bad(&|c| c.task.actor_history = 17).contains("actor_history"));
         assert!(RecoveryTrainConfig::default().validate().is_ok());
     }
 
@@ -1792,18 +1904,8 @@ mod tests {
             } else {
                 last
             };
-            let mut st = RecoveryEnvState {
-                sim,
-                noise_seed: 0,
-                noise_step: 0,
-                rng: ChaCha8Rng::seed_from_u64(0),
-                last_action: la,
-                step: 0,
-                ret: 0.0,
-                term_sums: [0.0; NUM_REWARD_TERMS],
-                pose_index: 0,
-                success_streak: 0,
-            };
+            let mut st = RecoveryEnvState::new(sim, 0, ChaCha8Rng::seed_from_u64(0));
+            st.last_action = la;
             let layout = recovery_layout(&tc.task);
             let mut obs = vec![0.0f32; layout.obs_dim()];
             let mut critic = vec![0.0f32; layout.critic_obs_dim()];
@@ -1852,6 +1954,75 @@ mod tests {
                     "seed {seed} critic obs {i}: {x} vs {y}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn the_actor_history_holds_the_last_observations_most_recent_first() {
+        let mut tc = RecoveryTrainConfig::default();
+        tc.terrain.rows = 2;
+        tc.task.actor_history = 2;
+        let cfg = &tc.task;
+        let world = tc.world(quadwheel_robot::RobotConfig::default()).unwrap();
+        let default_q = world.robot.default_joint_pos();
+        let limits = world.robot.joint_limits();
+        let layout = recovery_layout(cfg);
+        assert_eq!(layout.obs_dim(), 3 * PROPRIO_OBS);
+        assert_eq!(
+            layout.critic_obs_dim(),
+            PROPRIO_OBS + cfg.height_scan.len(),
+            "the critic's input is unchanged"
+        );
+        let mut sim = world.make_sim().unwrap();
+        sim.set_pose([0.0, 0.0, 0.8], [0.9, 0.3, 0.2, 0.1], &default_q);
+        let mut st = RecoveryEnvState::new(sim, 5, ChaCha8Rng::seed_from_u64(5));
+        let k = PROPRIO_OBS;
+        let mut frames: Vec<Vec<f32>> = Vec::new();
+        let mut critic = vec![0.0f32; layout.critic_obs_dim()];
+        for tick in 0..4 {
+            let mut obs = vec![0.0f32; layout.obs_dim()];
+            write_obs(&mut st, cfg, &world, &default_q, &mut obs, &mut critic);
+            let current = obs[..k].to_vec();
+            for j in 0..2 {
+                // frame j + 1: the observation j + 1 ticks ago, or the current one before there was one
+                let want = if tick > j {
+                    &frames[tick - 1 - j]
+                } else {
+                    &current
+                };
+                assert_eq!(
+                    &obs[k * (j + 1)..k * (j + 2)],
+                    &want[..],
+                    "tick {tick} frame {j}"
+                );
+            }
+            frames.push(current);
+            st.record_history(cfg, &default_q);
+            let action: Vec<f32> = (0..NUM_JOINTS).map(|i| 0.1 * i as f32 - 0.5).collect();
+            let targets = action_to_targets(&action, 5.0, 0.5, 1.0, &default_q, &limits);
+            assert!(st.sim.control_step(&targets));
+            st.last_action.copy_from_slice(&action);
+            st.noise_step += 1;
+        }
+        assert_ne!(frames[0], frames[1], "the frames move");
+        // A new episode starts with no history.
+        st.clear_memory();
+        let mut obs = vec![0.0f32; layout.obs_dim()];
+        write_obs(&mut st, cfg, &world, &default_q, &mut obs, &mut critic);
+        assert_eq!(&obs[k..2 * k], &obs[..k]);
+        assert_eq!(&obs[2 * k..], &obs[..k]);
+        // Each history frame mirrors as the current frame does.
+        let sym = recovery_symmetry(cfg);
+        sym.validate(layout.obs_dim(), layout.critic_obs_dim(), NUM_JOINTS)
+            .unwrap();
+        let plain = recovery_symmetry(&RecoveryConfig::default()).obs;
+        let row: Vec<f32> = frames[..3].concat();
+        let mut m = vec![0.0f32; row.len()];
+        sym.obs.apply_rows(&row, &mut m);
+        for j in 0..3 {
+            let mut f = vec![0.0f32; k];
+            plain.apply_rows(&frames[j], &mut f);
+            assert_eq!(&m[j * k..(j + 1) * k], &f[..], "frame {j}");
         }
     }
 

@@ -130,6 +130,23 @@ fn recovery_resume_is_bit_identical() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn recovery_resume_with_an_actor_history_is_bit_identical() {
+    let mut cfg = RecoveryTrainConfig::default();
+    cfg.terrain.rows = 2;
+    cfg.task.episode_s = 0.2;
+    // The history frames travel in the checkpoint's env state.
+    cfg.task.actor_history = 2;
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let (poses, dir) = drops(&world, 16, "poses-history");
+    let poses = Arc::new(poses);
+    check(
+        || RecoveryEnv::new(cfg.task.clone(), world.clone(), poses.clone(), 6, 2, 9).unwrap(),
+        "recovery-history",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A run resumed on a smaller pose dataset than it was checkpointed on (session 9: a 100,000-drop
 /// run continued on the first 16,220 panicked with an index out of bounds when an episode begun from
 /// pose 30,977 ended): the episodes from poses the new dataset lacks start afresh, the rest go on.

@@ -84,6 +84,20 @@ enum Command {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// Rewrite a recovery training checkpoint for a config whose actor sees more (`[task]
+    /// actor_history`): the new inputs start at weight zero, so the widened actor acts as the
+    /// checkpoint's; `train recovery --resume OUT --config CONFIG` then goes on from its iteration.
+    WidenCheckpoint {
+        /// The recovery training checkpoint (runs/recovery/model_<N>.safetensors).
+        #[arg(long)]
+        checkpoint: std::path::PathBuf,
+        /// The recovery config to widen for (its actor layout must extend the checkpoint's).
+        #[arg(long)]
+        config: std::path::PathBuf,
+        /// The checkpoint to write (atomically).
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Write a policy as ONNX for a robot's runtime (onnxruntime, TensorRT): input `obs`
     /// [batch, obs_dim], output `actions` [batch, action_dim], the mean action; the metadata holds the
     /// observation/action layout, the task config (action scales, clip, observation scales) and the
@@ -270,6 +284,22 @@ fn run(cli: Cli) -> Result<()> {
                     from.join(", ")
                 );
             }
+            Ok(())
+        }
+        Command::WidenCheckpoint {
+            checkpoint,
+            config,
+            out,
+        } => {
+            let cfg = crate::poses::load_train_config(&config)?;
+            let layout = quadwheel_tasks::recovery::recovery_layout(&cfg.task);
+            let (from, to) =
+                quadwheel_rl::trainer::widen_checkpoint_obs(&checkpoint, &layout, &out)?;
+            println!(
+                "{}: {} with the actor's input widened from {from} to {to} (new inputs at weight 0)",
+                out.display(),
+                checkpoint.display()
+            );
             Ok(())
         }
         Command::ExportOnnx(a) => export_onnx(&a, robot),
