@@ -111,40 +111,36 @@ fn drops(
     (p, dir)
 }
 
-#[test]
-fn recovery_resume_is_bit_identical() {
+/// A recovery run (short episodes, so that some end and are recorded before the checkpoint) with
+/// `tweak` applied to its config resumes bit-identically.
+fn check_recovery(name: &str, tweak: impl Fn(&mut RecoveryTrainConfig)) {
     let mut cfg = RecoveryTrainConfig::default();
     cfg.terrain.rows = 2;
-    // Both reset curricula on: their records travel in the checkpoint too.
-    cfg.task.reset_weighting = 0.5;
-    cfg.task.pose_weighting = 0.5;
-    // Short episodes, so that some end (and are recorded) before the checkpoint.
     cfg.task.episode_s = 0.2;
+    tweak(&mut cfg);
     let world = cfg.world(RobotConfig::default()).unwrap();
-    let (poses, dir) = drops(&world, 16, "poses");
+    let (poses, dir) = drops(&world, 16, &format!("poses-{name}"));
     let poses = Arc::new(poses);
     check(
         || RecoveryEnv::new(cfg.task.clone(), world.clone(), poses.clone(), 6, 2, 9).unwrap(),
-        "recovery",
+        name,
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
+fn recovery_resume_is_bit_identical() {
+    // Both reset curricula on: their records travel in the checkpoint too.
+    check_recovery("recovery", |c| {
+        c.task.reset_weighting = 0.5;
+        c.task.pose_weighting = 0.5;
+    });
+}
+
+#[test]
 fn recovery_resume_with_an_actor_history_is_bit_identical() {
-    let mut cfg = RecoveryTrainConfig::default();
-    cfg.terrain.rows = 2;
-    cfg.task.episode_s = 0.2;
     // The history frames travel in the checkpoint's env state.
-    cfg.task.actor_history = 2;
-    let world = cfg.world(RobotConfig::default()).unwrap();
-    let (poses, dir) = drops(&world, 16, "poses-history");
-    let poses = Arc::new(poses);
-    check(
-        || RecoveryEnv::new(cfg.task.clone(), world.clone(), poses.clone(), 6, 2, 9).unwrap(),
-        "recovery-history",
-    );
-    let _ = std::fs::remove_dir_all(&dir);
+    check_recovery("recovery-history", |c| c.task.actor_history = 2);
 }
 
 /// A run resumed on a smaller pose dataset than it was checkpointed on (session 9: a 100,000-drop
