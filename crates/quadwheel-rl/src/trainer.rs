@@ -775,8 +775,8 @@ pub fn export_policy_averaged(
 /// 1, Adam's first steps on them would be ~30x larger: a 8950 widened so had a KL of 0.15 against the
 /// 0.01 target and lost a third of its training success in three iterations). Everything else
 /// (critic, log-std, optimiser, learning rate, RNG, env state) carries over, so `--resume` from `out`
-/// goes on from the same iteration. Refused with empirical normalisation (its statistics are per input). Returns the
-/// old and new actor input widths.
+/// goes on from the same iteration. Refused with empirical normalisation (its statistics are per
+/// input). Returns the old and new actor input widths.
 pub fn widen_checkpoint_obs(
     checkpoint: &Path,
     layout: &PolicyLayout,
@@ -785,13 +785,17 @@ pub fn widen_checkpoint_obs(
     let bytes =
         std::fs::read(checkpoint).map_err(|e| RlError::Io(checkpoint.display().to_string(), e))?;
     let r = Reader::new(checkpoint, &bytes)?;
-    check_checkpoint_header(&r)?;
-    let cfg: PpoConfig = r.meta_json("config")?;
-    let mut state: CheckpointState = r.meta_json("state")?;
-    if cfg.empirical_normalization {
+    let CheckpointActor {
+        layout: old,
+        spec: old_spec,
+        params: old_actor,
+        obs_norm,
+        cfg,
+        ..
+    } = read_checkpoint_actor(&r)?;
+    if obs_norm.is_some() {
         return Err(r.err("uses empirical normalisation: its actor input cannot be widened".into()));
     }
-    let old = &state.layout;
     let keeps_prefix = layout.obs_terms.len() > old.obs_terms.len()
         && layout.obs_terms[..old.obs_terms.len()] == old.obs_terms[..];
     if !keeps_prefix
@@ -799,14 +803,13 @@ pub fn widen_checkpoint_obs(
         || layout.action_terms != old.action_terms
     {
         let what = layout
-            .diff(old, true)
+            .diff(&old, true)
             .unwrap_or_else(|| "the same layout".into());
         return Err(r.err(format!(
             "cannot widen: the new layout must add actor observation terms after the checkpoint's and keep its critic and action terms ({what})"
         )));
     }
     let (d_old, d_new) = (old.obs_dim(), layout.obs_dim());
-    let old_spec = MlpSpec::new(d_old, &cfg.actor_hidden, old.action_dim(), cfg.activation);
     let new_spec = MlpSpec::new(d_new, &cfg.actor_hidden, old.action_dim(), cfg.activation);
     let (na_old, na_new) = (old_spec.num_params(), new_spec.num_params());
     // W_0 is stored [in x out]: the new inputs are rows appended after the old ones.
@@ -825,7 +828,7 @@ pub fn widen_checkpoint_obs(
         w.extend_from_slice(&v[d_old * h0..]);
         w
     };
-    let actor = widen(&r.f32("actor", &[na_old])?, false);
+    let actor = widen(&old_actor, false);
     let critic = r.f32(
         "critic",
         &[MlpSpec::new(old.critic_obs_dim(), &cfg.critic_hidden, 1, cfg.activation).num_params()],
@@ -841,6 +844,7 @@ pub fn widen_checkpoint_obs(
         OwnedTensor::f32("adam.m", vec![adam_m.len()], &adam_m),
         OwnedTensor::f32("adam.v", vec![adam_v.len()], &adam_v),
     ];
+    let mut state: CheckpointState = r.meta_json("state")?;
     if state.env_state {
         tensors.push(OwnedTensor::u8("env_state", &r.u8("env_state")?));
     }

@@ -703,6 +703,14 @@ fn proprio_obs(
     k + NUM_JOINTS
 }
 
+/// The observation noise of this control step: a pure function of (noise_seed, noise_step), so
+/// every reader of the step's observation draws the same noise.
+fn obs_noise(e: &RecoveryEnvState) -> ChaCha8Rng {
+    let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
+    noise.set_stream(e.noise_step);
+    noise
+}
+
 /// The actor's current proprioceptive frame, as [`write_obs`] writes it (the same noise draws).
 fn actor_frame(
     e: &RecoveryEnvState,
@@ -711,9 +719,7 @@ fn actor_frame(
     out: &mut [f32; PROPRIO_OBS],
 ) {
     let p = Proprio::read(&e.sim, default_q);
-    let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
-    noise.set_stream(e.noise_step);
-    proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), out);
+    proprio_obs(&p, &e.last_action, cfg, Some(&mut obs_noise(e)), out);
 }
 
 /// Writes the actor (noisy, then its history when `actor_history` is set) and critic (clean +
@@ -728,8 +734,7 @@ pub fn write_obs(
 ) {
     let p = Proprio::read(&e.sim, default_q);
     let n = &cfg.noise;
-    let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
-    noise.set_stream(e.noise_step);
+    let mut noise = obs_noise(e);
     let k = proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), obs);
     for j in 0..cfg.actor_history {
         let o = k * (j + 1);
