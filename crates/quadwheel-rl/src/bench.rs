@@ -20,7 +20,9 @@ pub const BENCH_ACTIONS: usize = 16;
 /// Envs of the benchmark rollout: 1,024 x 24 steps = 24,576 samples = 4 minibatches of 6,144.
 pub const BENCH_ENVS: usize = 1024;
 
-/// Result (step and forward times are the best of the repetitions, robust on a shared machine), serialised as `{"step_ms":{"1":x,"2":x},"actor_fwd_ms":{"1":x,"2":x},"update_s":x}`.
+/// Result (step and forward times are the best of the repetitions, robust on a shared machine), serialised as
+/// `{"step_ms":{"1":x,"2":x},"actor_fwd_ms":{"1":x,"2":x},"update_s":x,"chunking":[..],"step_gflops":{..},
+/// "gemm_gflops":{..},"step_share_of_gemm":{..}}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PpoBench {
     /// Milliseconds per 6,144-sample minibatch training step (gather, actor+critic forward, losses, backward,
@@ -36,6 +38,51 @@ pub struct PpoBench {
     /// session 22), interleaved in the same run; by minibatch rows (12,288 is a 6,144-sample minibatch
     /// with symmetry augmentation).
     pub chunking: Vec<ChunkingBench>,
+    /// The minibatch step's arithmetic rate, by thread count: GFLOP/s counted from the layer sizes
+    /// (per row and weight: 2 FLOP forward, 2 for the weight gradient, 2 for the input gradient of
+    /// every layer but the first), over `step_ms`. Losses, activations and Adam are not counted.
+    pub step_gflops: BTreeMap<String, f64>,
+    /// The reference, in the same run: the GFLOP/s of one 512 x 512 x 512 `matmul` on each thread
+    /// at once (the GEMM kernel the networks run on, at a size it runs near its best), by thread
+    /// count.
+    pub gemm_gflops: BTreeMap<String, f64>,
+    /// `step_gflops / gemm_gflops`, by thread count: the share of the GEMM kernel's rate the whole
+    /// step reaches (1 would leave nothing for a faster network code to win without fewer FLOPs).
+    pub step_share_of_gemm: BTreeMap<String, f64>,
+}
+
+/// FLOPs of one row through `net` in a training step, forward and backward (see
+/// [`PpoBench::step_gflops`]).
+pub fn train_flops_per_row(net: &dyn MlpBackend) -> f64 {
+    let sizes = &net.spec().sizes;
+    sizes
+        .windows(2)
+        .enumerate()
+        .map(|(l, w)| {
+            let per_weight = if l == 0 { 4.0 } else { 6.0 };
+            per_weight * (w[0] * w[1]) as f64
+        })
+        .sum()
+}
+
+/// GFLOP/s of `threads` simultaneous 512 x 512 x 512 `matmul`s (one per thread; best of `reps`).
+pub fn gemm_reference_gflops(threads: usize, reps: usize) -> Result<f64, RlError> {
+    const N: usize = 512;
+    let p = pool(threads)?;
+    let a = vec![0.5f32; N * N];
+    let b = vec![0.25f32; N * N];
+    let mut outs = vec![vec![0.0f32; N * N]; threads.max(1)];
+    let mut best = f64::INFINITY;
+    p.install(|| {
+        use rayon::prelude::*;
+        for _ in 0..reps.max(1) + 1 {
+            let t0 = Instant::now();
+            outs.par_iter_mut()
+                .for_each(|c| crate::mlp::matmul(c, &a, &b, N, N, N, false, false));
+            best = best.min(t0.elapsed().as_secs_f64());
+        }
+    });
+    Ok(2.0 * (N * N * N) as f64 * outs.len() as f64 / best / 1e9)
 }
 
 /// One row of [`PpoBench::chunking`].
@@ -135,7 +182,12 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         actor_fwd_ms: BTreeMap::new(),
         update_s: 0.0,
         chunking: Vec::new(),
+        step_gflops: BTreeMap::new(),
+        gemm_gflops: BTreeMap::new(),
+        step_share_of_gemm: BTreeMap::new(),
     };
+    let step_flops =
+        mb as f64 * (train_flops_per_row(&*ppo.actor) + train_flops_per_row(&*ppo.critic));
     for &t in &opts.threads {
         let p = pool(t)?;
         let step_ms = p.install(|| {
@@ -149,6 +201,12 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
             best
         });
         res.step_ms.insert(t.to_string(), step_ms);
+        let step_gflops = step_flops / (step_ms * 1e-3) / 1e9;
+        let gemm = gemm_reference_gflops(t, opts.step_reps)?;
+        res.step_gflops.insert(t.to_string(), step_gflops);
+        res.gemm_gflops.insert(t.to_string(), gemm);
+        res.step_share_of_gemm
+            .insert(t.to_string(), step_gflops / gemm);
         // Actor forward: `t` network copies, each on its share of the rows.
         let mut nets: Vec<Box<dyn MlpBackend>> =
             (0..t.max(1)).map(|_| ppo.actor.clone_box()).collect();
@@ -241,13 +299,20 @@ mod tests {
         };
         let r = bench_ppo(&opts).unwrap();
         let j = serde_json::to_value(&r).unwrap();
-        for k in ["step_ms", "actor_fwd_ms"] {
+        for k in ["step_ms", "actor_fwd_ms", "step_gflops", "gemm_gflops"] {
             for t in ["1", "2"] {
                 let v = j[k][t].as_f64().unwrap();
                 assert!(v > 0.0 && v < 10_000.0, "{k}.{t} = {v}");
             }
         }
         assert!(j["update_s"].is_number());
+        for t in ["1", "2"] {
+            let share = r.step_share_of_gemm[t];
+            assert!(
+                (share - r.step_gflops[t] / r.gemm_gflops[t]).abs() < 1e-12 && share > 0.0,
+                "{share}"
+            );
+        }
         assert_eq!(r.chunking.len(), 2);
         for c in &r.chunking {
             assert!(c.chunked_ms > 0.0 && c.one_chunk_ms > 0.0, "{c:?}");

@@ -25,8 +25,12 @@ pub enum TerrainKind {
     /// Random uniform heightfield noise.
     Rough,
     /// A pyramid (heightfield) rising from the tile edge to a central platform, up to
-    /// `max_slope_deg`: continuous with its neighbours, for locomotion curricula.
+    /// `max_slope_deg`: continuous with its neighbours, for locomotion curricula (Isaac Lab's
+    /// `hf_pyramid_slope`).
     SlopePyramid,
+    /// The inverted pyramid: faces falling from the tile's rim to a central platform, the rim at
+    /// the pyramid's top height, as `StairsDown`'s (Isaac Lab's `hf_pyramid_slope_inv`).
+    SlopePit,
 }
 
 impl TerrainKind {
@@ -39,6 +43,7 @@ impl TerrainKind {
             TerrainKind::Discrete => "discrete",
             TerrainKind::Rough => "rough",
             TerrainKind::SlopePyramid => "slope_pyramid",
+            TerrainKind::SlopePit => "slope_pit",
         }
     }
 }
@@ -62,6 +67,12 @@ pub struct TerrainConfig {
     /// Flat ground around a stairs tile's flight, m (Isaac Lab's `border_width`): at the foot of a
     /// pyramid, at the rim of a pit. 0 (the default) runs the steps to the tile's edge.
     pub border: f64,
+    /// Platform of the slope pyramids (`slope_pyramid`, `slope_pit`), m; `platform` when unset.
+    /// Isaac Lab's sloped sub-terrains use 2 m where its stairs use 3 m.
+    pub slope_platform: Option<f64>,
+    /// Flat ground around a slope pyramid's faces, m (at the foot of a pyramid, the rim of a pit);
+    /// none when unset (Isaac Lab's: 0.25 m).
+    pub slope_border: Option<f64>,
     pub min_block_height: f64,
     pub max_block_height: f64,
     pub blocks_per_tile: usize,
@@ -92,6 +103,8 @@ impl Default for TerrainConfig {
             step_width: 0.3,
             platform: 1.0,
             border: 0.0,
+            slope_platform: None,
+            slope_border: None,
             min_block_height: 0.02,
             max_block_height: 0.2,
             blocks_per_tile: 30,
@@ -304,17 +317,23 @@ impl Terrain {
                     amplitude,
                 }
             }
-            TerrainKind::SlopePyramid => {
+            TerrainKind::SlopePyramid | TerrainKind::SlopePit => {
                 let angle = (d * c.max_slope_deg).to_radians();
                 let n = (t / c.rough_resolution).round() as usize + 1;
-                let top = ((t - c.platform) / 2.0).max(0.0) * angle.tan();
+                let platform = c.slope_platform.unwrap_or(c.platform);
+                let border = c.slope_border.unwrap_or(0.0).clamp(0.0, t / 2.0);
+                let run = ((t - platform) / 2.0 - border).max(0.0);
+                let top = run * angle.tan();
+                let up = kind == TerrainKind::SlopePyramid;
                 let mut heights = Vec::with_capacity(n * n);
                 for j in 0..n {
                     for i in 0..n {
                         let x = i as f64 / (n - 1) as f64 * t - t / 2.0;
                         let y = j as f64 / (n - 1) as f64 * t - t / 2.0;
-                        let from_edge = t / 2.0 - x.abs().max(y.abs());
-                        heights.push((from_edge * angle.tan()).min(top));
+                        // distance in from the flat border towards the platform, 0..run
+                        let inward = (t / 2.0 - border - x.abs().max(y.abs())).clamp(0.0, run);
+                        let h = inward * angle.tan();
+                        heights.push(if up { h } else { top - h });
                     }
                 }
                 TileShape::Rough {
@@ -507,5 +526,46 @@ mod tests {
         let d = TerrainConfig::default();
         let up0 = Terrain::single(&d, TerrainKind::StairsUp, 0.5);
         assert!((up0.height_at(1.95, 0.0) - h).abs() < 1e-12);
+    }
+
+    #[test]
+    fn slope_pyramids_and_pits_rise_from_their_border_to_their_platform() {
+        // Isaac Lab's sloped sub-terrains: 8 m tile, 2 m platform, 0.25 m border; 45 deg at
+        // difficulty 1, so 22.5 deg at 0.5 and faces 2.75 m long.
+        let c = TerrainConfig {
+            tile_size: 8.0,
+            platform: 3.0,
+            slope_platform: Some(2.0),
+            slope_border: Some(0.25),
+            ..TerrainConfig::default()
+        };
+        let tan = 22.5f64.to_radians().tan();
+        let top = 2.75 * tan;
+        let up = Terrain::single(&c, TerrainKind::SlopePyramid, 0.5);
+        let down = Terrain::single(&c, TerrainKind::SlopePit, 0.5);
+        // The heightfield's 0.1 m grid holds the corners of these points exactly.
+        for (x, y, h_up) in [
+            (3.9, 0.0, 0.0),         // the border, flat at 0
+            (3.8, 1.0, 0.0),         // on the border, next to its inner edge
+            (2.75, -0.5, tan),       // 1 m up the face
+            (0.5, 0.9, top),         // the platform
+            (-1.0, -1.0, top),       // the platform's corner
+            (-2.0, 3.0, 0.75 * tan), // the +y face, 0.75 m in
+        ] {
+            assert!(
+                (up.height_at(x, y) - h_up).abs() < 1e-9,
+                "pyramid at ({x}, {y})"
+            );
+            assert!(
+                (down.height_at(x, y) - (top - h_up)).abs() < 1e-9,
+                "pit at ({x}, {y})"
+            );
+        }
+        // Unset, the pyramid is the locomotion curriculum's as before: `platform`, no border.
+        let d = TerrainConfig::default();
+        let old = Terrain::single(&d, TerrainKind::SlopePyramid, 0.5);
+        let tan = (0.5 * d.max_slope_deg).to_radians().tan();
+        assert!((old.height_at(1.5, 0.0) - 0.5 * tan).abs() < 1e-9);
+        assert!((old.height_at(0.0, 0.2) - 1.5 * tan).abs() < 1e-9);
     }
 }

@@ -105,13 +105,23 @@ pub fn train(mut a: TrainArgs, robot: &RobotConfig) -> Result<()> {
     )
 }
 
+/// The tile kinds each `--terrain` row drops on. A row draws among the tiles of its kinds that the
+/// config's `[terrain] columns` hold: the default layout's slopes row is its planar ramps, an Isaac
+/// Lab layout's (`configs/recovery-eval-isaaclab.toml`) its pyramids and pits.
 pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>> {
     let all = [
         (
             "stairs",
             vec![TerrainKind::StairsUp, TerrainKind::StairsDown],
         ),
-        ("slopes", vec![TerrainKind::Slope]),
+        (
+            "slopes",
+            vec![
+                TerrainKind::Slope,
+                TerrainKind::SlopePyramid,
+                TerrainKind::SlopePit,
+            ],
+        ),
         ("discrete", vec![TerrainKind::Discrete]),
         ("flat", vec![TerrainKind::Flat]),
     ];
@@ -268,6 +278,15 @@ mod tests {
             vec![TerrainKind::StairsUp]
         );
         assert_eq!(terrain_kinds("stairs").unwrap()[0].1.len(), 2);
+        // The slopes row is the layout's ramps or, on Isaac Lab's, its pyramids and pits.
+        let slopes = &terrain_kinds("slopes").unwrap()[0].1;
+        for k in [
+            TerrainKind::Slope,
+            TerrainKind::SlopePyramid,
+            TerrainKind::SlopePit,
+        ] {
+            assert!(slopes.contains(&k), "{k:?}");
+        }
         let e = terrain_kinds("stair").unwrap_err().to_string();
         assert!(e.contains("`stair`") && e.contains("stairs_down"), "{e}");
     }
