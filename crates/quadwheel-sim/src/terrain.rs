@@ -28,8 +28,9 @@ pub enum TerrainKind {
     /// `max_slope_deg`: continuous with its neighbours, for locomotion curricula (Isaac Lab's
     /// `hf_pyramid_slope`).
     SlopePyramid,
-    /// The inverted pyramid: faces falling from the tile's rim to a central platform, the rim at
-    /// the pyramid's top height, as `StairsDown`'s (Isaac Lab's `hf_pyramid_slope_inv`).
+    /// The inverted pyramid: faces falling from the tile's rim to a central platform (Isaac Lab's
+    /// `hf_pyramid_slope_inv`). The platform is at 0 and the rim at the pyramid's top height, as
+    /// `StairsDown`'s (the world's ground plane at 0 leaves no room below it).
     SlopePit,
 }
 

@@ -255,6 +255,60 @@ fn stairs_and_blocks_have_the_heights_their_difficulty_asks_for() {
 }
 
 #[test]
+fn slope_pyramids_and_pits_in_mujoco_are_their_height_function() {
+    // Isaac Lab's sloped sub-terrains at 45 deg: the heightfield MuJoCo collides with is the surface
+    // `height_at` gives, on the grid's points (between them MuJoCo's
+    // triangles and our bilinear blend differ only across a cell's diagonal).
+    let tc = TerrainConfig {
+        tile_size: 8.0,
+        slope_platform: Some(2.0),
+        slope_border: Some(0.25),
+        ..TerrainConfig::default()
+    };
+    for kind in [TerrainKind::SlopePyramid, TerrainKind::SlopePit] {
+        let t = Terrain::single(&tc, kind, 1.0);
+        let world = SimWorld::new(
+            RobotConfig::default(),
+            Ground::Terrain(t.clone()),
+            PhysicsConfig::default(),
+        )
+        .unwrap();
+        let mut sim = world.make_sim().unwrap();
+        sim.set_pose(
+            [50.0, 50.0, 0.5],
+            [1.0, 0.0, 0.0, 0.0],
+            &world.robot.default_joint_pos(),
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for _ in 0..300 {
+            let x = f64::from(rng.gen_range(-39i32..=39)) * 0.1;
+            let y = f64::from(rng.gen_range(-39i32..=39)) * 0.1;
+            let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
+            sim.physics
+                .multi_ray([x, y, 5.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
+            let h = 5.0 - dist[0];
+            assert!(
+                (h - t.height_at(x, y)).abs() < 2e-3,
+                "{kind:?}: ray {h} vs height function {} at ({x}, {y})",
+                t.height_at(x, y)
+            );
+            (lo, hi) = (lo.min(h), hi.max(h));
+        }
+        // 2.75 m faces at 45 deg: the platform 2.75 m above the border (pyramid) or below the rim (pit).
+        assert!(
+            lo.abs() < 2e-3 && (hi - 2.75).abs() < 2e-3,
+            "{kind:?}: heights {lo}..{hi}"
+        );
+        let (centre, rim) = (t.height_at(0.0, 0.0), t.height_at(3.9, -3.9));
+        match kind {
+            TerrainKind::SlopePyramid => assert!(centre > 2.74 && rim.abs() < 1e-9),
+            _ => assert!(centre.abs() < 1e-9 && rim > 2.74),
+        }
+    }
+}
+
+#[test]
 fn height_scan_matches_known_heights() {
     let tc = TerrainConfig::default();
     let t = Terrain::single(&tc, TerrainKind::Slope, 0.5);
