@@ -42,9 +42,10 @@ pub struct PpoBench {
     /// (per row and weight: 2 FLOP forward, 2 for the weight gradient, 2 for the input gradient of
     /// every layer but the first), over `step_ms`. Losses, activations and Adam are not counted.
     pub step_gflops: BTreeMap<String, f64>,
-    /// The reference, in the same run: the GFLOP/s of one 512 x 512 x 512 `matmul` on each thread
-    /// at once (the GEMM kernel the networks run on, at a size it runs near its best), by thread
-    /// count.
+    /// The reference, in the same run: the GFLOP/s of `matmul`s of one row block through the
+    /// 512 -> 256 layer (256 x 512 times 512 x 256), one stream per thread at once: the GEMM kernel
+    /// the networks run on, on their own shape, by thread count. (Square 512 or 1,024 matrices ran
+    /// slower than this on an AVX2 machine here.)
     pub gemm_gflops: BTreeMap<String, f64>,
     /// `step_gflops / gemm_gflops`, by thread count: the share of the GEMM kernel's rate the whole
     /// step reaches (1 would leave nothing for a faster network code to win without fewer FLOPs).
@@ -65,24 +66,32 @@ pub fn train_flops_per_row(net: &dyn MlpBackend) -> f64 {
         .sum()
 }
 
-/// GFLOP/s of `threads` simultaneous 512 x 512 x 512 `matmul`s (one per thread; best of `reps`).
+/// GFLOP/s of `threads` simultaneous streams of `matmul`s of the network's own shape (see
+/// [`PpoBench::gemm_gflops`]; best of `reps` rounds of 8 products each).
 pub fn gemm_reference_gflops(threads: usize, reps: usize) -> Result<f64, RlError> {
-    const N: usize = 512;
+    const M: usize = crate::mlp::DEFAULT_ROW_BLOCK;
+    const K: usize = 512;
+    const N: usize = 256;
+    const PER_ROUND: usize = 8;
     let p = pool(threads)?;
-    let a = vec![0.5f32; N * N];
-    let b = vec![0.25f32; N * N];
-    let mut outs = vec![vec![0.0f32; N * N]; threads.max(1)];
+    let a = vec![0.5f32; M * K];
+    let b = vec![0.25f32; K * N];
+    let mut outs = vec![vec![0.0f32; M * N]; threads.max(1)];
     let mut best = f64::INFINITY;
     p.install(|| {
         use rayon::prelude::*;
         for _ in 0..reps.max(1) + 1 {
             let t0 = Instant::now();
-            outs.par_iter_mut()
-                .for_each(|c| crate::mlp::matmul(c, &a, &b, N, N, N, false, false));
+            outs.par_iter_mut().for_each(|c| {
+                for _ in 0..PER_ROUND {
+                    crate::mlp::matmul(c, &a, &b, M, N, K, false, false);
+                }
+            });
             best = best.min(t0.elapsed().as_secs_f64());
         }
     });
-    Ok(2.0 * (N * N * N) as f64 * outs.len() as f64 / best / 1e9)
+    let flops = 2.0 * (M * N * K * PER_ROUND) as f64 * outs.len() as f64;
+    Ok(flops / best / 1e9)
 }
 
 /// One row of [`PpoBench::chunking`].
