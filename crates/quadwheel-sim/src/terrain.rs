@@ -544,7 +544,7 @@ mod tests {
         let top = 2.75 * tan;
         let up = Terrain::single(&c, TerrainKind::SlopePyramid, 0.5);
         let down = Terrain::single(&c, TerrainKind::SlopePit, 0.5);
-        // The heightfield's 0.1 m grid holds the corners of these points exactly.
+        // Points on the heightfield's 0.1 m grid or inside one face (where its blend is exact).
         for (x, y, h_up) in [
             (3.9, 0.0, 0.0),         // the border, flat at 0
             (3.8, 1.0, 0.0),         // on the border, next to its inner edge

@@ -77,11 +77,17 @@ pub fn robot_hash(robot: &RobotConfig) -> u64 {
 }
 
 pub fn terrain_hash(terrain: &Terrain) -> u64 {
-    // `border` came after the first datasets: without one (0) a config hashes as it did before, so
-    // those datasets still load.
+    // `border`, `slope_platform` and `slope_border` came after the first datasets: unset (0, none)
+    // a config hashes as it did before, so those datasets still load.
     let mut text = format!("{:?}", terrain.config);
     if terrain.config.border == 0.0 {
         text = text.replace(", border: 0.0", "");
+    }
+    if terrain.config.slope_platform.is_none() {
+        text = text.replace(", slope_platform: None", "");
+    }
+    if terrain.config.slope_border.is_none() {
+        text = text.replace(", slope_border: None", "");
     }
     fnv1a(text.as_bytes())
 }
