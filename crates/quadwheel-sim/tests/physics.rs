@@ -179,35 +179,44 @@ fn dropped_from_two_metres_settles_on_every_terrain() {
     }
 }
 
+/// A sim of `terrain` with the robot parked far off it, for ray casts at the ground.
+fn ground_probe(terrain: &Terrain) -> quadwheel_sim::RobotSim {
+    let world = SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(terrain.clone()),
+        PhysicsConfig::default(),
+    )
+    .unwrap();
+    let mut sim = world.make_sim().unwrap();
+    sim.set_pose(
+        [50.0, 50.0, 0.5],
+        [1.0, 0.0, 0.0, 0.0],
+        &world.robot.default_joint_pos(),
+    );
+    sim
+}
+
+/// Height of the first surface a ray cast straight down from (x, y, from_z) meets.
+fn ray_height(sim: &mut quadwheel_sim::RobotSim, x: f64, y: f64, from_z: f64) -> f64 {
+    let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
+    sim.physics
+        .multi_ray([x, y, from_z], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
+    from_z - dist[0]
+}
+
 #[test]
 fn stairs_and_blocks_have_the_heights_their_difficulty_asks_for() {
     let tc = TerrainConfig::default();
     for d in [0.0, 0.5, 1.0] {
         let t = Terrain::single(&tc, TerrainKind::StairsUp, d);
-        let world = SimWorld::new(
-            RobotConfig::default(),
-            Ground::Terrain(t.clone()),
-            PhysicsConfig::default(),
-        )
-        .unwrap();
-        let mut sim = world.make_sim().unwrap();
-        sim.set_pose(
-            [50.0, 50.0, 0.5],
-            [1.0, 0.0, 0.0, 0.0],
-            &world.robot.default_joint_pos(),
-        );
+        let mut sim = ground_probe(&t);
         let TileShape::Stairs { step_height, .. } = &t.tiles[0].shape else {
             panic!("not stairs")
         };
         let want = tc.min_step_height + d * (tc.max_step_height - tc.min_step_height);
         assert!((step_height - want).abs() < 1e-12);
         // Cast rays down at the centre of the first two steps: the difference is one step height.
-        let probe = |sim: &mut quadwheel_sim::RobotSim, x: f64| {
-            let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
-            sim.physics
-                .multi_ray([x, 0.0, 10.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
-            10.0 - dist[0]
-        };
+        let probe = |sim: &mut quadwheel_sim::RobotSim, x: f64| ray_height(sim, x, 0.0, 10.0);
         let x1 = tc.tile_size / 2.0 - 0.5 * tc.step_width;
         let x2 = x1 - tc.step_width;
         let (h1, h2) = (probe(&mut sim, x1), probe(&mut sim, x2));
@@ -221,26 +230,12 @@ fn stairs_and_blocks_have_the_heights_their_difficulty_asks_for() {
         assert!((t.height_at(x2, 0.0) - h2).abs() < 1e-6);
     }
     let t = Terrain::single(&tc, TerrainKind::Discrete, 1.0);
-    let world = SimWorld::new(
-        RobotConfig::default(),
-        Ground::Terrain(t.clone()),
-        PhysicsConfig::default(),
-    )
-    .unwrap();
-    let mut sim = world.make_sim().unwrap();
-    sim.set_pose(
-        [50.0, 50.0, 0.5],
-        [1.0, 0.0, 0.0, 0.0],
-        &world.robot.default_joint_pos(),
-    );
+    let mut sim = ground_probe(&t);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut max_h = 0.0f64;
     for _ in 0..400 {
         let (x, y) = (rng.gen_range(-1.9..1.9), rng.gen_range(-1.9..1.9));
-        let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
-        sim.physics
-            .multi_ray([x, y, 5.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
-        let h = 5.0 - dist[0];
+        let h = ray_height(&mut sim, x, y, 5.0);
         assert!(
             (h - t.height_at(x, y)).abs() < 1e-6,
             "ray {h} vs height function {} at ({x}, {y})",
@@ -267,27 +262,13 @@ fn slope_pyramids_and_pits_in_mujoco_are_their_height_function() {
     };
     for kind in [TerrainKind::SlopePyramid, TerrainKind::SlopePit] {
         let t = Terrain::single(&tc, kind, 1.0);
-        let world = SimWorld::new(
-            RobotConfig::default(),
-            Ground::Terrain(t.clone()),
-            PhysicsConfig::default(),
-        )
-        .unwrap();
-        let mut sim = world.make_sim().unwrap();
-        sim.set_pose(
-            [50.0, 50.0, 0.5],
-            [1.0, 0.0, 0.0, 0.0],
-            &world.robot.default_joint_pos(),
-        );
+        let mut sim = ground_probe(&t);
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for _ in 0..300 {
             let x = f64::from(rng.gen_range(-39i32..=39)) * 0.1;
             let y = f64::from(rng.gen_range(-39i32..=39)) * 0.1;
-            let (mut dist, mut gid) = ([0.0f64; 1], [0i32; 1]);
-            sim.physics
-                .multi_ray([x, y, 5.0], &[0.0, 0.0, -1.0], &mut dist, &mut gid, 20.0);
-            let h = 5.0 - dist[0];
+            let h = ray_height(&mut sim, x, y, 5.0);
             assert!(
                 (h - t.height_at(x, y)).abs() < 2e-3,
                 "{kind:?}: ray {h} vs height function {} at ({x}, {y})",
