@@ -123,6 +123,8 @@ fn dropped_from_two_metres_settles_on_every_terrain() {
         TerrainKind::StairsDown,
         TerrainKind::Discrete,
         TerrainKind::Rough,
+        TerrainKind::SlopePyramid,
+        TerrainKind::SlopePit,
     ];
     tc.rows = 3;
     let terrain = Terrain::generate(&tc);
@@ -171,8 +173,12 @@ fn dropped_from_two_metres_settles_on_every_terrain() {
             "fell through {:?}",
             tile.kind
         );
+        let sloped = matches!(
+            tile.kind,
+            TerrainKind::Slope | TerrainKind::SlopePyramid | TerrainKind::SlopePit
+        );
         assert!(
-            speed < 1.0 || tile.kind == TerrainKind::Slope,
+            speed < 1.0 || sloped,
             "{:?} still moving at {speed} m/s",
             tile.kind
         );
