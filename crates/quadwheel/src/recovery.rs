@@ -18,10 +18,12 @@ pub struct EvalArgs {
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub policy: PathBuf,
     /// Task config: its [terrain] and [drop] set where the trials run (e.g.
-    /// configs/recovery-eval-isaaclab.toml: Isaac Lab's stairs layout).
+    /// configs/recovery-eval-isaaclab.toml: Isaac Lab's sub-terrains).
     #[arg(long, default_value = "configs/recovery.toml")]
     pub config: PathBuf,
-    /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves)
+    /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves).
+    /// A row drops on the tiles of its kinds the config's [terrain] columns hold (slopes: ramps, or
+    /// slope_pyramid and slope_pit)
     #[arg(long, default_value = "all")]
     pub terrain: String,
     /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 17-54 min
@@ -144,6 +146,27 @@ pub fn terrain_kinds(name: &str) -> Result<Vec<(&'static str, Vec<TerrainKind>)>
         })
 }
 
+/// Refuses a row whose kinds the layout has no tile of (its trials would all go unsettled, silently).
+fn rows_have_tiles(
+    terrain: &quadwheel_sim::Terrain,
+    rows: &[(&str, Vec<TerrainKind>)],
+    config: &std::path::Path,
+) -> Result<()> {
+    let names = |ks: &mut dyn Iterator<Item = &TerrainKind>| {
+        ks.map(|k| k.name()).collect::<Vec<_>>().join(", ")
+    };
+    for (name, ks) in rows {
+        anyhow::ensure!(
+            terrain.tiles.iter().any(|tile| ks.contains(&tile.kind)),
+            "--terrain {name}: {} has no tile of its kinds ({}) in its [terrain] columns ({})",
+            config.display(),
+            names(&mut ks.iter()),
+            names(&mut terrain.config.columns.iter())
+        );
+    }
+    Ok(())
+}
+
 pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
     anyhow::ensure!(a.trials > 0, "--trials must be at least 1, got 0");
     anyhow::ensure!(
@@ -178,6 +201,9 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
             &|n| pb.set_position(n as u64),
         )?);
         pb.finish_and_clear();
+    }
+    if let (quadwheel_sim::Ground::Terrain(t), None) = (world.ground.as_ref(), &a.poses) {
+        rows_have_tiles(t, &kinds, &a.config)?;
     }
     for (name, ks) in kinds.into_iter().filter(|_| a.poses.is_none()) {
         let pb = crate::progress_bar(a.trials as u64, &format!("eval {name}"));
@@ -287,6 +313,20 @@ mod tests {
         ] {
             assert!(slopes.contains(&k), "{k:?}");
         }
+        // A row the layout has no tile for is refused by name, not left empty.
+        let cfg = quadwheel_sim::TerrainConfig {
+            columns: vec![TerrainKind::Flat, TerrainKind::StairsUp],
+            rows: 2,
+            ..Default::default()
+        };
+        let t = quadwheel_sim::Terrain::generate(&cfg);
+        let path = std::path::Path::new("c.toml");
+        assert!(rows_have_tiles(&t, &terrain_kinds("stairs").unwrap(), path).is_ok());
+        let e = rows_have_tiles(&t, &all, path).unwrap_err().to_string();
+        assert!(
+            e.contains("--terrain slopes: c.toml") && e.contains("(flat, stairs_up)"),
+            "{e}"
+        );
         let e = terrain_kinds("stair").unwrap_err().to_string();
         assert!(e.contains("`stair`") && e.contains("stairs_down"), "{e}");
     }
