@@ -67,12 +67,14 @@ pub fn train_flops_per_row(net: &dyn MlpBackend) -> f64 {
 }
 
 /// GFLOP/s of `threads` simultaneous streams of `matmul`s of the network's own shape (see
-/// [`PpoBench::gemm_gflops`]; best of `reps` rounds of 8 products each).
+/// [`PpoBench::gemm_gflops`]; best of `reps`, at least 30, rounds of 8 products each).
 pub fn gemm_reference_gflops(threads: usize, reps: usize) -> Result<f64, RlError> {
     const M: usize = crate::mlp::DEFAULT_ROW_BLOCK;
     const K: usize = 512;
     const N: usize = 256;
     const PER_ROUND: usize = 8;
+    // a shared machine steals whole rounds now and then: the best of many
+    const MIN_ROUNDS: usize = 30;
     let p = pool(threads)?;
     let a = vec![0.5f32; M * K];
     let b = vec![0.25f32; K * N];
@@ -80,7 +82,7 @@ pub fn gemm_reference_gflops(threads: usize, reps: usize) -> Result<f64, RlError
     let mut best = f64::INFINITY;
     p.install(|| {
         use rayon::prelude::*;
-        for _ in 0..reps.max(1) + 1 {
+        for _ in 0..reps.max(MIN_ROUNDS) + 1 {
             let t0 = Instant::now();
             outs.par_iter_mut().for_each(|c| {
                 for _ in 0..PER_ROUND {
