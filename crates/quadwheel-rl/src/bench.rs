@@ -66,21 +66,20 @@ pub fn train_flops_per_row(net: &dyn MlpBackend) -> f64 {
         .sum()
 }
 
-/// GFLOP/s of `threads` simultaneous streams of `matmul`s of the network's own shape (see
-/// [`PpoBench::gemm_gflops`]; best of `reps`, at least 30, rounds of 8 products each).
-pub fn gemm_reference_gflops(threads: usize, reps: usize) -> Result<f64, RlError> {
+/// GFLOP/s of simultaneous streams of `matmul`s of the network's own shape, one per thread of
+/// `pool` (see [`PpoBench::gemm_gflops`]; best of `reps`, at least 30, rounds of 8 products each).
+pub fn gemm_reference_gflops(pool: &rayon::ThreadPool, reps: usize) -> f64 {
     const M: usize = crate::mlp::DEFAULT_ROW_BLOCK;
     const K: usize = 512;
     const N: usize = 256;
     const PER_ROUND: usize = 8;
     // a shared machine steals whole rounds now and then: the best of many
     const MIN_ROUNDS: usize = 30;
-    let p = pool(threads)?;
     let a = vec![0.5f32; M * K];
     let b = vec![0.25f32; K * N];
-    let mut outs = vec![vec![0.0f32; M * N]; threads.max(1)];
+    let mut outs = vec![vec![0.0f32; M * N]; pool.current_num_threads().max(1)];
     let mut best = f64::INFINITY;
-    p.install(|| {
+    pool.install(|| {
         use rayon::prelude::*;
         for _ in 0..reps.max(MIN_ROUNDS) + 1 {
             let t0 = Instant::now();
@@ -93,7 +92,7 @@ pub fn gemm_reference_gflops(threads: usize, reps: usize) -> Result<f64, RlError
         }
     });
     let flops = 2.0 * (M * N * K * PER_ROUND) as f64 * outs.len() as f64;
-    Ok(flops / best / 1e9)
+    flops / best / 1e9
 }
 
 /// One row of [`PpoBench::chunking`].
@@ -213,7 +212,7 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         });
         res.step_ms.insert(t.to_string(), step_ms);
         let step_gflops = step_flops / (step_ms * 1e-3) / 1e9;
-        let gemm = gemm_reference_gflops(t, opts.step_reps)?;
+        let gemm = gemm_reference_gflops(&p, opts.step_reps);
         res.step_gflops.insert(t.to_string(), step_gflops);
         res.gemm_gflops.insert(t.to_string(), gemm);
         res.step_share_of_gemm

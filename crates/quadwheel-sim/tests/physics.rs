@@ -9,16 +9,21 @@ use quadwheel_sim::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// The built-in robot on `terrain`, default physics.
+fn terrain_world(terrain: &Terrain) -> SimWorld {
+    SimWorld::new(
+        RobotConfig::default(),
+        Ground::Terrain(terrain.clone()),
+        PhysicsConfig::default(),
+    )
+    .expect("world")
+}
+
 fn flat_world() -> SimWorld {
     let mut tc = TerrainConfig::default();
     tc.columns = vec![TerrainKind::Flat];
     tc.rows = 1;
-    SimWorld::new(
-        RobotConfig::default(),
-        Ground::Terrain(Terrain::generate(&tc)),
-        PhysicsConfig::default(),
-    )
-    .expect("world")
+    terrain_world(&Terrain::generate(&tc))
 }
 
 fn default_targets(robot: &RobotConfig) -> JointTargets {
@@ -128,12 +133,7 @@ fn dropped_from_two_metres_settles_on_every_terrain() {
     ];
     tc.rows = 3;
     let terrain = Terrain::generate(&tc);
-    let world = SimWorld::new(
-        RobotConfig::default(),
-        Ground::Terrain(terrain.clone()),
-        PhysicsConfig::default(),
-    )
-    .unwrap();
+    let world = terrain_world(&terrain);
     let mut sim = world.make_sim().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let limits = world.robot.joint_limits();
@@ -187,12 +187,7 @@ fn dropped_from_two_metres_settles_on_every_terrain() {
 
 /// A sim of `terrain` with the robot parked far off it, for ray casts at the ground.
 fn ground_probe(terrain: &Terrain) -> quadwheel_sim::RobotSim {
-    let world = SimWorld::new(
-        RobotConfig::default(),
-        Ground::Terrain(terrain.clone()),
-        PhysicsConfig::default(),
-    )
-    .unwrap();
+    let world = terrain_world(terrain);
     let mut sim = world.make_sim().unwrap();
     sim.set_pose(
         [50.0, 50.0, 0.5],

@@ -77,17 +77,19 @@ pub fn robot_hash(robot: &RobotConfig) -> u64 {
 }
 
 pub fn terrain_hash(terrain: &Terrain) -> u64 {
-    // `border`, `slope_platform` and `slope_border` came after the first datasets: unset (0, none)
-    // a config hashes as it did before, so those datasets still load.
-    let mut text = format!("{:?}", terrain.config);
-    if terrain.config.border == 0.0 {
-        text = text.replace(", border: 0.0", "");
-    }
-    if terrain.config.slope_platform.is_none() {
-        text = text.replace(", slope_platform: None", "");
-    }
-    if terrain.config.slope_border.is_none() {
-        text = text.replace(", slope_border: None", "");
+    // Fields that came after the first datasets, as their unset value prints: left out of the text
+    // while unset, a config hashes as it did before them, so those datasets still load.
+    let c = &terrain.config;
+    let later_fields = [
+        (c.border == 0.0, ", border: 0.0"),
+        (c.slope_platform.is_none(), ", slope_platform: None"),
+        (c.slope_border.is_none(), ", slope_border: None"),
+    ];
+    let mut text = format!("{c:?}");
+    for (unset, printed) in later_fields {
+        if unset {
+            text = text.replace(printed, "");
+        }
     }
     fnv1a(text.as_bytes())
 }

@@ -152,16 +152,16 @@ fn rows_have_tiles(
     rows: &[(&str, Vec<TerrainKind>)],
     config: &std::path::Path,
 ) -> Result<()> {
-    let names = |ks: &mut dyn Iterator<Item = &TerrainKind>| {
-        ks.map(|k| k.name()).collect::<Vec<_>>().join(", ")
-    };
+    fn names(ks: &[TerrainKind]) -> String {
+        ks.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+    }
     for (name, ks) in rows {
         anyhow::ensure!(
             terrain.tiles.iter().any(|tile| ks.contains(&tile.kind)),
             "--terrain {name}: {} has no tile of its kinds ({}) in its [terrain] columns ({})",
             config.display(),
-            names(&mut ks.iter()),
-            names(&mut terrain.config.columns.iter())
+            names(ks),
+            names(&terrain.config.columns)
         );
     }
     Ok(())
