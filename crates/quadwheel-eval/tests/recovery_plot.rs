@@ -15,6 +15,7 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         skipped: 0,
         success_times_s: times,
         by_difficulty: vec![],
+        by_start_relief: vec![],
         success_hold_s: 0.02,
         success_max_lin_vel: 0.0,
         success_max_ang_vel: 0.0,

@@ -1303,7 +1303,12 @@ pub struct RecoveryEvalRow {
     #[serde(skip)]
     pub success_times_s: Vec<f64>,
     /// The same trials split by the tile's difficulty, in five equal bins over [0, 1].
-    pub by_difficulty: Vec<DifficultyBin>,
+    pub by_difficulty: Vec<TrialBin>,
+    /// The same trials split by the terrain's relief under the robot where it starts (m: highest
+    /// less lowest ground within [`START_RELIEF_HALF_WIDTH`] of the base, each axis), bins edged
+    /// by [`START_RELIEF_EDGES`]: a start on a level tread or platform against one across a step
+    /// edge. Where the stairs row's time goes.
+    pub by_start_relief: Vec<TrialBin>,
     /// How long the success test had to hold for a success (s; one control tick is the paper's
     /// test, see `RecoveryConfig::success_hold_s`).
     pub success_hold_s: f64,
@@ -1357,9 +1362,10 @@ impl std::ops::AddAssign for HoldBreaks {
 /// supervisor's default `fall_gravity_z`).
 pub const FALLEN_GRAVITY_Z: f64 = -0.5;
 
-/// Success over the trials whose tile difficulty falls in `[lo, hi)`.
+/// Success over the trials whose key (the tile's difficulty, or the start's relief) falls in
+/// `[lo, hi)`; the last bin of a split also takes every key at or above its `hi`.
 #[derive(Debug, Clone, Serialize)]
-pub struct DifficultyBin {
+pub struct TrialBin {
     pub lo: f64,
     pub hi: f64,
     pub trials: usize,
@@ -1371,6 +1377,32 @@ pub struct DifficultyBin {
 /// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
 pub const DIFFICULTY_BINS: usize = 5;
 
+/// Bin edges (m) of [`RecoveryEvalRow::by_start_relief`]: level (under 2 cm), a low step or
+/// block, a step to 0.2 m, higher.
+pub const START_RELIEF_EDGES: [f64; 5] = [0.0, 0.02, 0.1, 0.2, 2.0];
+
+/// Half width (m) of the square around the base over which a start's relief is taken: the
+/// wheelbase (wheels ~0.2 m ahead of and behind the base, ~0.15 m to its sides) with a margin.
+pub const START_RELIEF_HALF_WIDTH: f64 = 0.3;
+
+/// Highest less lowest terrain height over the axis-aligned square of half width `half` around
+/// `(x, y)`, sampled every 5 cm.
+pub fn terrain_relief(terrain: &quadwheel_sim::Terrain, x: f64, y: f64, half: f64) -> f64 {
+    let n = (2.0 * half / 0.05).round().max(1.0) as usize;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..=n {
+        for j in 0..=n {
+            let h = terrain.height_at(
+                x - half + 2.0 * half * i as f64 / n as f64,
+                y - half + 2.0 * half * j as f64 / n as f64,
+            );
+            lo = lo.min(h);
+            hi = hi.max(h);
+        }
+    }
+    hi - lo
+}
+
 /// One eval trial; `None` when the drop did not settle.
 #[derive(Debug, Clone, Copy)]
 struct TrialOutcome {
@@ -1380,6 +1412,8 @@ struct TrialOutcome {
     /// Time to the first upright tick (the test's orientation part), s (NaN if never upright).
     upright_s: f64,
     difficulty: f64,
+    /// The terrain's relief under the start (see [`RecoveryEvalRow::by_start_relief`]), m.
+    start_relief_m: f64,
     /// Horizontal travel of the base from release to the success (or the end), m.
     travel_m: f64,
     /// The success test held through the hold (success and a hold only).
@@ -1392,18 +1426,27 @@ struct TrialOutcome {
     held_ticks: u32,
 }
 
-fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<DifficultyBin> {
-    (0..DIFFICULTY_BINS)
+fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<TrialBin> {
+    let edges: Vec<f64> = (0..=DIFFICULTY_BINS)
+        .map(|b| b as f64 / DIFFICULTY_BINS as f64)
+        .collect();
+    trial_bins(valid, &edges)
+}
+
+/// Splits `(success, time to success, key)` trials into the bins between consecutive `edges`;
+/// the last bin also takes keys at or above the last edge. NaN keys fall in no bin.
+fn trial_bins(valid: &[(bool, f64, f64)], edges: &[f64]) -> Vec<TrialBin> {
+    let bins = edges.len().saturating_sub(1);
+    (0..bins)
         .map(|b| {
-            let lo = b as f64 / DIFFICULTY_BINS as f64;
-            let hi = (b + 1) as f64 / DIFFICULTY_BINS as f64;
-            let last = b + 1 == DIFFICULTY_BINS;
+            let (lo, hi) = (edges[b], edges[b + 1]);
+            let last = b + 1 == bins;
             let inside: Vec<&(bool, f64, f64)> = valid
                 .iter()
-                .filter(|r| r.2 >= lo && (r.2 < hi || (last && r.2 <= hi)))
+                .filter(|r| r.2 >= lo && (r.2 < hi || last))
                 .collect();
             let times: Vec<f64> = inside.iter().filter(|r| r.0).map(|r| r.1).collect();
-            DifficultyBin {
+            TrialBin {
                 lo,
                 hi,
                 trials: inside.len(),
@@ -1549,6 +1592,8 @@ pub fn evaluate_recovery_from(
                     };
                     state.clear_memory();
                     let start = state.sim.base_pos();
+                    let start_relief_m =
+                        terrain_relief(terrain, start[0], start[1], START_RELIEF_HALF_WIDTH);
                     let mut result = (false, f64::NAN);
                     let mut stepped =
                         |state: &mut RecoveryEnvState, pol: &mut quadwheel_rl::policy::Policy| {
@@ -1620,6 +1665,7 @@ pub fn evaluate_recovery_from(
                         time_s: result.1,
                         upright_s,
                         difficulty,
+                        start_relief_m,
                         travel_m: (end[0] - start[0]).hypot(end[1] - start[1]),
                         held,
                         fell_after,
@@ -1672,6 +1718,14 @@ pub fn evaluate_recovery_from(
             t
         },
         by_difficulty: difficulty_bins(&valid),
+        by_start_relief: trial_bins(
+            &results
+                .iter()
+                .flatten()
+                .map(|r| (r.success, r.time_s, r.start_relief_m))
+                .collect::<Vec<_>>(),
+            &START_RELIEF_EDGES,
+        ),
         success_hold_s: success_hold as f64 * dt,
         success_max_lin_vel: cfg.success_max_lin_vel,
         success_max_ang_vel: cfg.success_max_ang_vel,
@@ -2070,5 +2124,50 @@ mod tests {
         assert_eq!(bins[4].mean_time_s, 1.5);
         assert_eq!(bins[2].trials, 0);
         assert!(bins[2].success_rate.is_nan() && bins[2].mean_time_s.is_nan());
+        // The last bin of any split takes what lies past its top edge.
+        let relief = trial_bins(
+            &[(true, 0.5, 0.0), (true, 1.5, 0.05), (false, f64::NAN, 3.0)],
+            &START_RELIEF_EDGES,
+        );
+        assert_eq!(relief.len(), START_RELIEF_EDGES.len() - 1);
+        assert_eq!(
+            relief.iter().map(|b| b.trials).collect::<Vec<_>>(),
+            [1, 1, 0, 1]
+        );
+        assert_eq!((relief[3].success_rate, relief[1].mean_time_s), (0.0, 1.5));
+    }
+
+    #[test]
+    fn terrain_relief_is_zero_on_flat_ground_and_the_step_across_a_stair_edge() {
+        let tc = RecoveryTrainConfig::from_file(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/recovery.toml"
+        )))
+        .unwrap();
+        let terrain = quadwheel_sim::Terrain::generate(&tc.terrain);
+        let tile = |kind| {
+            terrain
+                .tiles
+                .iter()
+                .filter(|t| t.kind == kind)
+                .max_by(|a, b| a.difficulty.total_cmp(&b.difficulty))
+                .unwrap()
+        };
+        let flat = tile(quadwheel_sim::TerrainKind::Flat);
+        assert_eq!(
+            terrain_relief(&terrain, flat.center[0], flat.center[1], 0.3),
+            0.0
+        );
+        // The hardest pyramid: its platform is level, and a square across the platform's edge
+        // spans a step or two, each at most the config's highest step.
+        let stairs = tile(quadwheel_sim::TerrainKind::StairsUp);
+        let [cx, cy] = stairs.center;
+        assert!(terrain_relief(&terrain, cx, cy, 0.3) < 1e-9);
+        let edge = terrain_relief(&terrain, cx + 0.8, cy, 0.3);
+        let step = tc.terrain.max_step_height;
+        assert!(
+            edge > 0.5 * step && edge <= 2.0 * step + 1e-9,
+            "{edge} vs step {step}"
+        );
     }
 }

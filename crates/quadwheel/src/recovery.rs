@@ -238,19 +238,15 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
             "{:<10} {:>7} {:>12} {:>11} {:>13} {:>11} {:>10} {:>11} {:>10}   by difficulty (5 bins): success % (avg time s)",
             "terrain", "trials", "success (%)", "95 % CI", "avg time (s)", "95 % CI", "median (s)", "upright (s)", "travel (m)"
         );
+        // an empty bin (or one without a success) has no rate (time) to print
+        let bin_text =
+            |b: &quadwheel_tasks::recovery::TrialBin| match (b.trials, b.mean_time_s.is_finite()) {
+                (0, _) => "- (-)".to_string(),
+                (_, false) => format!("{:.0} (-)", 100.0 * b.success_rate),
+                _ => format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s),
+            };
         for r in &rows {
-            let bins: Vec<String> = r
-                .by_difficulty
-                .iter()
-                .map(|b| {
-                    // an empty bin (or one without a success) has no rate (time) to print
-                    match (b.trials, b.mean_time_s.is_finite()) {
-                        (0, _) => "- (-)".to_string(),
-                        (_, false) => format!("{:.0} (-)", 100.0 * b.success_rate),
-                        _ => format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s),
-                    }
-                })
-                .collect();
+            let bins: Vec<String> = r.by_difficulty.iter().map(bin_text).collect();
             let ci = format!(
                 "{:.1}-{:.1}",
                 100.0 * r.success_ci95[0],
@@ -269,6 +265,23 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                 r.mean_upright_s,
                 r.mean_travel_m,
                 bins.join(" / ")
+            );
+            let relief: Vec<String> = r
+                .by_start_relief
+                .iter()
+                .map(|b| {
+                    let top = if b.hi >= 1.0 {
+                        String::new()
+                    } else {
+                        format!("{:.2}", b.hi)
+                    };
+                    format!("{:.2}-{top} m: {} trials, {}", b.lo, b.trials, bin_text(b))
+                })
+                .collect();
+            println!(
+                "{:<10} by the start's relief (ground under the robot): {}",
+                "",
+                relief.join(" / ")
             );
             if r.hold_s > 0.0 {
                 println!(
