@@ -45,7 +45,7 @@ pub struct PpoBench {
     /// The reference, in the same run: the GFLOP/s of `matmul`s of one row block through the
     /// 512 -> 256 layer (256 x 512 times 512 x 256), one stream per thread at once: the GEMM kernel
     /// the networks run on, on their own shape, by thread count. (Square 512 or 1,024 matrices ran
-    /// slower than this on an AVX2 machine here.)
+    /// slower than this on an AVX2 machine here.) Its rounds alternate with the step's repetitions.
     pub gemm_gflops: BTreeMap<String, f64>,
     /// `step_gflops / gemm_gflops`, by thread count: the share of the GEMM kernel's rate the whole
     /// step reaches (1 would leave nothing for a faster network code to win without fewer FLOPs).
@@ -66,33 +66,59 @@ pub fn train_flops_per_row(net: &dyn MlpBackend) -> f64 {
         .sum()
 }
 
-/// GFLOP/s of simultaneous streams of `matmul`s of the network's own shape, one per thread of
-/// `pool` (see [`PpoBench::gemm_gflops`]; best of `reps`, at least 30, rounds of 8 products each).
-pub fn gemm_reference_gflops(pool: &rayon::ThreadPool, reps: usize) -> f64 {
+/// The GEMM reference of [`PpoBench::gemm_gflops`]: simultaneous streams of `matmul`s of the
+/// network's own shape, one per thread of the pool it runs on, timed a round (8 products a stream)
+/// at a time so that its rounds can be interleaved with what it is the reference for.
+pub struct GemmReference {
+    a: Vec<f32>,
+    b: Vec<f32>,
+    outs: Vec<Vec<f32>>,
+    best_s: f64,
+}
+
+impl GemmReference {
     const M: usize = crate::mlp::DEFAULT_ROW_BLOCK;
     const K: usize = 512;
     const N: usize = 256;
     const PER_ROUND: usize = 8;
-    // a shared machine steals whole rounds now and then: the best of many
-    const MIN_ROUNDS: usize = 30;
-    let a = vec![0.5f32; M * K];
-    let b = vec![0.25f32; K * N];
-    let mut outs = vec![vec![0.0f32; M * N]; pool.current_num_threads().max(1)];
-    let mut best = f64::INFINITY;
-    pool.install(|| {
-        use rayon::prelude::*;
-        for _ in 0..reps.max(MIN_ROUNDS) + 1 {
-            let t0 = Instant::now();
-            outs.par_iter_mut().for_each(|c| {
-                for _ in 0..PER_ROUND {
-                    crate::mlp::matmul(c, &a, &b, M, N, K, false, false);
-                }
-            });
-            best = best.min(t0.elapsed().as_secs_f64());
+    /// A shared machine steals whole rounds now and then: the best of at least this many.
+    pub const MIN_ROUNDS: usize = 30;
+
+    /// One stream per thread of `pool`.
+    pub fn new(pool: &rayon::ThreadPool) -> Self {
+        GemmReference {
+            a: vec![0.5f32; Self::M * Self::K],
+            b: vec![0.25f32; Self::K * Self::N],
+            outs: vec![vec![0.0f32; Self::M * Self::N]; pool.current_num_threads().max(1)],
+            best_s: f64::INFINITY,
         }
-    });
-    let flops = 2.0 * (M * N * K * PER_ROUND) as f64 * outs.len() as f64;
-    flops / best / 1e9
+    }
+
+    /// Times one round on `pool` and keeps the best.
+    pub fn round(&mut self, pool: &rayon::ThreadPool) {
+        use rayon::prelude::*;
+        let (a, b) = (&self.a, &self.b);
+        let t0 = Instant::now();
+        pool.install(|| {
+            self.outs.par_iter_mut().for_each(|c| {
+                for _ in 0..Self::PER_ROUND {
+                    crate::mlp::matmul(c, a, b, Self::M, Self::N, Self::K, false, false);
+                }
+            })
+        });
+        self.best_s = self.best_s.min(t0.elapsed().as_secs_f64());
+    }
+
+    /// GFLOP/s of the best round so far (0 before any).
+    pub fn gflops(&self) -> f64 {
+        let flops =
+            2.0 * (Self::M * Self::N * Self::K * Self::PER_ROUND) as f64 * self.outs.len() as f64;
+        if self.best_s.is_finite() {
+            flops / self.best_s / 1e9
+        } else {
+            0.0
+        }
+    }
 }
 
 /// One row of [`PpoBench::chunking`].
@@ -200,19 +226,24 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         mb as f64 * (train_flops_per_row(&*ppo.actor) + train_flops_per_row(&*ppo.critic));
     for &t in &opts.threads {
         let p = pool(t)?;
-        let step_ms = p.install(|| {
-            ppo.train_minibatch(idx);
-            let mut best = f64::INFINITY;
-            for _ in 0..opts.step_reps.max(1) {
+        // The step's repetitions and the GEMM reference's rounds alternate, so that both are
+        // timed over the same stretch of a shared machine's weather.
+        let mut gemm_ref = GemmReference::new(&p);
+        gemm_ref.round(&p);
+        gemm_ref.best_s = f64::INFINITY;
+        p.install(|| ppo.train_minibatch(idx));
+        let mut step_ms = f64::INFINITY;
+        for r in 0..opts.step_reps.max(1).max(GemmReference::MIN_ROUNDS) {
+            if r < opts.step_reps.max(1) {
                 let t0 = Instant::now();
-                ppo.train_minibatch(idx);
-                best = best.min(t0.elapsed().as_secs_f64() * 1e3);
+                p.install(|| ppo.train_minibatch(idx));
+                step_ms = step_ms.min(t0.elapsed().as_secs_f64() * 1e3);
             }
-            best
-        });
+            gemm_ref.round(&p);
+        }
         res.step_ms.insert(t.to_string(), step_ms);
         let step_gflops = step_flops / (step_ms * 1e-3) / 1e9;
-        let gemm = gemm_reference_gflops(&p, opts.step_reps);
+        let gemm = gemm_ref.gflops();
         res.step_gflops.insert(t.to_string(), step_gflops);
         res.gemm_gflops.insert(t.to_string(), gemm);
         res.step_share_of_gemm
