@@ -1372,6 +1372,9 @@ pub struct TrialBin {
     pub success_rate: f64,
     /// Mean time to success over this bin's successful trials, s (NaN when none succeeded).
     pub mean_time_s: f64,
+    /// Mean time to the first upright tick over the same successes, s: `mean_time_s` less this
+    /// is the settling once up.
+    pub mean_upright_s: f64,
 }
 
 /// Number of difficulty bins in [`RecoveryEvalRow::by_difficulty`].
@@ -1426,26 +1429,38 @@ struct TrialOutcome {
     held_ticks: u32,
 }
 
-fn difficulty_bins(valid: &[(bool, f64, f64)]) -> Vec<TrialBin> {
+/// One trial as the splits see it: success, time to success, time to upright (both NaN when
+/// they did not happen) and the key the split bins it by.
+#[derive(Debug, Clone, Copy)]
+struct BinnedTrial {
+    success: bool,
+    time_s: f64,
+    upright_s: f64,
+    key: f64,
+}
+
+fn difficulty_bins(valid: &[BinnedTrial]) -> Vec<TrialBin> {
     let edges: Vec<f64> = (0..=DIFFICULTY_BINS)
         .map(|b| b as f64 / DIFFICULTY_BINS as f64)
         .collect();
     trial_bins(valid, &edges)
 }
 
-/// Splits `(success, time to success, key)` trials into the bins between consecutive `edges`;
-/// the last bin also takes keys at or above the last edge. NaN keys fall in no bin.
-fn trial_bins(valid: &[(bool, f64, f64)], edges: &[f64]) -> Vec<TrialBin> {
+/// Splits trials into the bins between consecutive `edges` by their key; the last bin also
+/// takes keys at or above the last edge. NaN keys fall in no bin.
+fn trial_bins(valid: &[BinnedTrial], edges: &[f64]) -> Vec<TrialBin> {
     let bins = edges.len().saturating_sub(1);
     (0..bins)
         .map(|b| {
             let (lo, hi) = (edges[b], edges[b + 1]);
             let last = b + 1 == bins;
-            let inside: Vec<&(bool, f64, f64)> = valid
+            let inside: Vec<&BinnedTrial> = valid
                 .iter()
-                .filter(|r| r.2 >= lo && (r.2 < hi || last))
+                .filter(|r| r.key >= lo && (r.key < hi || last))
                 .collect();
-            let times: Vec<f64> = inside.iter().filter(|r| r.0).map(|r| r.1).collect();
+            let ok: Vec<&&BinnedTrial> = inside.iter().filter(|r| r.success).collect();
+            let times: Vec<f64> = ok.iter().map(|r| r.time_s).collect();
+            let upright: Vec<f64> = ok.iter().map(|r| r.upright_s).collect();
             TrialBin {
                 lo,
                 hi,
@@ -1456,6 +1471,7 @@ fn trial_bins(valid: &[(bool, f64, f64)], edges: &[f64]) -> Vec<TrialBin> {
                     times.len() as f64 / inside.len() as f64
                 },
                 mean_time_s: mean(&times),
+                mean_upright_s: mean(&upright),
             }
         })
         .collect()
@@ -1695,6 +1711,18 @@ pub fn evaluate_recovery_from(
         }
     };
     let share = |f: &dyn Fn(&TrialOutcome) -> bool| hold_mean(&|r| f64::from(u8::from(f(r))));
+    let binned = |key: &dyn Fn(&TrialOutcome) -> f64| -> Vec<BinnedTrial> {
+        results
+            .iter()
+            .flatten()
+            .map(|r| BinnedTrial {
+                success: r.success,
+                time_s: r.time_s,
+                upright_s: r.upright_s,
+                key: key(r),
+            })
+            .collect()
+    };
     let ok_travel: Vec<f64> = successes.iter().map(|r| r.travel_m).collect();
     let ok_upright: Vec<f64> = successes.iter().map(|r| r.upright_s).collect();
     Ok(RecoveryEvalRow {
@@ -1717,15 +1745,8 @@ pub fn evaluate_recovery_from(
             t.sort_by(f64::total_cmp);
             t
         },
-        by_difficulty: difficulty_bins(&valid),
-        by_start_relief: trial_bins(
-            &results
-                .iter()
-                .flatten()
-                .map(|r| (r.success, r.time_s, r.start_relief_m))
-                .collect::<Vec<_>>(),
-            &START_RELIEF_EDGES,
-        ),
+        by_difficulty: difficulty_bins(&binned(&|r| r.difficulty)),
+        by_start_relief: trial_bins(&binned(&|r| r.start_relief_m), &START_RELIEF_EDGES),
         success_hold_s: success_hold as f64 * dt,
         success_max_lin_vel: cfg.success_max_lin_vel,
         success_max_ang_vel: cfg.success_max_ang_vel,
@@ -2110,23 +2131,33 @@ mod tests {
     #[test]
     fn difficulty_bins_split_success_and_time_by_tile_difficulty() {
         // (success, time to success, difficulty): bin 0 has one success of two, bin 4 holds d = 1.0.
+        let t = |success, time_s: f64, key| BinnedTrial {
+            success,
+            time_s,
+            upright_s: 0.5 * time_s,
+            key,
+        };
         let trials = [
-            (true, 0.5, 0.1),
-            (false, f64::NAN, 0.15),
-            (true, 1.0, 0.9),
-            (true, 2.0, 1.0),
+            t(true, 0.5, 0.1),
+            t(false, f64::NAN, 0.15),
+            t(true, 1.0, 0.9),
+            t(true, 2.0, 1.0),
         ];
         let bins = difficulty_bins(&trials);
         assert_eq!(bins.len(), DIFFICULTY_BINS);
         assert_eq!((bins[0].trials, bins[0].success_rate), (2, 0.5));
         assert_eq!(bins[0].mean_time_s, 0.5);
         assert_eq!((bins[4].trials, bins[4].success_rate), (2, 1.0));
-        assert_eq!(bins[4].mean_time_s, 1.5);
+        assert_eq!((bins[4].mean_time_s, bins[4].mean_upright_s), (1.5, 0.75));
         assert_eq!(bins[2].trials, 0);
         assert!(bins[2].success_rate.is_nan() && bins[2].mean_time_s.is_nan());
         // The last bin of any split takes what lies past its top edge.
         let relief = trial_bins(
-            &[(true, 0.5, 0.0), (true, 1.5, 0.05), (false, f64::NAN, 3.0)],
+            &[
+                t(true, 0.5, 0.0),
+                t(true, 1.5, 0.05),
+                t(false, f64::NAN, 3.0),
+            ],
             &START_RELIEF_EDGES,
         );
         assert_eq!(relief.len(), START_RELIEF_EDGES.len() - 1);

@@ -275,7 +275,13 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                     } else {
                         format!("{:.2}", b.hi)
                     };
-                    format!("{:.2}-{top} m: {} trials, {}", b.lo, b.trials, bin_text(b))
+                    format!(
+                        "{:.2}-{top} m: {} trials, {}, up at {:.2} s",
+                        b.lo,
+                        b.trials,
+                        bin_text(b),
+                        b.mean_upright_s
+                    )
                 })
                 .collect();
             println!(
