@@ -118,6 +118,10 @@ fn shipped_recovery_policy_regression_guard() {
         row.mean_upright_s,
         row.mean_time_s
     );
+    // Flat ground has no relief: every start falls in the split's first (level) bin.
+    let level = &row.by_start_relief[0];
+    assert_eq!((level.lo, level.trials), (0.0, row.trials));
+    assert_eq!(level.success_rate, row.success_rate);
 }
 
 /// The issue's own guard is 85 % (on the one-tick test); held 0.2 s, the shipped settled-run 3000: 99.5 % of
