@@ -13,13 +13,18 @@ use quadwheel_tasks::recovery::{
 use std::path::PathBuf;
 use std::sync::Arc;
 
+/// `eval recovery`'s default task config: Isaac Lab's sub-terrains (the paper trained in Isaac Lab with
+/// robot_lab and does not give its geometry, so the test is laid out as the field's generator lays it).
+pub const EVAL_CONFIG: &str = "configs/recovery-eval-isaaclab.toml";
+
 #[derive(clap::Args)]
 pub struct EvalArgs {
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub policy: PathBuf,
-    /// Task config: its [terrain] and [drop] set where the trials run (e.g.
-    /// configs/recovery-eval-isaaclab.toml: Isaac Lab's sub-terrains).
-    #[arg(long, default_value = "configs/recovery.toml")]
+    /// Task config: its [terrain] and [drop] set where the trials run. The default is Isaac Lab's
+    /// sub-terrains, where the paper trained and evaluated (8 m tiles, drops anywhere on a tile);
+    /// configs/recovery.toml is the training layout (4 m tiles, drops within 1 m of the centre).
+    #[arg(long, default_value = EVAL_CONFIG)]
     pub config: PathBuf,
     /// flat | slopes | stairs | discrete | all (the paper's rows), or stairs_up | stairs_down (the stairs row's halves).
     /// A row drops on the tiles of its kinds the config's [terrain] columns hold (slopes: ramps, or
@@ -275,12 +280,16 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                     } else {
                         format!("{:.2}", b.hi)
                     };
+                    let upright = if b.mean_upright_s.is_finite() {
+                        format!("up at {:.2} s", b.mean_upright_s)
+                    } else {
+                        "up at -".to_string()
+                    };
                     format!(
-                        "{:.2}-{top} m: {} trials, {}, up at {:.2} s",
+                        "{:.2}-{top} m: {} trials, {}, {upright}",
                         b.lo,
                         b.trials,
                         bin_text(b),
-                        b.mean_upright_s
                     )
                 })
                 .collect();
@@ -312,6 +321,30 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The default eval layout is Isaac Lab's pyramid stairs tile (8 m, a 3 m platform, a 1 m border,
+    /// 0.3 m treads, steps to the paper's 0.4 m), drops anywhere on it, and the training config's task:
+    /// the same success test, episode length and observations as the policy was trained with.
+    #[test]
+    fn the_default_eval_layout_is_isaac_labs_with_the_training_task() {
+        use quadwheel_tasks::recovery::RecoveryTrainConfig;
+        let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let eval = RecoveryTrainConfig::from_file(&repo.join(EVAL_CONFIG)).unwrap();
+        let train = RecoveryTrainConfig::from_file(&repo.join("configs/recovery.toml")).unwrap();
+        let t = &eval.terrain;
+        assert_eq!(
+            (t.tile_size, t.platform, t.border, t.step_width),
+            (8.0, 3.0, 1.0, 0.3)
+        );
+        assert_eq!(t.max_step_height, 0.4);
+        assert!(t.columns.contains(&TerrainKind::StairsUp));
+        assert!(t.columns.contains(&TerrainKind::SlopePyramid));
+        assert_eq!(eval.drop.spread, t.tile_size / 2.0);
+        assert_eq!(
+            toml::to_string(&eval.task).unwrap(),
+            toml::to_string(&train.task).unwrap()
+        );
+    }
 
     #[test]
     fn terrain_names_pick_the_paper_rows_or_the_stairs_halves() {
