@@ -31,8 +31,8 @@ pub struct EvalArgs {
     /// slope_pyramid and slope_pit)
     #[arg(long, default_value = "all")]
     pub terrain: String,
-    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): 17-54 min
-    /// on 2 cores here, by the day (4 x 1,000 take 1-2 min).
+    /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): ~66 min on
+    /// 2 cores here on the default layout, 17-54 min on the training layout, by the day (4 x 1,000: 3 min).
     #[arg(long, default_value_t = 25_000)]
     pub trials: usize,
     #[arg(long)]
