@@ -94,6 +94,12 @@ impl GemmReference {
         }
     }
 
+    /// Runs one round on `pool` untimed (the first touches the buffers and wakes the threads).
+    pub fn warm_up(&mut self, pool: &rayon::ThreadPool) {
+        self.round(pool);
+        self.best_s = f64::INFINITY;
+    }
+
     /// Times one round on `pool` and keeps the best.
     pub fn round(&mut self, pool: &rayon::ThreadPool) {
         use rayon::prelude::*;
@@ -229,8 +235,7 @@ pub fn bench_ppo(opts: &BenchOptions) -> Result<PpoBench, RlError> {
         // The step's repetitions and the GEMM reference's rounds alternate, so that both are
         // timed over the same stretch of a shared machine's weather.
         let mut gemm_ref = GemmReference::new(&p);
-        gemm_ref.round(&p);
-        gemm_ref.best_s = f64::INFINITY;
+        gemm_ref.warm_up(&p);
         p.install(|| ppo.train_minibatch(idx));
         let mut step_ms = f64::INFINITY;
         for r in 0..opts.step_reps.max(1).max(GemmReference::MIN_ROUNDS) {

@@ -271,11 +271,14 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                 r.mean_travel_m,
                 bins.join(" / ")
             );
+            let open_bin = r.by_start_relief.len().saturating_sub(1);
             let relief: Vec<String> = r
                 .by_start_relief
                 .iter()
-                .map(|b| {
-                    let top = if b.hi >= 1.0 {
+                .enumerate()
+                .map(|(i, b)| {
+                    // the last bin also takes every relief past its top edge: no top to print
+                    let top = if i == open_bin {
                         String::new()
                     } else {
                         format!("{:.2}", b.hi)
