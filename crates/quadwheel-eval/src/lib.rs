@@ -13,3 +13,4 @@ pub mod push_falls;
 pub mod recording;
 pub mod recovery;
 pub mod report;
+pub mod suite;

@@ -376,6 +376,40 @@ impl WheelOdometryConfig {
         rng
     }
 
+    /// The onboard stack's part of these settings (the encoder noise is the harness's).
+    pub fn stack(&self) -> quadwheel_nav::OdometryConfig {
+        quadwheel_nav::OdometryConfig {
+            enabled: self.enabled,
+            std_floor: self.std_floor,
+            spread_gain: self.spread_gain,
+            rolling_radius_scale: self.rolling_radius_scale,
+        }
+    }
+
+    /// The joint states `sim`'s driver reports at `stamp`: angles, rates with `joint_vel_noise`
+    /// (encoder noise), and the wheels' contact (a real driver's estimate from the legs' load;
+    /// the simulator's contacts here).
+    pub fn joint_states<R: Rng>(
+        &self,
+        sim: &RobotSim,
+        stamp: f64,
+        rng: &mut R,
+    ) -> quadwheel_nav::JointStates {
+        let noise = Normal::new(0.0, self.joint_vel_noise)
+            .ok()
+            .filter(|_| self.joint_vel_noise > 0.0);
+        let mut velocity = sim.joint_vel();
+        for v in &mut velocity {
+            *v += noise.map_or(0.0, |n| n.sample(rng));
+        }
+        quadwheel_nav::JointStates {
+            stamp,
+            position: sim.joint_pos(),
+            velocity,
+            wheel_contact: Some(sim.contacts.foot_contact),
+        }
+    }
+
     /// One odometry sample of `sim` at `stamp` (`None` when disabled or no wheel touches).
     pub fn sample<R: Rng>(
         &self,

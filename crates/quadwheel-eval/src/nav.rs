@@ -24,25 +24,19 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
-use quadwheel_loc::{
-    gravity_aligned_rotation, LocalizationEvent, LocalizationStatus as LocStatus, Localizer,
-    LocalizerConfig,
-};
-use quadwheel_map::costmap::slice_2d;
-use quadwheel_map::{DepthImage, DistanceMap2D, MapConfig, TsdfConfig, VoxelMap};
-use quadwheel_nav::kinematic::crop_into;
+use quadwheel_loc::{gravity_aligned_rotation, LocalizerConfig};
+use quadwheel_map::{DepthImage, DistanceMap2D, VoxelMap};
 use quadwheel_nav::supervisor::Transition;
 use quadwheel_nav::{
-    path_length, plan, AbortCause, LocalizationStatus, Mode, Mppi, MppiConfig, PlannerConfig,
-    PolicyCommand, Pose2D, RotationShim, RotationShimConfig, Supervisor, SupervisorConfig,
-    SupervisorInput, Twist,
+    path_length, AbortCause, Mode, MppiConfig, NavStack, PlannerConfig, PolicyCommand, Pose2D,
+    PriorMap, RecoveryCheckConfig, RotationShimConfig, StackConfig, SupervisorConfig,
 };
 use quadwheel_rl::policy::Policy;
 use quadwheel_robot::{World, NUM_JOINTS};
 use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
-use quadwheel_sim::{JointTargets, RobotSim, SimWorld};
+use quadwheel_sim::{JointTargets, SimWorld};
 use quadwheel_tasks::recovery::{
-    action_to_targets, clearance, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState,
+    action_to_targets, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -69,11 +63,11 @@ pub trait RecoveryPolicy {
     /// Joint targets for this tick. `st` holds the sim and the observation state (last action,
     /// noise counters); `world` is the sim's world (for observation terms such as the height scan).
     fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets;
-    /// The success test that ends RECOVER, on this tick: by default the paper's clearance test
-    /// with epsilon 0.1; a trained policy uses its task's test (`RecoveryConfig::success_test`,
-    /// its epsilon and speed gates), so RECOVER ends on the test the policy was trained on.
-    fn success(&self, sim: &RobotSim, h_star: f64) -> bool {
-        clearance(sim, h_star, 0.1).1
+    /// The success test that ends RECOVER, as the onboard stack runs it on its estimates: by
+    /// default the paper's clearance test with epsilon 0.1; a trained policy gives its task's
+    /// epsilon and rate gate, so RECOVER ends on the test the policy was trained on.
+    fn recovery_check(&self) -> RecoveryCheckConfig {
+        RecoveryCheckConfig::default()
     }
 }
 
@@ -144,8 +138,17 @@ impl RecoveryPolicy for RecoveryController {
             &world.robot.joint_limits(),
         )
     }
-    fn success(&self, sim: &RobotSim, h_star: f64) -> bool {
-        self.config.success_test(sim, h_star)
+    fn recovery_check(&self) -> RecoveryCheckConfig {
+        let c = &self.config;
+        RecoveryCheckConfig {
+            epsilon: c.epsilon,
+            max_ang_vel: if c.success_max_ang_vel > 0.0 {
+                c.success_max_ang_vel
+            } else {
+                RecoveryCheckConfig::default().max_ang_vel
+            },
+            ..RecoveryCheckConfig::default()
+        }
     }
 }
 
@@ -226,8 +229,13 @@ pub struct NavEvalConfig {
     pub goal_tolerance: f64,
     /// The supervisor stops this much inside `goal_tolerance` (estimate error margin, m).
     pub goal_margin: f64,
-    /// Trial time limit (s).
+    /// Shortest trial time limit (s); see [`time_limit`].
     pub time_limit_s: f64,
+    /// The time limit follows the route: the first plan's length over MPPI's `vx_max`, times
+    /// this ...
+    pub time_limit_factor: f64,
+    /// ... plus this (s).
+    pub time_limit_margin_s: f64,
     /// Settling time at the start before the clock runs (s).
     pub settle_s: f64,
     /// Start offset: uniform up to this per axis (m).
@@ -296,6 +304,8 @@ impl Default for NavEvalConfig {
             goal_tolerance: 0.3,
             goal_margin: 0.05,
             time_limit_s: 60.0,
+            time_limit_factor: 2.0,
+            time_limit_margin_s: 15.0,
             settle_s: 0.5,
             start_jitter: 0.1,
             start_yaw_jitter: 0.1,
@@ -309,16 +319,10 @@ impl Default for NavEvalConfig {
                 frequency: 2.5,
             },
             record_every: 5,
-            // Off: the paper's localization is depth + IMU. On (`--odometry-config` with
-            // `enabled = true`), session 21, seed 0, with RELOCALIZE turning at 0.4 rad/s: unpushed
-            // 50 trials, RMSE 0.85 cm against 0.95 cm (46 of 50 trials better), 20.67 s against
-            // 20.70 s; pushed 50 of 50, 23.29 s against 22.86 s, RMSE 0.43 m against 0.39 m (11
-            // relocalisations took over 3 s after standing against 8); at 1.2 rad/s, pushed 22.71 s
-            // against 22.46 s; seed 1 (0.4 rad/s), 100 pushed trials: 22.33 s against 23.03 s.
-            odometry: WheelOdometryConfig {
-                enabled: false,
-                ..WheelOdometryConfig::default()
-            },
+            // On: depth + IMU + leg-wheel odometry, the product's localization (it holds along
+            // featureless shelf rows and corridors where depth alone degenerates). The paper's
+            // depth + IMU is `--localization depth-imu` (`enabled = false`).
+            odometry: WheelOdometryConfig::default(),
         }
     }
 }
@@ -361,6 +365,12 @@ pub struct NavTrial {
     pub failure: Option<FailureCause>,
     /// Time from the start to the end of the trial (s).
     pub time_s: f64,
+    /// The trial's time limit (s; follows the route).
+    #[serde(default)]
+    pub time_limit_s: f64,
+    /// Length of the first plan (m).
+    #[serde(default)]
+    pub route_m: f64,
     /// True distance to B at the end (m).
     pub final_distance_m: f64,
     /// True start pose (x, y, yaw).
@@ -582,21 +592,43 @@ fn pose2(iso: &Isometry3<f64>) -> Pose2D {
     Pose2D::new(iso.translation.x, iso.translation.y, yaw)
 }
 
-/// Minimum of `local` (a crop of the prior slice) and a live slice, cell by cell.
-fn merge_live(local: &mut DistanceMap2D, live: &DistanceMap2D) {
-    for j in 0..local.height {
-        for i in 0..local.width {
-            let (x, y) = local.cell_center(i, j);
-            if live.world_to_cell(x, y).is_some() {
-                let d = live.at_world(x, y);
-                let c = &mut local.data[j * local.width + i];
-                *c = c.min(d);
-            }
-        }
+/// The onboard stack's settings for a trial of `cfg` (the tracker side-steps or not; the recovery
+/// policy's success test).
+pub fn stack_config(
+    cfg: &NavEvalConfig,
+    omnidirectional: bool,
+    recovery_check: RecoveryCheckConfig,
+    seed: u64,
+) -> StackConfig {
+    let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
+    let mut supervisor = cfg.supervisor.clone();
+    supervisor.goal_tolerance = (cfg.goal_tolerance - cfg.goal_margin).max(0.05);
+    StackConfig {
+        localizer: LocalizerConfig { seed, ..loc_cfg },
+        planner: cfg.planner.clone(),
+        mppi: cfg.mppi.clone(),
+        rotation_shim: cfg.rotation_shim,
+        supervisor,
+        omnidirectional,
+        local_map_size: cfg.local_map_size,
+        live_map: cfg.live_map,
+        standing_after_loss_s: cfg.standing_after_loss_s,
+        odometry: cfg.odometry.stack(),
+        recovery_check,
+        ..StackConfig::default()
     }
 }
 
-/// Runs one trial.
+/// The trial's time limit for a first plan of `route_m` metres: the route at the speed limit
+/// times `time_limit_factor`, plus `time_limit_margin_s`, and never under `time_limit_s`.
+pub fn time_limit(cfg: &NavEvalConfig, route_m: f64) -> f64 {
+    let v = f64::from(cfg.mppi.vx_max).max(0.05);
+    cfg.time_limit_s
+        .max(route_m / v * cfg.time_limit_factor + cfg.time_limit_margin_s)
+}
+
+/// Runs one trial: the harness (physics, sensors, the push, the policies, scoring with truth)
+/// around the onboard stack ([`NavStack`]), which sees only the sensor messages.
 #[allow(clippy::too_many_arguments)]
 fn run_trial<'p>(
     world: &World,
@@ -643,8 +675,8 @@ fn run_trial<'p>(
             st.sim.control_step(&hold);
         }
     }
-    // Localizer at the nominal A pose (roll and pitch from the resting accelerometer).
-    let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
+    // The stack, its localizer at the nominal A pose (roll and pitch from the resting
+    // accelerometer).
     let (_, accel) = st.sim.imu();
     let rot = gravity_aligned_rotation(&Vector3::from(accel), world.start.yaw)
         .unwrap_or_else(|| UnitQuaternion::from_euler_angles(0.0, 0.0, world.start.yaw));
@@ -652,62 +684,38 @@ fn run_trial<'p>(
         nalgebra::Translation3::new(world.start.x, world.start.y, st.sim.base_pos()[2]),
         rot,
     );
-    let mut loc = Localizer::new(
-        LocalizerConfig {
-            seed: seed ^ trial as u64,
-            ..loc_cfg
-        },
+    let check = recovery
+        .as_deref()
+        .map_or_else(RecoveryCheckConfig::default, |r| r.recovery_check());
+    let stack_cfg = stack_config(cfg, shake.omnidirectional(), check, seed ^ trial as u64);
+    let mut stack = NavStack::with_localizer(
+        stack_cfg,
+        (*robot).clone(),
+        PriorMap::of_voxel_map(prior_map, prior_slice, global_costmap),
         init,
-    )?;
-    let body_cam = loc_cfg.camera.body_cam();
+        seed.wrapping_add(trial as u64),
+    )
+    .map_err(|e| EvalError::Config(e.to_string()))?;
+    let body_cam = stack.body_cam();
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
     let mut odo_rng = WheelOdometryConfig::noise_rng(seed, trial);
     let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
     let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / dt).round().max(1.0) as usize;
-    let mut live = VoxelMap::new(MapConfig {
-        tsdf: TsdfConfig {
-            free_space_carving: 2.0,
-            ..prior_map.config().tsdf
-        },
-        ..*prior_map.config()
-    });
-    let mut live_slice: Option<DistanceMap2D> = None;
-    // Controllers.
-    let mut mcfg = cfg.mppi.clone();
-    if !shake.omnidirectional() {
-        mcfg.vy_max = 1e-3;
-        mcfg.vy_std = 1e-3;
-    }
-    let mut mppi =
-        Mppi::try_new(mcfg, seed.wrapping_add(trial as u64)).map_err(EvalError::Config)?;
-    let mut shim = (!shake.omnidirectional()).then(|| RotationShim::new(cfg.rotation_shim));
-    let mut sup_cfg = cfg.supervisor.clone();
-    sup_cfg.goal_tolerance = (cfg.goal_tolerance - cfg.goal_margin).max(0.05);
-    let mut sup = Supervisor::new(sup_cfg);
     let goal = Pose2D::new(world.goal.x, world.goal.y, world.goal.yaw);
-    let est0 = pose2(&loc.pose());
-    let mut path = plan(
-        global_costmap,
-        (est0.x, est0.y),
-        (goal.x, goal.y),
-        &cfg.planner,
-    )?;
-    let first_plan = path.clone();
-    let mut plans = vec![(0.0, path.clone())];
-    let mut depth_points = Vec::new();
-    let mut replans = 1usize;
+    stack
+        .set_goal(0.0, goal)
+        .map_err(|e| EvalError::Config(e.to_string()))?;
+    let first_plan = stack.path().to_vec();
+    let route_m = path_length(&first_plan);
     let push_at = push.then(|| {
         let f = rng.gen_range(cfg.push_window[0]..=cfg.push_window[1].max(cfg.push_window[0]));
-        f * path_length(&path)
+        f * route_m
     });
     let push_sign = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
     let mut pushed_at_s = None;
-    let mut local = DistanceMap2D::new([0.0, 0.0], prior_slice.resolution, 0, 0, 0.0);
-    let mut nav_cmd = Twist::ZERO;
-    let mut next_mppi = 0.0;
-    let (mut mppi_s, mut mppi_n) = (0.0, 0usize);
+    let mut depth_points = Vec::new();
     let (mut err2, mut nerr, mut max_err) = (0.0, 0usize, 0.0f64);
     let mut driven_dist = 0.0;
     let mut loc_error = Vec::new();
@@ -715,9 +723,8 @@ fn run_trial<'p>(
     let (mut driven, mut estimated) = (Vec::new(), Vec::new());
     let mut velocity = Vec::new();
     let mut recovered = false;
-    let mut loc_event: Option<LocalizationEvent> = None;
-    let mut gyro = [0.0; 3];
-    let ticks = (cfg.time_limit_s / dt).ceil() as usize;
+    let limit_s = time_limit(cfg, route_m);
+    let ticks = (limit_s / dt).ceil() as usize;
     let mut failure: Option<FailureCause> = Some(FailureCause::Timeout);
     let mut t = 0.0;
     let mut tick = 0usize;
@@ -756,11 +763,11 @@ fn run_trial<'p>(
                 depth: depth.clone(),
                 stamp: t,
             };
-            let u = loc.on_depth(&img, prior_map);
+            let u = stack
+                .on_depth(&img)
+                .map_err(|e| EvalError::Config(e.to_string()))?
+                .update;
             depth_points.push((t, sample_depth_points(&img, &(u.pose * body_cam))));
-            if u.event.is_some() {
-                loc_event = u.event;
-            }
             if !u.fitness.trusted {
                 let f = &u.fitness;
                 tracing::debug!(
@@ -782,122 +789,22 @@ fn run_trial<'p>(
                 // After the first second: the start offset is the localizer's to find.
                 max_err = max_err.max(e);
             }
-            let upright = st.sim.projected_gravity()[2] < -0.9;
-            if cfg.live_map
-                && upright
-                && u.status == LocStatus::Tracking
-                && sup.mode() != Mode::Recover
-            {
-                live.integrate(&img, &(u.pose * body_cam));
-                let p = u.pose.translation.vector;
-                let half = cfg.local_map_size / 2.0 + prior_map.config().inflation.inflation_radius;
-                live_slice = Some(
-                    slice_2d(
-                        &live.tsdf,
-                        &live.config().slice,
-                        Some([p.x - half, p.y - half, p.x + half, p.y + half]),
-                    )
-                    .distance,
-                );
-            }
         }
-        let est_iso = loc.pose();
-        let est = pose2(&est_iso);
-        let vw = loc.velocity();
-        let (s, c) = est.yaw.sin_cos();
-        let vel = Twist::new(c * vw.x + s * vw.y, -s * vw.x + c * vw.y, gyro[2]);
-        let loc_status = match (loc.status(), loc_event.take()) {
-            (LocStatus::Lost, _) => LocalizationStatus::Lost,
-            (_, Some(LocalizationEvent::Relocalized)) => LocalizationStatus::Relocalized,
-            _ => LocalizationStatus::Ok,
-        };
-        // MPPI every model_dt while navigating.
-        if sup.mode() == Mode::Navigate && t + 1e-9 >= next_mppi {
-            crop_into(prior_slice, est.x, est.y, cfg.local_map_size, &mut local);
-            if let Some(ls) = &live_slice {
-                merge_live(&mut local, ls);
-            }
-            let t0 = std::time::Instant::now();
-            nav_cmd = mppi.compute(&est, &vel, &path, &goal, &local);
-            if let Some(shim) = shim.as_mut() {
-                nav_cmd = shim.filter(&est, &path, &goal, nav_cmd);
-            }
-            mppi_s += t0.elapsed().as_secs_f64();
-            mppi_n += 1;
-            next_mppi += f64::from(mppi.config().model_dt);
-        } else if sup.mode() != Mode::Navigate {
-            next_mppi = t;
-        }
-        let in_recover = sup.mode() == Mode::Recover;
-        let recovery_success = in_recover
-            && match recovery.as_ref() {
-                Some(r) => r.success(&st.sim, h_star),
-                None => clearance(&st.sim, h_star, 0.1).1,
-            };
-        let out = sup.tick(&SupervisorInput {
-            time_s: t,
-            gravity_b: st.sim.projected_gravity(),
-            trunk_contact: st.sim.contacts.trunk_contact,
-            recovery_success,
-            localization: loc_status,
-            distance_to_goal: est.distance(&goal),
-            velocity: vel,
-            nav_command: nav_cmd,
-        });
+        let out = stack.tick(t);
+        let est = pose2(&out.estimate);
         if let Some(hook) = &cfg.progress.0 {
             if (t / 0.5).floor() != ((t - dt_sub) / 0.5).floor() {
                 hook(&NavProgress {
                     trial,
                     time_s: t,
                     mode: out.mode,
-                    distance_to_goal_m: est.distance(&goal),
+                    distance_to_goal_m: out.distance_to_goal,
                 });
             }
         }
-        // The localizer follows the supervisor: vision gated and the position held from the fall
-        // on; relocalisation from the pre-fall position once the robot stands (RELOCALIZE then
-        // waits for the relocalisation, not merely for "not lost yet").
-        if out.mode == Mode::Recover && !loc.is_fallen() {
-            loc.on_fall(t);
-        }
-        if in_recover && out.mode != Mode::Recover && recovery_success {
+        if out.stood_up {
             recovered = true;
             shake.reset();
-            loc.on_upright(t);
-        }
-        // A tracking loss: RELOCALIZE stands the robot still (turning in place at most); once
-        // it has stopped, the localizer holds its velocity at zero until it relocalises (after a
-        // fall, `on_upright` already does).
-        if out.mode == Mode::Relocalize
-            && cfg.standing_after_loss_s >= 0.0
-            && t - sup.mode_since() >= cfg.standing_after_loss_s
-        {
-            loc.on_standing(t);
-        }
-        if out.reset_controller {
-            mppi.reset();
-            if let Some(shim) = shim.as_mut() {
-                shim.reset();
-            }
-        }
-        if out.clear_costmaps {
-            live = VoxelMap::new(*live.config());
-            live_slice = None;
-        }
-        if out.replan {
-            match plan(
-                global_costmap,
-                (est.x, est.y),
-                (goal.x, goal.y),
-                &cfg.planner,
-            ) {
-                Ok(p) => {
-                    plans.push((t, p.clone()));
-                    path = p;
-                    replans += 1;
-                }
-                Err(e) => tracing::warn!(trial, "replan failed: {e}; keeping the previous path"),
-            }
         }
         match out.mode {
             Mode::Succeeded => {
@@ -921,16 +828,13 @@ fn run_trial<'p>(
                 t,
                 truth = ?[truth_pos[0], truth_pos[1], truth_yaw],
                 estimate = ?[est.x, est.y, est.yaw],
-                cmd = ?[nav_cmd.vx, nav_cmd.vy, nav_cmd.wz],
-                loc = ?loc.status(),
+                cmd = ?[out.cmd_vel.vx, out.cmd_vel.vy, out.cmd_vel.wz],
+                loc = ?stack.localizer_status(),
                 mode = ?out.mode,
                 "nav tick"
             );
         }
-        let cmd = match out.policy {
-            PolicyCommand::Locomotion(tw) => [tw.vx, tw.vy, tw.wz],
-            PolicyCommand::Recovery => [0.0; 3],
-        };
+        let cmd = [out.cmd_vel.vx, out.cmd_vel.vy, out.cmd_vel.wz];
         // Joint targets for this tick.
         let targets = match out.policy {
             PolicyCommand::Locomotion(tw) => shake.targets(&st.sim, [tw.vx, tw.vy, tw.wz]),
@@ -955,24 +859,17 @@ fn run_trial<'p>(
             let mut s = noise.sample(&st.sim, t, &mut st.rng);
             saturate(&mut s.accel, cfg.imu_accel_range);
             saturate(&mut s.gyro, cfg.imu_gyro_range);
-            gyro = s.gyro;
-            loc.on_imu(&s);
+            stack.on_imu(&s);
         }
-        // Leg-wheel odometry at the control rate, unless a fall is being recovered from (the
-        // localizer also ignores it while it holds a fall).
-        if out.mode != Mode::Recover {
-            let robot = &st.sim.robot;
-            if let Some(o) = cfg.odometry.sample(&st.sim, robot, gyro, t, &mut odo_rng) {
-                loc.on_odometry(&o);
-            }
-        }
+        // The joint states the robot's driver reports, at the control rate.
+        stack.on_joint_states(&cfg.odometry.joint_states(&st.sim, t, &mut odo_rng));
         tick += 1;
         let p = st.sim.base_pos();
         driven_dist += (p[0] - prev[0]).hypot(p[1] - prev[1]);
         prev = p;
         if tick.is_multiple_of(cfg.record_every.max(1)) {
             driven.push([p[0], p[1], st.sim.yaw()]);
-            let e = pose2(&loc.pose());
+            let e = pose2(&stack.pose());
             estimated.push([e.x, e.y, e.yaw]);
             let (v, w) = (st.sim.base_lin_vel(), st.sim.base_ang_vel());
             velocity.push((t, cmd, [v[0], v[1], w[2]]));
@@ -984,12 +881,15 @@ fn run_trial<'p>(
     }
     let p = st.sim.base_pos();
     let final_distance_m = (p[0] - goal.x).hypot(p[1] - goal.y);
-    let stats = loc.stats();
+    let stats = stack.localizer_stats();
+    let plans = stack.plans().to_vec();
     Ok(NavTrial {
         trial,
         success: failure.is_none(),
         failure,
         time_s: t,
+        time_limit_s: limit_s,
+        route_m,
         final_distance_m,
         start: [sx, sy, syaw],
         pushed_at_s,
@@ -1000,13 +900,13 @@ fn run_trial<'p>(
         loc_relocalizations: stats.relocalizations,
         odometry_applied_refused: [stats.odometry_applied, stats.odometry_refused],
         loc_error,
-        replans,
-        mppi_ms: mppi_s * 1e3 / mppi_n.max(1) as f64,
+        replans: plans.len(),
+        mppi_ms: stack.mean_mppi_ms(),
         driven,
         estimated,
         first_plan,
-        last_plan: path,
-        modes: sup.events().to_vec(),
+        last_plan: stack.path().to_vec(),
+        modes: stack.events().to_vec(),
         velocity,
         plans,
         depth_points,

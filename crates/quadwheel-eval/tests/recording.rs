@@ -230,6 +230,8 @@ fn hand_built_trial_recording_reads_back() {
         success: false,
         failure: None,
         time_s: 10.0,
+        time_limit_s: 60.0,
+        route_m: 14.0,
         final_distance_m: 7.0,
         start: [a.0, a.1, 0.0],
         pushed_at_s: Some(4.0),

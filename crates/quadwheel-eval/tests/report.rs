@@ -90,6 +90,8 @@ fn hand_trial(world: &World) -> NavTrial {
         success: true,
         failure: None,
         time_s: 20.0,
+        time_limit_s: 60.0,
+        route_m: 14.2,
         final_distance_m: 0.12,
         start: [a.0, a.1, 0.0],
         pushed_at_s: Some(7.9),

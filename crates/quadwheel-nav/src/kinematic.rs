@@ -338,6 +338,7 @@ pub fn run_supervised_episode(
                 LocalizationStatus::Ok
             },
             distance_to_goal: robot.pose.distance(&goal),
+            position: [robot.pose.x, robot.pose.y],
             velocity: robot.vel,
             nav_command: nav_cmd,
         };

@@ -11,6 +11,9 @@
 //!   behaviours), pure logic.
 //! - [`scene`]: synthetic indoor scenes (boxes) with analytic distance maps and NAV2 inflation, for
 //!   tests, benches and the kinematic harness.
+//! - [`stack`]: the onboard stack ([`NavStack`]): sensor messages in (depth, IMU, joint states, a
+//!   goal), what the robot does next out (policy, velocity command, mode, plan, estimate); owns the
+//!   localizer, the live map, the planner, MPPI and the supervisor; no simulator, no truth.
 //! - [`kinematic`]: a point robot with the omni model that integrates commands, and a closed-loop
 //!   planner + MPPI episode runner, with or without the supervisor and a scripted fall.
 //!
@@ -27,6 +30,7 @@ pub mod mppi;
 pub mod planner;
 pub mod rotation_shim;
 pub mod scene;
+pub mod stack;
 pub mod supervisor;
 mod types;
 
@@ -37,5 +41,9 @@ pub use rotation_shim::{RotationShim, RotationShimConfig};
 pub use supervisor::{
     AbortCause, LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorConfig,
     SupervisorInput, SupervisorOutput, Transition,
+};
+pub use stack::{
+    DepthOutcome, JointStates, NavStack, OdometryConfig, PoseSource, PriorMap, RecoveryCheckConfig,
+    StackConfig, StackError, StackOutput,
 };
 pub use types::{angle_diff, Pose2D, Twist};

@@ -7,9 +7,13 @@
 //!   (`recovery_success`) passes, then RELOCALIZE: stand still until localization is ok (turning
 //!   slowly after `relocalize_spin_after_s` to show the camera more), then NAVIGATE with a replan.
 //! - Lost localization while navigating goes to RELOCALIZE.
-//! - No progress towards the goal (`progress_min_m` within `stuck_timeout_s`) runs NAV2's
-//!   recovery behaviours round-robin: CLEAR_COSTMAPS, SPIN, WAIT, BACK_UP, then NAVIGATE again;
-//!   after `max_behaviours` without progress, ABORTED.
+//! - No progress in NAVIGATE runs NAV2's recovery behaviours round-robin: CLEAR_COSTMAPS, SPIN,
+//!   WAIT, BACK_UP, then NAVIGATE again; after `max_behaviours` without progress, ABORTED.
+//!   Progress is movement, as NAV2's `SimpleProgressChecker` has it: the robot has to get
+//!   `required_movement_radius` away from where the check last reset within
+//!   `movement_time_allowance_s`, in any direction (a route may lead away from the goal first);
+//!   each time it has, the check resets there, and so does the count of behaviours. The check runs
+//!   only in NAVIGATE and resets on entering it.
 //! - Every switch is logged (`tracing::info!`) and kept in [`Supervisor::events`].
 
 use std::fmt;
@@ -77,22 +81,30 @@ pub enum AbortCause {
     FallUnrecovered,
     /// RELOCALIZE ran past `relocalize_timeout_s`.
     LocalizationLost,
-    /// `max_behaviours` recovery behaviours without progress.
+    /// `max_behaviours` recovery behaviours without progress (movement).
     Stuck,
 }
 
 /// Supervisor parameters.
+///
+/// Deserializing refuses unknown fields, fills the missing ones from [`Default`], and also takes
+/// the progress test's former names: `stuck_timeout_s` for `movement_time_allowance_s` and
+/// `progress_min_m` for `required_movement_radius`. A former name wins over the new one when both
+/// are given, as when a file with the former name is laid over serialized settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "SupervisorConfigDe")]
 pub struct SupervisorConfig {
     /// A fall: projected gravity z above this (upright is -1).
     pub fall_gravity_z: f64,
     pub goal_tolerance: f64,
     pub replan_hz: f64,
-    /// No progress for this long is "stuck".
-    pub stuck_timeout_s: f64,
-    /// Progress = distance to goal down by at least this.
-    pub progress_min_m: f64,
+    /// NAV2's `movement_time_allowance` (s): NAVIGATE this long without progress is "stuck".
+    /// Former name `stuck_timeout_s`, from when progress was the distance to the goal going down.
+    pub movement_time_allowance_s: f64,
+    /// NAV2's `required_movement_radius` (m): progress is the position (x, y) this far from
+    /// where the check last reset, in any direction; turning in place is no progress. Former name
+    /// `progress_min_m`, from when progress was the distance to the goal down by this much.
+    pub required_movement_radius: f64,
     /// Recovery behaviours tried before aborting (NAV2's number_of_retries).
     pub max_behaviours: usize,
     pub spin_angle: f64,
@@ -130,8 +142,8 @@ impl Default for SupervisorConfig {
             fall_gravity_z: -0.5,
             goal_tolerance: 0.3,
             replan_hz: 1.0,
-            stuck_timeout_s: 5.0,
-            progress_min_m: 0.1,
+            movement_time_allowance_s: 10.0,
+            required_movement_radius: 0.5,
             max_behaviours: 6,
             spin_angle: std::f64::consts::FRAC_PI_2,
             spin_speed: 1.0,
@@ -144,6 +156,157 @@ impl Default for SupervisorConfig {
             relocalize_timeout_s: 15.0,
             relocalize_spin_after_s: 2.0,
             relocalize_spin_speed: 1.2,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    /// Checks the parameters; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let check = |name: &str, v: f64, ok: bool, want: &str| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(format!("supervisor.{name} must be {want}, got {v}"))
+            }
+        };
+        let positive = |name: &str, v: f64| check(name, v, v > 0.0, "> 0");
+        let non_negative = |name: &str, v: f64| check(name, v, v >= 0.0, ">= 0");
+        let finite = |name: &str, v: f64| check(name, v, true, "finite");
+        let g = self.fall_gravity_z;
+        check("fall_gravity_z", g, (-1.0..=1.0).contains(&g), "in [-1, 1]")?;
+        positive("goal_tolerance", self.goal_tolerance)?;
+        positive("replan_hz", self.replan_hz)?;
+        positive("movement_time_allowance_s", self.movement_time_allowance_s)?;
+        positive("required_movement_radius", self.required_movement_radius)?;
+        non_negative("spin_angle", self.spin_angle)?;
+        finite("spin_speed", self.spin_speed)?;
+        non_negative("wait_s", self.wait_s)?;
+        non_negative("backup_distance", self.backup_distance)?;
+        non_negative("backup_speed", self.backup_speed)?;
+        positive("behaviour_timeout_s", self.behaviour_timeout_s)?;
+        positive("recover_timeout_s", self.recover_timeout_s)?;
+        non_negative("recover_settle_s", self.recover_settle_s)?;
+        positive("relocalize_timeout_s", self.relocalize_timeout_s)?;
+        non_negative("relocalize_spin_after_s", self.relocalize_spin_after_s)?;
+        finite("relocalize_spin_speed", self.relocalize_spin_speed)?;
+        Ok(())
+    }
+}
+
+/// [`SupervisorConfig`] as deserialized: its fields, and the former names of two of them.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct SupervisorConfigDe {
+    fall_gravity_z: f64,
+    goal_tolerance: f64,
+    replan_hz: f64,
+    movement_time_allowance_s: f64,
+    required_movement_radius: f64,
+    max_behaviours: usize,
+    spin_angle: f64,
+    spin_speed: f64,
+    wait_s: f64,
+    backup_distance: f64,
+    backup_speed: f64,
+    behaviour_timeout_s: f64,
+    recover_timeout_s: f64,
+    recover_settle_s: f64,
+    relocalize_timeout_s: f64,
+    relocalize_spin_after_s: f64,
+    relocalize_spin_speed: f64,
+    /// Former name of `movement_time_allowance_s`.
+    stuck_timeout_s: Option<f64>,
+    /// Former name of `required_movement_radius`.
+    progress_min_m: Option<f64>,
+}
+
+impl Default for SupervisorConfigDe {
+    fn default() -> Self {
+        let SupervisorConfig {
+            fall_gravity_z,
+            goal_tolerance,
+            replan_hz,
+            movement_time_allowance_s,
+            required_movement_radius,
+            max_behaviours,
+            spin_angle,
+            spin_speed,
+            wait_s,
+            backup_distance,
+            backup_speed,
+            behaviour_timeout_s,
+            recover_timeout_s,
+            recover_settle_s,
+            relocalize_timeout_s,
+            relocalize_spin_after_s,
+            relocalize_spin_speed,
+        } = SupervisorConfig::default();
+        Self {
+            fall_gravity_z,
+            goal_tolerance,
+            replan_hz,
+            movement_time_allowance_s,
+            required_movement_radius,
+            max_behaviours,
+            spin_angle,
+            spin_speed,
+            wait_s,
+            backup_distance,
+            backup_speed,
+            behaviour_timeout_s,
+            recover_timeout_s,
+            recover_settle_s,
+            relocalize_timeout_s,
+            relocalize_spin_after_s,
+            relocalize_spin_speed,
+            stuck_timeout_s: None,
+            progress_min_m: None,
+        }
+    }
+}
+
+impl From<SupervisorConfigDe> for SupervisorConfig {
+    fn from(d: SupervisorConfigDe) -> Self {
+        let SupervisorConfigDe {
+            fall_gravity_z,
+            goal_tolerance,
+            replan_hz,
+            movement_time_allowance_s,
+            required_movement_radius,
+            max_behaviours,
+            spin_angle,
+            spin_speed,
+            wait_s,
+            backup_distance,
+            backup_speed,
+            behaviour_timeout_s,
+            recover_timeout_s,
+            recover_settle_s,
+            relocalize_timeout_s,
+            relocalize_spin_after_s,
+            relocalize_spin_speed,
+            stuck_timeout_s,
+            progress_min_m,
+        } = d;
+        Self {
+            fall_gravity_z,
+            goal_tolerance,
+            replan_hz,
+            movement_time_allowance_s: stuck_timeout_s.unwrap_or(movement_time_allowance_s),
+            required_movement_radius: progress_min_m.unwrap_or(required_movement_radius),
+            max_behaviours,
+            spin_angle,
+            spin_speed,
+            wait_s,
+            backup_distance,
+            backup_speed,
+            behaviour_timeout_s,
+            recover_timeout_s,
+            recover_settle_s,
+            relocalize_timeout_s,
+            relocalize_spin_after_s,
+            relocalize_spin_speed,
         }
     }
 }
@@ -161,6 +324,8 @@ pub struct SupervisorInput {
     pub recovery_success: bool,
     pub localization: LocalizationStatus,
     pub distance_to_goal: f64,
+    /// Estimated position (x, y) in the map frame, m: the progress check's movement.
+    pub position: [f64; 2],
     /// Measured body velocity.
     pub velocity: Twist,
     /// MPPI's command for this tick.
@@ -198,8 +363,9 @@ pub struct Supervisor {
     mode: Mode,
     mode_since: f64,
     last_replan: f64,
-    best_dist: f64,
-    best_dist_time: f64,
+    /// The progress check's reference position and its time; `None` until the next NAVIGATE
+    /// tick takes them.
+    progress_ref: Option<([f64; 2], f64)>,
     behaviours_without_progress: usize,
     next_behaviour: usize,
     backed_up: f64,
@@ -221,8 +387,7 @@ impl Supervisor {
             mode: Mode::Navigate,
             mode_since: 0.0,
             last_replan: f64::NEG_INFINITY,
-            best_dist: f64::INFINITY,
-            best_dist_time: 0.0,
+            progress_ref: None,
             behaviours_without_progress: 0,
             next_behaviour: 0,
             backed_up: 0.0,
@@ -249,6 +414,12 @@ impl Supervisor {
         &self.events
     }
 
+    /// Restarts the progress check from the next NAVIGATE tick's position, as NAV2's controller
+    /// server resets its progress checker on a new goal (entering NAVIGATE restarts it anyway).
+    pub fn reset_progress(&mut self) {
+        self.progress_ref = None;
+    }
+
     /// Whether the input says the robot has fallen.
     pub fn is_fallen(&self, inp: &SupervisorInput) -> bool {
         inp.gravity_b[2] > self.cfg.fall_gravity_z || inp.trunk_contact
@@ -267,10 +438,9 @@ impl Supervisor {
         self.mode_since = t;
         if to == Mode::Navigate {
             self.pending_replan = true;
-            self.best_dist_time = t;
+            self.progress_ref = None;
             if from == Mode::Relocalize {
-                // After a fall the robot may be anywhere: progress is measured afresh.
-                self.best_dist = f64::INFINITY;
+                // After a fall the robot may be anywhere: the behaviours count afresh.
                 self.behaviours_without_progress = 0;
             }
         }
@@ -317,16 +487,13 @@ impl Supervisor {
                         format!("goal reached ({:.2} m)", inp.distance_to_goal),
                     );
                 } else {
-                    if inp.distance_to_goal < self.best_dist - self.cfg.progress_min_m
-                        || self.best_dist.is_infinite()
-                    {
-                        if self.best_dist.is_finite() {
-                            self.behaviours_without_progress = 0;
-                        }
-                        self.best_dist = inp.distance_to_goal;
-                        self.best_dist_time = t;
-                    }
-                    if t - self.best_dist_time >= self.cfg.stuck_timeout_s {
+                    let p = inp.position;
+                    let (reference, since) = *self.progress_ref.get_or_insert((p, t));
+                    let moved = (p[0] - reference[0]).hypot(p[1] - reference[1]);
+                    if moved > self.cfg.required_movement_radius {
+                        self.progress_ref = Some((p, t));
+                        self.behaviours_without_progress = 0;
+                    } else if t - since > self.cfg.movement_time_allowance_s {
                         if self.behaviours_without_progress >= self.cfg.max_behaviours {
                             self.abort_cause = Some(AbortCause::Stuck);
                             self.switch(
@@ -341,8 +508,11 @@ impl Supervisor {
                             let b = BEHAVIOURS[self.next_behaviour % BEHAVIOURS.len()];
                             self.next_behaviour += 1;
                             self.behaviours_without_progress += 1;
-                            let why =
-                                format!("stuck: no progress for {:.1} s", t - self.best_dist_time);
+                            let why = format!(
+                                "stuck: moved {moved:.2} m < {:.2} m in {:.1} s",
+                                self.cfg.required_movement_radius,
+                                t - since
+                            );
                             self.switch(t, b, why);
                         }
                     }
@@ -462,6 +632,7 @@ mod tests {
             recovery_success: false,
             localization: LocalizationStatus::Ok,
             distance_to_goal: 10.0,
+            position: [0.0, 0.0],
             velocity: Twist::new(0.5, 0.0, 0.0),
             nav_command: Twist::new(0.6, 0.1, 0.2),
         }
@@ -587,8 +758,8 @@ mod tests {
         let mut backup_cmd = None;
         let mut spin_cmd = None;
         let mut cleared = false;
-        // Never any progress: distance stays at 10 m.
-        while t < 60.0 && s.mode() != Mode::Aborted {
+        // Never any progress: the robot stays where it is.
+        while t < 120.0 && s.mode() != Mode::Aborted {
             let vel = match s.mode() {
                 Mode::BackUp => Twist::new(-0.15, 0.0, 0.0),
                 _ => Twist::ZERO,
@@ -634,10 +805,10 @@ mod tests {
             spin_cmd,
             Some(PolicyCommand::Locomotion(Twist::new(0.0, 0.0, 1.0)))
         );
-        // First stuck after 5 s of no progress.
+        // First stuck after 10 s without moving.
         let first = &s.events()[0];
         assert!(
-            (first.time_s - 5.0).abs() < 0.05,
+            (first.time_s - 10.0).abs() < 0.05,
             "stuck at {}",
             first.time_s
         );
