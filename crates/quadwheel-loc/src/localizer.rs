@@ -144,6 +144,13 @@ pub struct LocalizerConfig {
     pub lost_after_misaligned: usize,
     /// Lost after this many untrusted or gated frames in a row of any kind (also empty ones).
     pub lost_after_untrusted: usize,
+    /// A frame that fits badly (low inlier ratio, high residual) while the filter's position std
+    /// is under this (m) does not count towards `lost_after_misaligned`: with a confident
+    /// prediction (odometry, a recent correction) a view the prior map cannot explain is the map
+    /// that changed (an obstacle absent from it filling the view), not a wrong pose. Such frames
+    /// still coast (no correction) and count towards `lost_after_untrusted`, and the
+    /// position-std loss still applies. 0: every such frame counts.
+    pub unexplained_max_position_std: f64,
     /// Lost when the position standard deviation (largest axis) grows past this (m).
     pub max_position_std: f64,
     /// Whether the position-std loss also applies on frames that corrected the filter. With
@@ -180,6 +187,7 @@ impl Default for LocalizerConfig {
             gate_chi2: Some(60.0),
             lost_after_misaligned: 5,
             lost_after_untrusted: 45,
+            unexplained_max_position_std: 0.05,
             max_position_std: 0.5,
             lost_on_std_when_corrected: true,
             relocalization: RelocalizationConfig::default(),
@@ -195,7 +203,7 @@ impl LocalizerConfig {
     /// Check ranges.
     pub fn validate(&self) -> Result<(), LocError> {
         let r = &self.registration;
-        let checks: [(&'static str, f64, bool, &'static str); 13] = [
+        let checks: [(&'static str, f64, bool, &'static str); 14] = [
             (
                 "registration.max_points",
                 r.max_points as f64,
@@ -237,6 +245,12 @@ impl LocalizerConfig {
                 self.max_position_std,
                 self.max_position_std > 0.0,
                 "> 0",
+            ),
+            (
+                "unexplained_max_position_std",
+                self.unexplained_max_position_std,
+                self.unexplained_max_position_std >= 0.0,
+                ">= 0",
             ),
             (
                 "relocalization.growth",
@@ -360,6 +374,9 @@ pub struct LocalizerStats {
     pub odometry_applied: usize,
     /// Odometry samples refused by the gate (or malformed).
     pub odometry_refused: usize,
+    /// Frames that fit badly under a confident prediction (`unexplained_max_position_std`): not
+    /// counted as misaligned.
+    pub unexplained: usize,
 }
 
 /// A sample kept in the history for late depth frames, in arrival order.
@@ -664,7 +681,18 @@ impl Localizer {
                 self.attempt += 1;
             }
         } else {
-            let step = self.track(&pts, &cam, sdf, depth.stamp);
+            let cov0 = self.filter.pose_covariance();
+            let pos_std0 = (0..3).map(|i| cov0[(i, i)]).fold(0.0f64, f64::max).sqrt();
+            let mut step = self.track(&pts, &cam, sdf, depth.stamp);
+            if step.misaligned
+                && !step.corrected
+                && step.mahalanobis2.is_none()
+                && pos_std0 < self.cfg.unexplained_max_position_std
+            {
+                // A bad fit under a confident prediction: the view holds what the map lacks.
+                step.misaligned = false;
+                self.stats.unexplained += 1;
+            }
             fitness = step.fitness;
             mahalanobis2 = step.mahalanobis2;
             corrected = step.corrected;

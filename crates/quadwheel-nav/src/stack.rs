@@ -202,6 +202,10 @@ pub struct StackConfig {
     pub local_map_size: f64,
     /// Integrate live depth into a live map and merge its slice into MPPI's (else the prior only).
     pub live_map: bool,
+    /// A depth frame goes into the live map while localization is not lost and the position std
+    /// is under this (m): also while coasting past what the prior map lacks, which is what the
+    /// live map is for.
+    pub live_map_max_position_std: f64,
     /// After a tracking loss (not a fall) RELOCALIZE holds the robot still: from this long after
     /// it began (s) the localizer applies zero-velocity updates until it relocalises. Negative:
     /// never.
@@ -225,6 +229,7 @@ impl Default for StackConfig {
             omnidirectional: true,
             local_map_size: 5.0,
             live_map: true,
+            live_map_max_position_std: 0.1,
             standing_after_loss_s: 0.5,
             odometry: OdometryConfig::default(),
             recovery_check: RecoveryCheckConfig::default(),
@@ -244,6 +249,11 @@ impl StackConfig {
         let checks = [
             ("local_map_size", self.local_map_size, self.local_map_size > 0.0),
             ("tilt_gain", self.tilt_gain, self.tilt_gain >= 0.0),
+            (
+                "live_map_max_position_std",
+                self.live_map_max_position_std,
+                self.live_map_max_position_std > 0.0,
+            ),
             ("standing_after_loss_s", self.standing_after_loss_s, true),
             ("odometry.std_floor", o.std_floor, o.std_floor > 0.0),
             ("odometry.spread_gain", o.spread_gain, o.spread_gain >= 0.0),
@@ -627,7 +637,15 @@ impl<'m> NavStack<'m> {
         let upright = self.tilt.projected_gravity()[2] < -0.9;
         let mut integrated = false;
         if let Some(live) = self.live.as_mut() {
-            if upright && u.status == LocStatus::Tracking && self.mode != Mode::Recover {
+            let pos_std = (0..3)
+                .map(|i| u.covariance[(i, i)])
+                .fold(0.0f64, f64::max)
+                .sqrt();
+            if upright
+                && u.status != LocStatus::Lost
+                && pos_std < self.cfg.live_map_max_position_std
+                && self.mode != Mode::Recover
+            {
                 let world_cam = u.pose * self.cfg.localizer.camera.body_cam();
                 live.integrate(img, &world_cam);
                 let p = u.pose.translation.vector;
