@@ -129,7 +129,16 @@ pub fn table(s: &NavSuite) -> String {
     let _ = writeln!(
         out,
         "{:<22} {:<10} {:>7} {:>5} {:>8} {:>6} {:>6} {:>6} {:>6} {:>8} {:>9}",
-        "world", "kind", "route m", "fric", "success", "coll", "tmout", "fall", "loc", "time s",
+        "world",
+        "kind",
+        "route m",
+        "fric",
+        "success",
+        "coll",
+        "tmout",
+        "fall",
+        "loc",
+        "time s",
         "loc rmse"
     );
     for w in &s.worlds {

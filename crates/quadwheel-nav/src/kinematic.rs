@@ -2,13 +2,11 @@
 //! synthetic indoor scene, with the planner replanning at 1 Hz and MPPI reading a local ESDF
 //! slice around the robot. No physics: it tests the planner + controller loop.
 
-use std::time::Instant;
-
 use quadwheel_map::DistanceMap2D;
 use serde::{Deserialize, Serialize};
 
-use crate::mppi::{Mppi, MppiConfig};
-use crate::planner::{plan, PlanError, PlannerConfig};
+use crate::mppi::MppiConfig;
+use crate::planner::PlannerConfig;
 use crate::scene::{inflate, IndoorScene};
 use crate::types::{Pose2D, Twist};
 
@@ -132,97 +130,21 @@ pub fn crop_into(dm: &DistanceMap2D, x: f64, y: f64, size: f64, out: &mut Distan
     }
 }
 
-/// Runs planner (replanning at `replan_hz`) + MPPI (every `control_dt`) on the omni point robot
-/// from the scene's start to its goal. Fails only if the first plan fails; a later failed replan
-/// keeps the previous path.
+/// Runs the onboard stack (planner replanning at `replan_hz`, MPPI every `control_dt`, the
+/// supervisor) on the omni point robot from the scene's start to its goal: [`run_supervised_episode`]
+/// without a fall. Fails only if the first plan fails; a later failed replan keeps the previous
+/// path.
 pub fn run_episode(
     scene: &IndoorScene,
     planner_cfg: &PlannerConfig,
     mppi_cfg: &MppiConfig,
     ep: &EpisodeConfig,
-) -> Result<EpisodeResult, PlanError> {
-    let global_esdf = scene.distance_map(ep.resolution);
-    let costmap = inflate(
-        &global_esdf,
-        ep.robot_radius,
-        ep.inflation_radius,
-        ep.cost_scaling_factor,
-    );
-    let mut robot = OmniRobot::new(scene.start);
-    robot.accel = f64::from(mppi_cfg.ax_max);
-    robot.ang_accel = f64::from(mppi_cfg.az_max);
-    let goal = scene.goal;
-    let mut path = plan(
-        &costmap,
-        (robot.pose.x, robot.pose.y),
-        (goal.x, goal.y),
-        planner_cfg,
-    )?;
-    let mut replans = 1usize;
-    let mut mppi = Mppi::new(mppi_cfg.clone(), ep.seed);
-    let mut local = DistanceMap2D::new([0.0, 0.0], ep.resolution, 0, 0, 0.0);
-    let steps = (ep.time_limit_s / ep.control_dt).ceil() as usize;
-    let replan_every = ((1.0 / ep.replan_hz) / ep.control_dt).round().max(1.0) as usize;
-    let mut traj = Vec::with_capacity(steps + 1);
-    traj.push(robot.pose);
-    let mut min_clear = scene.distance(robot.pose.x, robot.pose.y);
-    let mut compute_s = 0.0;
-    let mut n_compute = 0usize;
-    let mut reached = false;
-    let mut time = 0.0;
-    for step in 0..steps {
-        let dist = robot.pose.distance(&goal);
-        if dist <= ep.goal_tolerance {
-            reached = true;
-            break;
-        }
-        if step > 0 && step % replan_every == 0 {
-            match plan(
-                &costmap,
-                (robot.pose.x, robot.pose.y),
-                (goal.x, goal.y),
-                planner_cfg,
-            ) {
-                Ok(p) => {
-                    path = p;
-                    replans += 1;
-                }
-                Err(e) => tracing::warn!("replan failed: {e}; keeping the previous path"),
-            }
-        }
-        crop_into(
-            &global_esdf,
-            robot.pose.x,
-            robot.pose.y,
-            ep.local_map_size,
-            &mut local,
-        );
-        let t0 = Instant::now();
-        let cmd = mppi.compute(&robot.pose, &robot.vel, &path, &goal, &local);
-        compute_s += t0.elapsed().as_secs_f64();
-        n_compute += 1;
-        robot.step(&cmd, ep.control_dt);
-        time += ep.control_dt;
-        traj.push(robot.pose);
-        min_clear = min_clear.min(scene.distance(robot.pose.x, robot.pose.y));
-    }
-    if !reached && robot.pose.distance(&goal) <= ep.goal_tolerance {
-        reached = true;
-    }
-    Ok(EpisodeResult {
-        reached,
-        collided: min_clear < ep.robot_radius,
-        time_s: time,
-        min_clearance: min_clear,
-        final_distance: robot.pose.distance(&goal),
-        trajectory: traj,
-        mean_compute_ms: if n_compute > 0 {
-            compute_s * 1000.0 / n_compute as f64
-        } else {
-            0.0
-        },
-        replans,
-    })
+) -> Result<EpisodeResult, crate::stack::StackError> {
+    let sup = crate::supervisor::SupervisorConfig {
+        goal_tolerance: ep.goal_tolerance,
+        ..Default::default()
+    };
+    Ok(run_supervised_episode(scene, planner_cfg, mppi_cfg, &sup, ep, None)?.episode)
 }
 
 /// A scripted fall for [`run_supervised_episode`]: at `time_s` the robot is knocked over, its
@@ -245,8 +167,12 @@ pub struct SupervisedResult {
     pub final_mode: crate::supervisor::Mode,
 }
 
-/// Like [`run_episode`], with the [`crate::supervisor::Supervisor`] in the loop at 50 Hz (MPPI at
-/// 20 Hz, its command held between cycles), and an optional scripted fall.
+/// Like [`run_episode`], with the whole onboard stack in the loop ([`crate::stack::NavStack`]
+/// with an external pose: the point robot's), ticked at 50 Hz (MPPI at 20 Hz, its command held
+/// between cycles), and an optional scripted fall. The stack sees the fall as a robot's sensors
+/// would: IMU samples at 200 Hz of the body rolling onto its side (and back up when the scripted
+/// recovery ends), joint states in the default pose with four wheels down, and the pose source
+/// reporting lost for `lost_s` after the recovery.
 pub fn run_supervised_episode(
     scene: &IndoorScene,
     planner_cfg: &PlannerConfig,
@@ -254,10 +180,12 @@ pub fn run_supervised_episode(
     sup_cfg: &crate::supervisor::SupervisorConfig,
     ep: &EpisodeConfig,
     push: Option<Push>,
-) -> Result<SupervisedResult, PlanError> {
-    use crate::supervisor::{LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorInput};
+) -> Result<SupervisedResult, crate::stack::StackError> {
+    use crate::stack::{JointStates, NavStack, PriorMap, StackConfig};
+    use crate::supervisor::{Mode, PolicyCommand};
+    use quadwheel_map::ImuSample;
     let tick_dt = 0.02;
-    let mppi_every = (ep.control_dt / tick_dt).round().max(1.0) as usize;
+    let imu_per_tick = 4usize;
     let global_esdf = scene.distance_map(ep.resolution);
     let costmap = inflate(
         &global_esdf,
@@ -265,27 +193,44 @@ pub fn run_supervised_episode(
         ep.inflation_radius,
         ep.cost_scaling_factor,
     );
+    let robot_cfg = quadwheel_robot::RobotConfig::default();
+    let q = robot_cfg.default_joint_pos();
     let mut robot = OmniRobot::new(scene.start);
     robot.accel = f64::from(mppi_cfg.ax_max);
     robot.ang_accel = f64::from(mppi_cfg.az_max);
     let goal = scene.goal;
-    let mut path = plan(
-        &costmap,
-        (robot.pose.x, robot.pose.y),
-        (goal.x, goal.y),
-        planner_cfg,
-    )?;
-    let mut replans = 1usize;
-    let mut mppi = Mppi::new(mppi_cfg.clone(), ep.seed);
-    let mut sup = Supervisor::new(sup_cfg.clone());
-    let mut local = DistanceMap2D::new([0.0, 0.0], ep.resolution, 0, 0, 0.0);
+    let prior = PriorMap {
+        sdf: None,
+        live_map: None,
+        slice: &global_esdf,
+        costmap: &costmap,
+    };
+    let cfg = StackConfig {
+        planner: planner_cfg.clone(),
+        mppi: MppiConfig {
+            model_dt: ep.control_dt as f32,
+            ..mppi_cfg.clone()
+        },
+        supervisor: crate::supervisor::SupervisorConfig {
+            replan_hz: ep.replan_hz,
+            ..sup_cfg.clone()
+        },
+        local_map_size: ep.local_map_size,
+        live_map: false,
+        ..StackConfig::default()
+    };
+    let mut stack = NavStack::with_external_pose(cfg, robot_cfg, prior, iso(&robot.pose), ep.seed)?;
+    stack.set_goal(0.0, goal)?;
     let ticks = (ep.time_limit_s / tick_dt).ceil() as usize;
     let mut traj = vec![robot.pose];
     let mut min_clear = scene.distance(robot.pose.x, robot.pose.y);
-    let (mut compute_s, mut n_compute) = (0.0, 0usize);
-    let mut nav_cmd = Twist::ZERO;
     let mut fallen_at: Option<f64> = None;
     let mut recovered_at: Option<f64> = None;
+    // The body's roll (rad): 0 upright, FALLEN_ROLL lying on its side.
+    const FALLEN_ROLL: f64 = 1.35;
+    const ROLL_RATE: f64 = 34.0;
+    const STAND_UP_S: f64 = 0.06;
+    let mut roll = 0.0f64;
     let mut time = 0.0;
     for tick in 0..ticks {
         time = tick as f64 * tick_dt;
@@ -310,56 +255,35 @@ pub fn run_supervised_episode(
             (Some(p), Some(t1)) => time < t1 + p.lost_s,
             _ => down,
         };
-        if tick % mppi_every == 0 && sup.mode() == Mode::Navigate {
-            crop_into(
-                &global_esdf,
-                robot.pose.x,
-                robot.pose.y,
-                ep.local_map_size,
-                &mut local,
-            );
-            let t0 = Instant::now();
-            nav_cmd = mppi.compute(&robot.pose, &robot.vel, &path, &goal, &local);
-            compute_s += t0.elapsed().as_secs_f64();
-            n_compute += 1;
-        }
-        let inp = SupervisorInput {
-            time_s: time,
-            gravity_b: if down {
-                [0.9, 0.0, -0.2]
-            } else {
-                [0.0, 0.0, -1.0]
-            },
-            trunk_contact: down,
-            recovery_success: fallen_at.is_some() && !down,
-            localization: if lost {
-                LocalizationStatus::Lost
-            } else {
-                LocalizationStatus::Ok
-            },
-            distance_to_goal: robot.pose.distance(&goal),
-            position: [robot.pose.x, robot.pose.y],
-            velocity: robot.vel,
-            nav_command: nav_cmd,
+        // The IMU over this tick: the body rolls over at the fall, and back up as the scripted
+        // recovery ends (the stand-up is the last part of `recovery_s`).
+        let rolled_over = match (push, fallen_at) {
+            (Some(p), Some(t0)) => time < t0 + p.recovery_s - STAND_UP_S,
+            _ => false,
         };
-        let out = sup.tick(&inp);
-        if out.reset_controller {
-            mppi.reset();
+        let target = if rolled_over { FALLEN_ROLL } else { 0.0 };
+        for k in 0..imu_per_tick {
+            let dt = tick_dt / imu_per_tick as f64;
+            let step = (target - roll).clamp(-ROLL_RATE * dt, ROLL_RATE * dt);
+            roll += step;
+            let (s, c) = roll.sin_cos();
+            stack.on_imu(&ImuSample {
+                stamp: time - tick_dt + (k + 1) as f64 * dt,
+                gyro: [step / dt, 0.0, robot.vel.wz],
+                // Specific force of a body at rest rolled by `roll` about x.
+                accel: [0.0, 9.81 * s, 9.81 * c],
+            });
         }
-        if out.replan && tick > 0 {
-            match plan(
-                &costmap,
-                (robot.pose.x, robot.pose.y),
-                (goal.x, goal.y),
-                planner_cfg,
-            ) {
-                Ok(p) => {
-                    path = p;
-                    replans += 1;
-                }
-                Err(e) => tracing::warn!("replan failed: {e}; keeping the previous path"),
-            }
-        }
+        stack.on_joint_states(&JointStates {
+            stamp: time,
+            position: q,
+            velocity: [0.0; quadwheel_robot::NUM_JOINTS],
+            wheel_contact: Some([roll.abs() < 0.05; 4]),
+        });
+        // The pose source loses track shortly after the fall.
+        let lost = lost && fallen_at.is_some_and(|t0| time >= t0 + 0.1);
+        stack.on_pose(iso(&robot.pose), robot.vel, !lost)?;
+        let out = stack.tick(time);
         if matches!(out.mode, Mode::Succeeded | Mode::Aborted) {
             break;
         }
@@ -373,20 +297,24 @@ pub fn run_supervised_episode(
     let final_distance = robot.pose.distance(&goal);
     Ok(SupervisedResult {
         episode: EpisodeResult {
-            reached: sup.mode() == Mode::Succeeded,
+            reached: stack.mode() == Mode::Succeeded,
             collided: min_clear < ep.robot_radius,
             time_s: time,
             min_clearance: min_clear,
             final_distance,
             trajectory: traj,
-            mean_compute_ms: if n_compute > 0 {
-                compute_s * 1000.0 / n_compute as f64
-            } else {
-                0.0
-            },
-            replans,
+            mean_compute_ms: stack.mean_mppi_ms(),
+            replans: stack.plans().len(),
         },
-        events: sup.events().to_vec(),
-        final_mode: sup.mode(),
+        events: stack.events().to_vec(),
+        final_mode: stack.mode(),
     })
+}
+
+/// The 3D pose of a planar pose (z 0, level).
+fn iso(p: &Pose2D) -> nalgebra::Isometry3<f64> {
+    nalgebra::Isometry3::new(
+        nalgebra::Vector3::new(p.x, p.y, 0.0),
+        nalgebra::Vector3::new(0.0, 0.0, p.yaw),
+    )
 }

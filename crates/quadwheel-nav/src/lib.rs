@@ -38,12 +38,12 @@ pub use bench::{bench_mppi, BenchOptions, MppiBench};
 pub use mppi::{CriticKind, Mppi, MppiConfig, MppiInputs, MppiStatus};
 pub use planner::{nearest_point_index, path_length, plan, PlanError, PlannerConfig};
 pub use rotation_shim::{RotationShim, RotationShimConfig};
-pub use supervisor::{
-    AbortCause, LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorConfig,
-    SupervisorInput, SupervisorOutput, Transition,
-};
 pub use stack::{
     DepthOutcome, JointStates, NavStack, OdometryConfig, PoseSource, PriorMap, RecoveryCheckConfig,
     StackConfig, StackError, StackOutput,
+};
+pub use supervisor::{
+    AbortCause, LocalizationStatus, Mode, PolicyCommand, Supervisor, SupervisorConfig,
+    SupervisorInput, SupervisorOutput, Transition,
 };
 pub use types::{angle_diff, Pose2D, Twist};

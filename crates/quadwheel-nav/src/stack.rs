@@ -174,11 +174,12 @@ impl TiltEstimator {
 
     /// A yaw-free attitude with this tilt: body vectors into the gravity-aligned frame.
     pub fn rotation(&self) -> UnitQuaternion<f64> {
-        UnitQuaternion::rotation_between(&self.g_b, &Vector3::new(0.0, 0.0, -1.0))
-            .unwrap_or_else(|| {
+        UnitQuaternion::rotation_between(&self.g_b, &Vector3::new(0.0, 0.0, -1.0)).unwrap_or_else(
+            || {
                 // Upside down: any half turn about a horizontal axis.
                 UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-            })
+            },
+        )
     }
 }
 
@@ -241,13 +242,15 @@ impl Default for StackConfig {
 impl StackConfig {
     /// Checks the stack's own ranges, naming the first bad field.
     pub fn validate(&self) -> Result<(), StackError> {
-        self.supervisor
-            .validate()
-            .map_err(StackError::Config)?;
+        self.supervisor.validate().map_err(StackError::Config)?;
         let o = &self.odometry;
         let r = &self.recovery_check;
         let checks = [
-            ("local_map_size", self.local_map_size, self.local_map_size > 0.0),
+            (
+                "local_map_size",
+                self.local_map_size,
+                self.local_map_size > 0.0,
+            ),
             ("tilt_gain", self.tilt_gain, self.tilt_gain >= 0.0),
             (
                 "live_map_max_position_std",
@@ -263,7 +266,11 @@ impl StackConfig {
                 o.rolling_radius_scale > 0.0,
             ),
             ("recovery_check.epsilon", r.epsilon, r.epsilon > 0.0),
-            ("recovery_check.max_ang_vel", r.max_ang_vel, r.max_ang_vel >= 0.0),
+            (
+                "recovery_check.max_ang_vel",
+                r.max_ang_vel,
+                r.max_ang_vel >= 0.0,
+            ),
             (
                 "recovery_check.contact_band_m",
                 r.contact_band_m,
@@ -272,7 +279,9 @@ impl StackConfig {
         ];
         for (field, value, ok) in checks {
             if !ok || !value.is_finite() {
-                return Err(StackError::Config(format!("{field} = {value} is out of range")));
+                return Err(StackError::Config(format!(
+                    "{field} = {value} is out of range"
+                )));
             }
         }
         Ok(())
@@ -335,6 +344,8 @@ pub enum PoseSource {
         pose: Isometry3<f64>,
         /// The latest body-frame velocity.
         velocity: Twist,
+        /// Whether the outside source tracks (false: lost).
+        tracking: bool,
     },
 }
 
@@ -536,6 +547,22 @@ impl<'m> NavStack<'m> {
         })
     }
 
+    /// A stack whose pose comes from outside ([`NavStack::on_pose`]), starting at `pose`.
+    pub fn with_external_pose(
+        cfg: StackConfig,
+        robot: RobotConfig,
+        prior: PriorMap<'m>,
+        pose: Isometry3<f64>,
+        seed: u64,
+    ) -> Result<Self, StackError> {
+        let source = PoseSource::External {
+            pose,
+            velocity: Twist::ZERO,
+            tracking: true,
+        };
+        Self::new(cfg, robot, prior, source, seed)
+    }
+
     /// A stack with its own localizer started at `initial_pose`.
     pub fn with_localizer(
         cfg: StackConfig,
@@ -545,7 +572,13 @@ impl<'m> NavStack<'m> {
         seed: u64,
     ) -> Result<Self, StackError> {
         let loc = Localizer::new(cfg.localizer, initial_pose)?;
-        Self::new(cfg, robot, prior, PoseSource::Localizer(Box::new(loc)), seed)
+        Self::new(
+            cfg,
+            robot,
+            prior,
+            PoseSource::Localizer(Box::new(loc)),
+            seed,
+        )
     }
 
     /// The settings.
@@ -556,7 +589,12 @@ impl<'m> NavStack<'m> {
     /// Sets the goal and plans to it from the current estimate at time `t` (s).
     pub fn set_goal(&mut self, t: f64, goal: Pose2D) -> Result<(), StackError> {
         let est = pose2(&self.pose());
-        let p = plan(self.prior.costmap, (est.x, est.y), (goal.x, goal.y), &self.cfg.planner)?;
+        let p = plan(
+            self.prior.costmap,
+            (est.x, est.y),
+            (goal.x, goal.y),
+            &self.cfg.planner,
+        )?;
         self.goal = Some(goal);
         self.sup.reset_progress();
         self.plans.push((t, p.clone()));
@@ -604,16 +642,26 @@ impl<'m> NavStack<'m> {
         }
     }
 
-    /// A pose from outside (an [`PoseSource::External`] stack): map-frame pose and body-frame
-    /// velocity.
-    pub fn on_pose(&mut self, pose: Isometry3<f64>, velocity: Twist) -> Result<(), StackError> {
+    /// A pose from outside (an [`PoseSource::External`] stack): map-frame pose, body-frame
+    /// velocity, and whether the source tracks (a return to tracking is a relocalisation).
+    pub fn on_pose(
+        &mut self,
+        pose: Isometry3<f64>,
+        velocity: Twist,
+        tracking: bool,
+    ) -> Result<(), StackError> {
         match &mut self.source {
             PoseSource::External {
                 pose: p,
                 velocity: v,
+                tracking: k,
             } => {
+                if tracking && !*k {
+                    self.loc_event = Some(LocalizationEvent::Relocalized);
+                }
                 *p = pose;
                 *v = velocity;
+                *k = tracking;
                 Ok(())
             }
             PoseSource::Localizer(_) => Err(StackError::Source(
@@ -649,8 +697,7 @@ impl<'m> NavStack<'m> {
                 let world_cam = u.pose * self.cfg.localizer.camera.body_cam();
                 live.integrate(img, &world_cam);
                 let p = u.pose.translation.vector;
-                let half =
-                    self.cfg.local_map_size / 2.0 + live.config().inflation.inflation_radius;
+                let half = self.cfg.local_map_size / 2.0 + live.config().inflation.inflation_radius;
                 self.live_slice = Some(
                     slice_2d(
                         &live.tsdf,
@@ -727,19 +774,31 @@ impl<'m> NavStack<'m> {
                 (_, Some(LocalizationEvent::Relocalized)) => LocalizationStatus::Relocalized,
                 _ => LocalizationStatus::Ok,
             },
-            PoseSource::External { .. } => LocalizationStatus::Ok,
+            PoseSource::External { tracking, .. } => match (*tracking, self.loc_event.take()) {
+                (false, _) => LocalizationStatus::Lost,
+                (true, Some(LocalizationEvent::Relocalized)) => LocalizationStatus::Relocalized,
+                _ => LocalizationStatus::Ok,
+            },
         };
         let mut diag = Diagnostics {
             gravity_b: self.tilt.projected_gravity(),
             ..Diagnostics::default()
         };
         if self.mode == Mode::Navigate && self.goal.is_some() && t + 1e-9 >= self.next_mppi {
-            crop_into(self.prior.slice, est.x, est.y, self.cfg.local_map_size, &mut self.local);
+            crop_into(
+                self.prior.slice,
+                est.x,
+                est.y,
+                self.cfg.local_map_size,
+                &mut self.local,
+            );
             if let Some(ls) = &self.live_slice {
                 merge_live(&mut self.local, ls);
             }
             let t0 = std::time::Instant::now();
-            self.nav_cmd = self.mppi.compute(&est, &vel, &self.path, &goal, &self.local);
+            self.nav_cmd = self
+                .mppi
+                .compute(&est, &vel, &self.path, &goal, &self.local);
             if let Some(shim) = self.shim.as_mut() {
                 self.nav_cmd = shim.filter(&est, &self.path, &goal, self.nav_cmd);
             }
@@ -877,11 +936,12 @@ impl<'m> NavStack<'m> {
         }
     }
 
-    /// The localizer's status (tracking for an external pose source).
+    /// The localizer's status (tracking or lost for an external pose source).
     pub fn localizer_status(&self) -> LocStatus {
         match &self.source {
             PoseSource::Localizer(loc) => loc.status(),
-            PoseSource::External { .. } => LocStatus::Tracking,
+            PoseSource::External { tracking: true, .. } => LocStatus::Tracking,
+            PoseSource::External { .. } => LocStatus::Lost,
         }
     }
 

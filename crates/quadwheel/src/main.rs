@@ -8,7 +8,9 @@ mod nav;
 mod plot;
 mod poses;
 mod recovery;
+mod suite;
 mod train;
+mod world;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -118,6 +120,11 @@ enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
+    /// Navigation worlds.
+    World {
+        #[command(subcommand)]
+        what: world::WorldWhat,
+    },
 }
 
 #[derive(clap::Args)]
@@ -156,6 +163,9 @@ pub enum EvalWhat {
     Localization(nav::NavArgs),
     /// A-to-B navigation trials (paper Sec. III-B).
     Nav(nav::NavArgs),
+    /// A-to-B trials over many worlds (generated, or a folder of world files): per-world table
+    /// and the overall success with its 95 % interval.
+    NavSuite(suite::SuiteArgs),
 }
 
 #[derive(Subcommand)]
@@ -309,6 +319,7 @@ fn run(cli: Cli) -> Result<()> {
             EvalWhat::Terrain(a) => locomotion::eval_terrain(a, robot),
             EvalWhat::Localization(a) => nav::eval_localization(a, robot),
             EvalWhat::Nav(a) => nav::eval_nav(a, robot),
+            EvalWhat::NavSuite(a) => suite::run(a, robot),
         },
         Command::Map {
             what: MapWhat::Build(a),
@@ -328,6 +339,13 @@ fn run(cli: Cli) -> Result<()> {
                 BenchWhat::Mppi(a) => bench::mppi(a),
                 BenchWhat::Loc(a) => bench::loc(a),
             }
+        }
+        Command::World { what } => {
+            not_for_robot(
+                cli.robot.as_deref(),
+                "world generate (the footprint radius comes from --config)",
+            );
+            world::run(what)
         }
     }
 }

@@ -1,0 +1,202 @@
+//! `quadwheel eval nav-suite`: `eval nav` over many worlds, generated or read from a folder.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use quadwheel_robot::worldgen::{generate, GenConfig, WorldKind};
+use quadwheel_robot::{RobotConfig, World};
+
+use crate::nav::{make_tracker, StackArgs};
+
+#[derive(clap::Args)]
+pub struct SuiteArgs {
+    /// A folder of world files (`*.toml`, in name order).
+    #[arg(long, conflicts_with = "generate")]
+    pub worlds: Option<PathBuf>,
+    /// Generate this many worlds instead (`quadwheel world generate`), seeds `--world-seed` on.
+    #[arg(long)]
+    pub generate: Option<usize>,
+    /// Kind of the generated worlds: office, corridor, warehouse, clutter or mixed.
+    #[arg(long, default_value = "mixed")]
+    pub kind: String,
+    /// First seed of the generated worlds (world i has seed world_seed + i).
+    #[arg(long, default_value_t = 1000)]
+    pub world_seed: u64,
+    /// Trials per world.
+    #[arg(long, default_value_t = 5)]
+    pub trials_per_world: usize,
+    /// Push the robot over once mid-route in every trial.
+    #[arg(long)]
+    pub push: bool,
+    /// Where prior maps are cached (one per world, keyed by the world's content).
+    #[arg(long, default_value = "out/maps/suite")]
+    pub map_dir: PathBuf,
+    /// Write each generated world here too (to rerun one with `eval nav --world`).
+    #[arg(long)]
+    pub save_worlds: Option<PathBuf>,
+    #[command(flatten)]
+    pub stack: StackArgs,
+    #[arg(long)]
+    pub json: bool,
+    /// Seed of the trials (start offsets, noise, pushes).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// A world of the suite: its name, kind and content.
+struct SuiteEntry {
+    world: World,
+    kind: String,
+}
+
+fn load_folder(dir: &Path) -> Result<Vec<SuiteEntry>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading world folder {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    anyhow::ensure!(
+        !files.is_empty(),
+        "world folder {} holds no *.toml world file",
+        dir.display()
+    );
+    files
+        .iter()
+        .map(|p| {
+            let world = World::from_file(p)?;
+            // A generated world's header names its kind.
+            let text = std::fs::read_to_string(p).unwrap_or_default();
+            let kind = text
+                .lines()
+                .take_while(|l| l.starts_with('#'))
+                .find_map(|l| {
+                    l.split_whitespace()
+                        .skip_while(|w| *w != "kind")
+                        .nth(1)
+                        .map(|k| k.trim_matches(|c: char| !c.is_alphanumeric()).to_string())
+                })
+                .unwrap_or_else(|| "file".into());
+            Ok(SuiteEntry { world, kind })
+        })
+        .collect()
+}
+
+fn generated(a: &SuiteArgs, n: usize) -> Result<Vec<SuiteEntry>> {
+    let kind: WorldKind = a.kind.parse().map_err(|e| anyhow::anyhow!("--kind: {e}"))?;
+    let cfg = GenConfig::default();
+    if let Some(dir) = &a.save_worlds {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    (0..n)
+        .map(|i| {
+            let seed = a.world_seed + i as u64;
+            let g = generate(kind, seed, &cfg)?;
+            if let Some(dir) = &a.save_worlds {
+                let p = dir.join(format!("{}.toml", g.world.name));
+                quadwheel_tasks::write_atomic(&p, g.to_toml_string().as_bytes())
+                    .with_context(|| format!("writing {}", p.display()))?;
+            }
+            Ok(SuiteEntry {
+                kind: g.kind.to_string(),
+                world: g.world,
+            })
+        })
+        .collect()
+}
+
+/// A stable 64-bit FNV-1a hash of a world's content: its prior map's cache key.
+fn world_key(w: &World) -> String {
+    let text = quadwheel_robot::worldgen::to_toml(w);
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
+    anyhow::ensure!(
+        a.trials_per_world > 0,
+        "--trials-per-world must be at least 1"
+    );
+    let entries = match (&a.worlds, a.generate) {
+        (Some(dir), _) => load_folder(dir)?,
+        (None, Some(0)) => anyhow::bail!("--generate must be at least 1"),
+        (None, Some(n)) => generated(&a, n)?,
+        (None, None) => anyhow::bail!("give --worlds DIR or --generate N"),
+    };
+    let mut cfg = a.stack.nav_config(robot)?;
+    let mut rc = a.stack.recovery_controller(a.push, robot)?;
+    let total = (entries.len() * a.trials_per_world) as u64;
+    let pb = crate::progress_bar(total, "eval nav-suite");
+    let mut evals = Vec::with_capacity(entries.len());
+    for (wi, e) in entries.iter().enumerate() {
+        let key = world_key(&e.world);
+        let map_path = a.map_dir.join(format!("{}-{key}.qwmap", e.world.name));
+        pb.set_message(format!("world {} ({}): prior map", e.world.name, e.kind));
+        let map = pb.suspend(|| crate::nav::prior_map(&e.world, &map_path))?;
+        let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+        let bar = pb.clone();
+        let done = (wi * a.trials_per_world) as u64;
+        let name = e.world.name.clone();
+        cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
+            move |p: &quadwheel_eval::nav::NavProgress| {
+                bar.set_position(done + p.trial as u64);
+                bar.set_message(format!(
+                    "{name}: {:?} {:.1} m to goal, sim {:.0} s",
+                    p.mode, p.distance_to_goal_m, p.time_s
+                ));
+            },
+        )));
+        let recovery = rc
+            .as_mut()
+            .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+        let ev = quadwheel_eval::nav::eval_nav(
+            &e.world,
+            &map,
+            tracker.as_mut(),
+            recovery,
+            &cfg,
+            a.trials_per_world,
+            a.push,
+            a.seed,
+        )
+        .with_context(|| format!("world {}", e.world.name))?;
+        tracing::info!(
+            world = %e.world.name,
+            kind = %e.kind,
+            success_rate = ev.success_rate,
+            failures = ?ev.failures,
+            "nav-suite world"
+        );
+        evals.push(ev);
+    }
+    pb.finish_and_clear();
+    let localization = evals
+        .first()
+        .map_or_else(String::new, |e| e.localization.clone());
+    let rows = entries
+        .iter()
+        .zip(&evals)
+        .map(|(e, ev)| {
+            (
+                quadwheel_eval::suite::suite_world(
+                    &e.world.name,
+                    &e.kind,
+                    e.world.ground.friction,
+                    ev,
+                ),
+                ev,
+            )
+        })
+        .collect();
+    let s = quadwheel_eval::suite::summarise(rows, a.push, &localization);
+    if a.json {
+        println!("{}", serde_json::to_string(&s)?);
+    } else {
+        print!("{}", quadwheel_eval::suite::table(&s));
+    }
+    Ok(())
+}
