@@ -1021,3 +1021,31 @@ pub fn eval_nav_trials(
         per_trial,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_time_limit_grows_with_the_route() {
+        let cfg = NavEvalConfig::default();
+        // The paper's 14 m hall keeps the 60 s floor; a 30 m route gets the speed limit's time
+        // twice over plus the margin.
+        assert_eq!(time_limit(&cfg, 14.0), 60.0);
+        let v = f64::from(cfg.mppi.vx_max);
+        let t30 = time_limit(&cfg, 30.0);
+        assert!((t30 - (30.0 / v * 2.0 + 15.0)).abs() < 1e-9, "{t30}");
+        assert!(t30 > 90.0 && time_limit(&cfg, 40.0) > t30);
+    }
+
+    #[test]
+    fn the_stack_gets_the_eval_settings() {
+        let cfg = NavEvalConfig::default();
+        let s = stack_config(&cfg, false, RecoveryCheckConfig::default(), 3);
+        assert!(!s.omnidirectional);
+        assert!(s.odometry.enabled, "leg-wheel odometry is the default");
+        assert_eq!(s.localizer.seed, 3);
+        assert!((s.supervisor.goal_tolerance - 0.25).abs() < 1e-9);
+        s.validate().expect("valid");
+    }
+}
