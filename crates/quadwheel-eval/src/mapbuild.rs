@@ -179,6 +179,43 @@ pub fn prior_world(world: &World) -> World {
     }
 }
 
+/// The survey's positions: a serpentine grid at `spacing` over the boxes' bounding box (less
+/// `margin`), skipping positions within `clearance` of a box; then the start, the goal and the
+/// points of a grid four times finer that lie farther than 0.75 `spacing` from every position so
+/// far, so passages narrower than the grid (a corridor between two grid lines) are surveyed too.
+pub fn survey_positions(world: &World, bounds: [f64; 4], cfg: &MapBuildConfig) -> Vec<(f64, f64)> {
+    let clear = |x: f64, y: f64| {
+        world
+            .boxes
+            .iter()
+            .all(|b| footprint_distance(b, x, y) >= cfg.clearance)
+    };
+    let serpentine = |step: f64| {
+        let (x0, y0) = (bounds[0] + cfg.margin, bounds[1] + cfg.margin);
+        let (x1, y1) = (bounds[2] - cfg.margin, bounds[3] - cfg.margin);
+        let nx = ((x1 - x0) / step).floor().max(0.0) as usize + 1;
+        let ny = ((y1 - y0) / step).floor().max(0.0) as usize + 1;
+        (0..ny).flat_map(move |j| {
+            (0..nx).map(move |i| {
+                // Serpentine, as a robot would drive it.
+                let ii = if j % 2 == 0 { i } else { nx - 1 - i };
+                (x0 + ii as f64 * step, y0 + j as f64 * step)
+            })
+        })
+    };
+    let mut spots: Vec<(f64, f64)> = serpentine(cfg.spacing)
+        .filter(|&(x, y)| clear(x, y))
+        .collect();
+    let fill = 0.75 * cfg.spacing;
+    let ends = [(world.start.x, world.start.y), (world.goal.x, world.goal.y)];
+    for (x, y) in ends.into_iter().chain(serpentine(cfg.spacing / 4.0)) {
+        if clear(x, y) && spots.iter().all(|&(a, b)| (x - a).hypot(y - b) > fill) {
+            spots.push((x, y));
+        }
+    }
+    spots
+}
+
 /// Survey `world` with the simulated depth camera and build the prior map (ESDF up to date).
 pub fn build_prior_map(
     world: &World,
@@ -209,40 +246,24 @@ pub fn build_prior_map(
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut map = VoxelMap::new(cfg.map);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
-    let (x0, y0) = (bounds[0] + cfg.margin, bounds[1] + cfg.margin);
-    let (x1, y1) = (bounds[2] - cfg.margin, bounds[3] - cfg.margin);
-    let nx = ((x1 - x0) / cfg.spacing).floor().max(0.0) as usize + 1;
-    let ny = ((y1 - y0) / cfg.spacing).floor().max(0.0) as usize + 1;
-    let (mut frames, mut positions) = (0usize, 0usize);
-    for j in 0..ny {
-        for i in 0..nx {
-            // Serpentine, as a robot would drive it.
-            let ii = if j % 2 == 0 { i } else { nx - 1 - i };
-            let x = x0 + ii as f64 * cfg.spacing;
-            let y = y0 + j as f64 * cfg.spacing;
-            if world
-                .boxes
-                .iter()
-                .any(|b| footprint_distance(b, x, y) < cfg.clearance)
-            {
-                continue;
-            }
-            positions += 1;
-            for k in 0..cfg.headings {
-                let yaw = std::f64::consts::TAU * k as f64 / cfg.headings as f64;
-                let quat = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
-                sim.set_pose([x, y, h], quat, &q);
-                let (p, qc) = cam.capture(&mut sim, &mut rng, &mut depth);
-                let img = DepthImage {
-                    intrinsics: intr,
-                    depth: depth.clone(),
-                    stamp: frames as f64,
-                };
-                map.integrate(&img, &iso_from(p, qc));
-                frames += 1;
-            }
+    let spots = survey_positions(world, bounds, cfg);
+    let mut frames = 0usize;
+    for &(x, y) in &spots {
+        for k in 0..cfg.headings {
+            let yaw = std::f64::consts::TAU * k as f64 / cfg.headings as f64;
+            let quat = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
+            sim.set_pose([x, y, h], quat, &q);
+            let (p, qc) = cam.capture(&mut sim, &mut rng, &mut depth);
+            let img = DepthImage {
+                intrinsics: intr,
+                depth: depth.clone(),
+                stamp: frames as f64,
+            };
+            map.integrate(&img, &iso_from(p, qc));
+            frames += 1;
         }
     }
+    let positions = spots.len();
     map.update_esdf();
     let report = MapBuildReport {
         world: world.name.clone(),

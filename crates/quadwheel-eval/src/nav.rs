@@ -339,6 +339,8 @@ pub enum FailureCause {
     FallUnrecovered,
     /// Localization was lost for good (or wrong at the goal).
     LocalizationLost,
+    /// The stack found no plan from where it believes the robot is to B.
+    NoPlan,
 }
 
 /// Failure counts by cause (the CLI's JSON keys).
@@ -352,6 +354,9 @@ pub struct NavFailures {
     pub fall_unrecovered: usize,
     /// Localization lost.
     pub localization_lost: usize,
+    /// No plan to B.
+    #[serde(default)]
+    pub no_plan: usize,
 }
 
 /// One trial, with what a report plots.
@@ -704,9 +709,14 @@ fn run_trial<'p>(
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
     let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / dt).round().max(1.0) as usize;
     let goal = Pose2D::new(world.goal.x, world.goal.y, world.goal.yaw);
-    stack
-        .set_goal(0.0, goal)
-        .map_err(|e| EvalError::Config(e.to_string()))?;
+    let no_plan = match stack.set_goal(0.0, goal) {
+        Ok(()) => false,
+        Err(quadwheel_nav::StackError::Plan(e)) => {
+            tracing::warn!(trial, "no plan to the goal: {e}");
+            true
+        }
+        Err(e) => return Err(EvalError::Config(e.to_string())),
+    };
     let first_plan = stack.path().to_vec();
     let route_m = path_length(&first_plan);
     let push_at = push.then(|| {
@@ -725,10 +735,14 @@ fn run_trial<'p>(
     let mut recovered = false;
     let limit_s = time_limit(cfg, route_m);
     let ticks = (limit_s / dt).ceil() as usize;
-    let mut failure: Option<FailureCause> = Some(FailureCause::Timeout);
+    let mut failure: Option<FailureCause> = Some(if no_plan {
+        FailureCause::NoPlan
+    } else {
+        FailureCause::Timeout
+    });
     let mut t = 0.0;
     let mut tick = 0usize;
-    while tick < ticks {
+    while tick < ticks && !no_plan {
         let truth_pos = st.sim.base_pos();
         let truth_yaw = st.sim.yaw();
         // The push.
@@ -990,6 +1004,7 @@ pub fn eval_nav_trials(
             Some(FailureCause::Timeout) => failures.timeout += 1,
             Some(FailureCause::FallUnrecovered) => failures.fall_unrecovered += 1,
             Some(FailureCause::LocalizationLost) => failures.localization_lost += 1,
+            Some(FailureCause::NoPlan) => failures.no_plan += 1,
             None => {}
         }
     }

@@ -92,6 +92,7 @@ pub fn summarise(rows: Vec<(SuiteWorld, &NavEval)>, push: bool, localization: &s
         failures.timeout += w.failures.timeout;
         failures.fall_unrecovered += w.failures.fall_unrecovered;
         failures.localization_lost += w.failures.localization_lost;
+        failures.no_plan += w.failures.no_plan;
     }
     let mut rmse: Vec<f64> = rows.iter().map(|(w, _)| w.loc_rmse_m).collect();
     rmse.sort_by(f64::total_cmp);
@@ -175,8 +176,8 @@ pub fn table(s: &NavSuite) -> String {
     let f = &s.failures;
     let _ = writeln!(
         out,
-        "failures: collision {}, timeout {}, fall_unrecovered {}, localization_lost {}",
-        f.collision, f.timeout, f.fall_unrecovered, f.localization_lost
+        "failures: collision {}, timeout {}, fall_unrecovered {}, localization_lost {}, no_plan {}",
+        f.collision, f.timeout, f.fall_unrecovered, f.localization_lost, f.no_plan
     );
     out
 }
