@@ -204,6 +204,7 @@ pub fn run_supervised_episode(
         live_map: None,
         slice: &global_esdf,
         costmap: &costmap,
+        inflation: None,
     };
     let cfg = StackConfig {
         planner: planner_cfg.clone(),

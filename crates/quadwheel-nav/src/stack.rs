@@ -32,7 +32,7 @@ use quadwheel_loc::{
 };
 use quadwheel_map::costmap::slice_2d;
 use quadwheel_map::{
-    Costmap2D, DepthImage, DistanceMap2D, ImuSample, MapConfig, OdometrySample,
+    Costmap2D, DepthImage, DistanceMap2D, ImuSample, InflationConfig, MapConfig, OdometrySample,
     SignedDistanceField, TsdfConfig, VoxelMap,
 };
 use quadwheel_robot::odometry::{leg_wheel_odometry_with_radius, wheel_centres};
@@ -313,8 +313,11 @@ pub struct PriorMap<'m> {
     pub live_map: Option<MapConfig>,
     /// The prior map's 2D distance slice (m).
     pub slice: &'m DistanceMap2D,
-    /// The inflated costmap of the slice.
+    /// The inflated costmap of the slice (the planner's static layer).
     pub costmap: &'m Costmap2D,
+    /// The inflation that made `costmap`: the live map's obstacles are inflated the same way into
+    /// the planner's costmap at each replan. `None`: the planner sees the prior only.
+    pub inflation: Option<InflationConfig>,
 }
 
 impl<'m> PriorMap<'m> {
@@ -330,6 +333,7 @@ impl<'m> PriorMap<'m> {
             live_map: Some(*map.config()),
             slice,
             costmap,
+            inflation: Some(*map.inflation()),
         }
     }
 }
@@ -413,6 +417,8 @@ pub struct NavStack<'m> {
     live: Option<VoxelMap>,
     live_slice: Option<DistanceMap2D>,
     local: DistanceMap2D,
+    /// The planner's costmap: the prior's, with the live map's obstacles laid over it.
+    global: Costmap2D,
     mppi: Mppi,
     shim: Option<RotationShim>,
     sup: Supervisor,
@@ -523,6 +529,7 @@ impl<'m> NavStack<'m> {
         let tilt_gain = cfg.tilt_gain;
         Ok(Self {
             local: DistanceMap2D::new([0.0, 0.0], prior.slice.resolution, 0, 0, 0.0),
+            global: prior.costmap.clone(),
             cfg,
             robot,
             prior,
@@ -589,8 +596,9 @@ impl<'m> NavStack<'m> {
     /// Sets the goal and plans to it from the current estimate at time `t` (s).
     pub fn set_goal(&mut self, t: f64, goal: Pose2D) -> Result<(), StackError> {
         let est = pose2(&self.pose());
+        self.update_global_costmap();
         let p = plan(
-            self.prior.costmap,
+            &self.global,
             (est.x, est.y),
             (goal.x, goal.y),
             &self.cfg.planner,
@@ -869,11 +877,13 @@ impl<'m> NavStack<'m> {
                 *live = VoxelMap::new(*live.config());
             }
             self.live_slice = None;
+            self.global.data.copy_from_slice(&self.prior.costmap.data);
         }
         let mut replanned = false;
         if out.replan && self.goal.is_some() {
+            self.update_global_costmap();
             match plan(
-                self.prior.costmap,
+                &self.global,
                 (est.x, est.y),
                 (goal.x, goal.y),
                 &self.cfg.planner,
@@ -906,6 +916,35 @@ impl<'m> NavStack<'m> {
             },
             diagnostics: diag,
         }
+    }
+
+    /// NAV2's layered global costmap, as the planner sees it: the prior's static layer with the
+    /// live map's obstacles (everything the live map holds, inflated as the prior was) laid over
+    /// it, so a replan goes round an obstacle the prior map lacks instead of through it.
+    fn update_global_costmap(&mut self) {
+        let (Some(live), Some(inf)) = (self.live.as_ref(), self.prior.inflation) else {
+            return;
+        };
+        self.global.data.copy_from_slice(&self.prior.costmap.data);
+        let slice = slice_2d(&live.tsdf, &live.config().slice, None).distance;
+        for j in 0..slice.height {
+            for i in 0..slice.width {
+                let d = slice.data[j * slice.width + i];
+                if !(d.is_finite() && f64::from(d) < inf.inflation_radius) {
+                    continue;
+                }
+                let (x, y) = slice.cell_center(i, j);
+                if let Some((ci, cj)) = self.global.world_to_cell(x, y) {
+                    let c = &mut self.global.data[cj * self.global.width + ci];
+                    *c = (*c).max(inf.cost(f64::from(d)));
+                }
+            }
+        }
+    }
+
+    /// The planner's costmap (the prior's with the live obstacles of the last replan).
+    pub fn global_costmap(&self) -> &Costmap2D {
+        &self.global
     }
 
     /// The supervisor's mode.

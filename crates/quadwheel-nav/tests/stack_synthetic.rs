@@ -438,6 +438,7 @@ fn stack_refuses_inconsistent_use() {
         live_map: None,
         slice: &dm,
         costmap: &costmap,
+        inflation: None,
     };
     let pose = Isometry3::translation(0.0, 0.0, robot.nominal_base_height());
 

@@ -6,7 +6,8 @@
 //! - [`recovery`]: the fall-recovery task of the paper's Sec. II-A and Table I;
 //! - [`obs`]: observation terms shared by the tasks;
 //! - [`config`]: layered TOML configs (`base = "other.toml"`);
-//! - [`robot_record`]: the robot a policy was trained for, in its files.
+//! - [`robot_record`]: the robot a policy was trained for, in its files;
+//! - [`shard`]: `--shard I/N` runs and `quadwheel merge`'s checks that shards form one run.
 
 pub mod config;
 pub mod locomotion;
@@ -14,6 +15,7 @@ pub mod obs;
 pub mod poses;
 pub mod recovery;
 pub mod robot_record;
+pub mod shard;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TaskError {
@@ -28,6 +30,9 @@ pub enum TaskError {
     BadFile { path: String, msg: String },
     #[error("config {origin}: {msg}")]
     Config { origin: String, msg: String },
+    /// Shard files that do not merge (another run's, a shard missing or given twice).
+    #[error("merge: {0}")]
+    Merge(String),
 }
 
 /// Writes `bytes` to `path` atomically (temp file in the same folder, then rename).

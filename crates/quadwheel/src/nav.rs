@@ -72,12 +72,14 @@ pub struct StackArgs {
     /// localization` has its own: degeneracy-aware registration).
     #[arg(long)]
     pub localizer_config: Option<PathBuf>,
+    /// The pose source: `depth-imu-odometry` (depth + IMU + leg-wheel odometry, the default) or
+    /// `depth-imu` (the paper's depth + IMU).
+    #[arg(long, default_value = "depth-imu-odometry")]
+    pub localization: String,
     /// Leg-wheel odometry settings to change (TOML, the fields of `WheelOdometryConfig`:
-    /// `enabled`, `std_floor`, `spread_gain`, `joint_vel_noise`, `rolling_radius_scale`). Off in
-    /// `eval nav` and the demo (the paper's localization is depth + IMU: `enabled = true` adds it);
-    /// on in `eval localization`, which replays the fused mode a second time with it (the
-    /// `*_odometry` keys; `enabled = false` leaves them out).
-    #[arg(long)]
+    /// `enabled`, `std_floor`, `spread_gain`, `joint_vel_noise`, `rolling_radius_scale`), laid
+    /// over what `--localization` chose. `eval localization` replays the fused mode a second time
+    /// with it (the `*_odometry` keys; `enabled = false` leaves them out).
     pub odometry_config: Option<PathBuf>,
 }
 
@@ -95,7 +97,17 @@ impl StackArgs {
         if let Some(p) = &self.supervisor_config {
             cfg.supervisor = with_overrides(&cfg.supervisor, p, "supervisor config")?;
         }
+        cfg.supervisor
+            .validate()
+            .map_err(|e| anyhow::anyhow!("supervisor config: {e}"))?;
         cfg.localizer = self.localizer_config(&cfg.localizer)?;
+        cfg.odometry.enabled = match self.localization.as_str() {
+            "depth-imu-odometry" => true,
+            "depth-imu" => false,
+            other => anyhow::bail!(
+                "--localization `{other}` is not one of depth-imu-odometry, depth-imu"
+            ),
+        };
         cfg.odometry = self.odometry_config(&cfg.odometry)?;
         Ok(cfg)
     }
