@@ -58,6 +58,10 @@ impl EvalError {
     }
 }
 
+/// Version of the survey's position layout ([`survey_positions`]): a map cache keyed by it is
+/// rebuilt when the layout changes.
+pub const SURVEY_VERSION: u32 = 2;
+
 /// Survey settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -105,9 +105,16 @@ fn generated(a: &SuiteArgs, n: usize) -> Result<Vec<SuiteEntry>> {
         .collect()
 }
 
-/// A stable 64-bit FNV-1a hash of a world's content: its prior map's cache key.
+/// A stable 64-bit FNV-1a hash of a world's content and the survey that maps it: its prior
+/// map's cache key.
 fn world_key(w: &World) -> String {
-    let text = quadwheel_robot::worldgen::to_toml(w);
+    let survey = quadwheel_eval::mapbuild::MapBuildConfig::default();
+    let text = format!(
+        "{}\n{}\n{}",
+        quadwheel_robot::worldgen::to_toml(w),
+        serde_json::to_string(&survey).unwrap_or_default(),
+        quadwheel_eval::mapbuild::SURVEY_VERSION
+    );
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in text.bytes() {
         h ^= u64::from(b);
