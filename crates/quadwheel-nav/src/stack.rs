@@ -362,14 +362,6 @@ pub struct DepthOutcome {
     pub integrated: bool,
 }
 
-/// The tilt filter's state (the supervisor's fall test reads it).
-impl NavStack<'_> {
-    /// The IMU tilt filter.
-    pub fn tilt(&self) -> &TiltEstimator {
-        &self.tilt
-    }
-}
-
 /// Per-tick diagnostics.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Diagnostics {
@@ -947,6 +939,11 @@ impl<'m> NavStack<'m> {
         &self.global
     }
 
+    /// The IMU tilt filter (the supervisor's fall test reads it).
+    pub fn tilt(&self) -> &TiltEstimator {
+        &self.tilt
+    }
+
     /// The supervisor's mode.
     pub fn mode(&self) -> Mode {
         self.mode
@@ -992,5 +989,65 @@ impl<'m> NavStack<'m> {
     /// The localizer's camera extrinsic `T_body_camera` (optical frame).
     pub fn body_cam(&self) -> Isometry3<f64> {
         self.cfg.localizer.camera.body_cam()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn imu(t: f64, gyro: [f64; 3], accel: [f64; 3]) -> ImuSample {
+        ImuSample {
+            stamp: t,
+            gyro,
+            accel,
+        }
+    }
+
+    #[test]
+    fn tilt_follows_the_gyro_through_a_fall_and_the_accelerometer_after_it() {
+        let mut f = TiltEstimator::new(2.0);
+        f.update(&imu(0.0, [0.0; 3], [0.0, 0.0, 9.81]));
+        assert!((f.projected_gravity()[2] + 1.0).abs() < 1e-9);
+        // A quarter turn about x in 0.1 s, the accelerometer saturated by the tumble (ignored
+        // past 1 g +-15 %): the gyro alone carries the attitude.
+        let dt = 0.005;
+        for k in 1..=20 {
+            f.update(&imu(
+                k as f64 * dt,
+                [std::f64::consts::FRAC_PI_2 / 0.1, 0.0, 0.0],
+                [0.0, 40.0, 40.0],
+            ));
+        }
+        let g = f.projected_gravity();
+        assert!((g[1] + 1.0).abs() < 0.02 && g[2].abs() < 0.05, "{g:?}");
+        // Set upright without a rotation the gyro saw (a teleport): the accelerometer pulls the
+        // estimate back within about two seconds.
+        let mut t = 0.1;
+        while t < 2.6 {
+            t += dt;
+            f.update(&imu(t, [0.0; 3], [0.0, 0.0, 9.81]));
+        }
+        assert!(
+            f.projected_gravity()[2] < -0.99,
+            "{:?}",
+            f.projected_gravity()
+        );
+    }
+
+    #[test]
+    fn the_default_pose_stands_at_the_nominal_height() {
+        let robot = RobotConfig::default();
+        let q = robot.default_joint_pos();
+        let level = UnitQuaternion::identity();
+        let h = robot.nominal_base_height();
+        let (c, n) = estimated_clearance(&robot, &q, &level, h, None, 0.05);
+        assert_eq!(n, 4);
+        let c = c.expect("wheels touch");
+        assert!(c.abs() < 0.02, "c = {c}");
+        // Lying on its side: the wheels are not under the base, the test fails.
+        let side = UnitQuaternion::from_euler_angles(1.4, 0.0, 0.0);
+        let (c, _) = estimated_clearance(&robot, &q, &side, h, None, 0.05);
+        assert!(c.is_none_or(|c| c.abs() > 0.1), "{c:?}");
     }
 }
