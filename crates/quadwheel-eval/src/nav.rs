@@ -256,7 +256,8 @@ pub struct NavEvalConfig {
     /// The push comes when the true distance driven reaches a fraction, uniform in this range,
     /// of the first plan's length.
     pub push_window: [f64; 2],
-    /// The push waits until the side it throws the robot to is clear of boxes for this far (m).
+    /// The push waits until the side it throws the robot to is clear of boxes for this far (m),
+    /// along the slide (the push plus the base's velocity) and 25 degrees either side of it.
     pub push_clearance: f64,
     /// Body shake superimposed on the tracker (0 amplitude = none; a learned gait shakes itself).
     pub shake: ShakeConfig,
@@ -560,6 +561,18 @@ fn open_along(world: &World, pos: [f64; 3], dir: f64, len: f64) -> bool {
     })
 }
 
+/// Whether a push of `push` (world-frame velocity, m/s) on a base moving at `vel` throws the
+/// robot into the open: the strips along the resulting slide direction and 25 degrees either
+/// side of it are clear for `len` m ([`open_along`]). The body slides where the sum of the two
+/// velocities points, and tumbles across a fan around it.
+fn open_slide(world: &World, pos: [f64; 3], push: [f64; 2], vel: [f64; 3], len: f64) -> bool {
+    let dir = (push[1] + vel[1]).atan2(push[0] + vel[0]);
+    let fan = 25f64.to_radians();
+    [0.0, -fan, fan]
+        .into_iter()
+        .all(|o| open_along(world, pos, dir + o, len))
+}
+
 /// Trunk footprint (at the true pose) overlapping a box: "trunk contact with an obstacle".
 fn trunk_hits_box(world: &World, trunk: [f64; 2], pos: [f64; 3], yaw: f64) -> bool {
     let (s, c) = yaw.sin_cos();
@@ -752,9 +765,11 @@ fn run_trial<'p>(
             // push that slams the trunk into a box tests the pusher, not the recovery.
             let side = (pushed_at_s.is_none() && driven_dist >= at)
                 .then(|| {
+                    let vel = st.sim.base_lin_vel_world();
                     [push_sign, -push_sign].into_iter().find(|&sg| {
                         let perp = truth_yaw + sg * std::f64::consts::FRAC_PI_2;
-                        open_along(world, truth_pos, perp, cfg.push_clearance)
+                        let push = [cfg.push_speed * perp.cos(), cfg.push_speed * perp.sin()];
+                        open_slide(world, truth_pos, push, vel, cfg.push_clearance)
                     })
                 })
                 .flatten();

@@ -145,7 +145,7 @@ pub fn table(s: &NavSuite) -> String {
     for w in &s.worlds {
         let _ = writeln!(
             out,
-            "{:<22} {:<10} {:>7.1} {:>5.2} {:>7.0}% {:>6} {:>6} {:>6} {:>6} {:>8.1} {:>7.1}cm",
+            "{:<22} {:<10} {:>7.1} {:>5.2} {:>7.0}% {:>6} {:>6} {:>6} {:>6} {:>6} {:>7} {:>8.1} {:>7.1}cm",
             w.name,
             w.kind,
             w.route_m,
@@ -155,13 +155,17 @@ pub fn table(s: &NavSuite) -> String {
             w.failures.timeout,
             w.failures.fall_unrecovered,
             w.failures.localization_lost,
+            w.failures.no_plan,
+            format!("{}/{}", w.falls, w.recoveries),
             w.mean_time_s,
             100.0 * w.loc_rmse_m
         );
     }
+    let falls: usize = s.worlds.iter().map(|w| w.falls).sum();
+    let up: usize = s.worlds.iter().map(|w| w.recoveries).sum();
     let _ = writeln!(
         out,
-        "{} worlds, {} trials{}: success {:.1}% (95% CI {:.1}-{:.1}%), lowest world {:.0}%, \
+        "{} worlds, {} trials{} ({falls} fell, {up} stood up): success {:.1}% (95% CI {:.1}-{:.1}%), lowest world {:.0}%, \
          mean time {:.1} s, median loc RMSE {:.1} cm",
         s.worlds.len(),
         s.trials,

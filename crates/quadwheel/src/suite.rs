@@ -38,6 +38,10 @@ pub struct SuiteArgs {
     pub stack: StackArgs,
     #[arg(long)]
     pub json: bool,
+    /// Worlds evaluated at once (0: one per core). Each world's figures are the same for any
+    /// count.
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
     /// Seed of the trials (start offsets, noise, pushes).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -134,23 +138,34 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
         (None, Some(n)) => generated(&a, n)?,
         (None, None) => anyhow::bail!("give --worlds DIR or --generate N"),
     };
-    let mut cfg = a.stack.nav_config(robot)?;
-    let mut rc = a.stack.recovery_controller(a.push, robot)?;
+    let cfg = a.stack.nav_config(robot)?;
+    // Fail early on a bad policy file, before any world is surveyed.
+    a.stack.recovery_controller(a.push, robot)?;
+    make_tracker(&a.stack, a.seed, robot)?;
     let total = (entries.len() * a.trials_per_world) as u64;
     let pb = crate::progress_bar(total, "eval nav-suite");
-    let mut evals = Vec::with_capacity(entries.len());
-    for (wi, e) in entries.iter().enumerate() {
+    let jobs = if a.jobs == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        a.jobs
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .context("starting the suite's worker threads")?;
+    // One world per task: its own prior map, tracker, recovery policy and trials, so a world's
+    // results do not depend on the thread count.
+    let run_world = |e: &SuiteEntry| -> Result<quadwheel_eval::nav::NavEval> {
         let key = world_key(&e.world);
         let map_path = a.map_dir.join(format!("{}-{key}.qwmap", e.world.name));
-        pb.set_message(format!("world {} ({}): prior map", e.world.name, e.kind));
-        let map = pb.suspend(|| crate::nav::prior_map(&e.world, &map_path))?;
+        let map = crate::nav::prior_map(&e.world, &map_path)?;
         let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+        let mut rc = a.stack.recovery_controller(false, robot)?;
         let bar = pb.clone();
-        let done = (wi * a.trials_per_world) as u64;
         let name = e.world.name.clone();
-        cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
+        let mut wcfg = cfg.clone();
+        wcfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
             move |p: &quadwheel_eval::nav::NavProgress| {
-                bar.set_position(done + p.trial as u64);
                 bar.set_message(format!(
                     "{name}: {:?} {:.1} m to goal, sim {:.0} s",
                     p.mode, p.distance_to_goal_m, p.time_s
@@ -165,7 +180,7 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
             &map,
             tracker.as_mut(),
             recovery,
-            &cfg,
+            &wcfg,
             a.trials_per_world,
             a.push,
             a.seed,
@@ -178,8 +193,13 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
             failures = ?ev.failures,
             "nav-suite world"
         );
-        evals.push(ev);
-    }
+        pb.inc(a.trials_per_world as u64);
+        Ok(ev)
+    };
+    let evals: Vec<quadwheel_eval::nav::NavEval> = pool.install(|| {
+        use rayon::prelude::*;
+        entries.par_iter().map(run_world).collect::<Result<_>>()
+    })?;
     pb.finish_and_clear();
     let localization = evals
         .first()
