@@ -257,7 +257,7 @@ pub struct NavEvalConfig {
     /// of the first plan's length.
     pub push_window: [f64; 2],
     /// The push waits until the side it throws the robot to is clear of boxes for this far (m),
-    /// along the slide (the push plus the base's velocity) and 25 degrees either side of it.
+    /// along the slide (the push plus the base's velocity) and 10 degrees either side of it.
     pub push_clearance: f64,
     /// Body shake superimposed on the tracker (0 amplitude = none; a learned gait shakes itself).
     pub shake: ShakeConfig,
@@ -562,12 +562,12 @@ fn open_along(world: &World, pos: [f64; 3], dir: f64, len: f64) -> bool {
 }
 
 /// Whether a push of `push` (world-frame velocity, m/s) on a base moving at `vel` throws the
-/// robot into the open: the strips along the resulting slide direction and 25 degrees either
+/// robot into the open: the strips along the resulting slide direction and 10 degrees either
 /// side of it are clear for `len` m ([`open_along`]). The body slides where the sum of the two
 /// velocities points, and tumbles across a fan around it.
 fn open_slide(world: &World, pos: [f64; 3], push: [f64; 2], vel: [f64; 3], len: f64) -> bool {
     let dir = (push[1] + vel[1]).atan2(push[0] + vel[0]);
-    let fan = 25f64.to_radians();
+    let fan = 10f64.to_radians();
     [0.0, -fan, fan]
         .into_iter()
         .all(|o| open_along(world, pos, dir + o, len))
