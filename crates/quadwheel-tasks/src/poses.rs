@@ -7,6 +7,7 @@
 //! then `count` records of (u32 tile index, nq f64 qpos, nv f64 qvel). Written atomically; a partial
 //! file is a valid smaller dataset, so a killed run resumes from it.
 
+use crate::shard::{check_one_run, first_difference, ShardHeader};
 use crate::{write_atomic, TaskError};
 use quadwheel_robot::{RobotConfig, NUM_JOINTS};
 use quadwheel_sim::{Ground, JointTargets, RobotSim, SimWorld, Terrain};
@@ -39,6 +40,46 @@ pub struct PoseHeader {
     /// (caught as a walking robot, pushed, starts to fall). Files without the field are drops.
     #[serde(default = "drops_source")]
     pub source: String,
+    /// Set on a shard's file (`collect-poses --shard I/N`): the run it belongs to and which of its
+    /// attempts it ran; `quadwheel merge` puts the shards back together into the file the unsharded
+    /// run writes. Absent from an unsharded file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<PoseShardInfo>,
+}
+
+/// What a shard of a collection ran. Attempts go in blocks of `block` (block b is attempts
+/// `b * block .. (b + 1) * block`), the blocks round robin over the shards; a shard runs its blocks
+/// in turn until, by its own yield, the run's collection will not reach them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseShardInfo {
+    /// The run (`kind` `collect-poses`), this shard, the settings and input hashes.
+    pub run: ShardHeader,
+    /// The run's `--count`.
+    pub target: usize,
+    /// Attempts per block.
+    pub block: u64,
+    /// This shard's blocks run so far: its first `blocks` (block `index + k * count`, k < `blocks`).
+    pub blocks: u64,
+    /// The attempt each pose of the file came from, ascending (the others of its blocks gave none).
+    pub pose_attempts: Vec<u64>,
+}
+
+/// The `kind` of a pose shard's run.
+pub const POSE_SHARD_KIND: &str = "collect-poses";
+
+/// Attempts a block of a sharded collection of `target` poses holds (the same for every shard and
+/// the merge): small runs still spread over their shards, big ones go in blocks of 64.
+pub fn shard_block(target: usize) -> u64 {
+    (target as u64).div_ceil(64).clamp(4, 64)
+}
+
+/// Poses an unsharded collection asks for per round (it saves after each).
+const COLLECT_ROUND: usize = 2000;
+
+/// Attempts an unsharded round that still wants `want` poses runs: some attempts give nothing
+/// (~10% of drops do not settle in time), so a little more than needed.
+fn round_attempts(want: usize) -> u64 {
+    (want as u64) * 11 / 10 + 8
 }
 
 fn drops_source() -> String {
@@ -249,6 +290,7 @@ impl PoseDataset {
             attempts: 0,
             made_by: format!("quadwheel {} collect-poses", env!("CARGO_PKG_VERSION")),
             source: drops_source(),
+            shard: None,
         })
     }
 
@@ -290,33 +332,112 @@ impl PoseDataset {
         make_sampler: &(dyn Fn() -> Result<PoseSampler<'a>, TaskError> + Sync),
     ) -> Result<PoseDataset, TaskError> {
         let pool = quadwheel_sim::vec::thread_pool(threads);
-        let chunk = 2000;
         let mut next_attempt = dataset.header.attempts;
         while dataset.poses.len() < target {
-            let want = (target - dataset.poses.len()).min(chunk);
-            // Some attempts give nothing (~10% of drops do not settle in time); ask for a little more
-            // than needed (the loop goes on until `target`).
-            let n = (want as u64) * 11 / 10 + 8;
+            let want = (target - dataset.poses.len()).min(COLLECT_ROUND);
+            // The loop goes on until `target`.
+            let n = round_attempts(want);
             let attempts: Vec<u64> = (next_attempt..next_attempt + n).collect();
             next_attempt += attempts.len() as u64;
             dataset.header.attempts = next_attempt;
-            let results: Vec<Option<Pose>> = pool.install(|| {
-                attempts
-                    .par_chunks(64)
-                    .map(|ixs| {
-                        let mut sim = world.make_sim()?;
-                        let mut sample = make_sampler()?;
-                        Ok(ixs.iter().map(|&i| sample(&mut sim, i)).collect::<Vec<_>>())
-                    })
-                    .collect::<Result<Vec<Vec<_>>, TaskError>>()
-                    .map(|v| v.into_iter().flatten().collect())
-            })?;
+            let results = Self::run_attempts_in(&pool, world, &attempts, make_sampler)?;
             for p in results.into_iter().flatten() {
                 if dataset.poses.len() < target {
                     dataset.poses.push(p);
                 }
             }
             dataset.header.count = dataset.poses.len();
+            dataset.save(out)?;
+            progress(dataset.poses.len());
+        }
+        Ok(dataset)
+    }
+
+    /// Runs the given attempts in parallel (chunks of 64, a simulator and a sampler each) and
+    /// returns what each gave, in order.
+    pub fn run_attempts<'a>(
+        world: &SimWorld,
+        attempts: &[u64],
+        threads: usize,
+        make_sampler: &(dyn Fn() -> Result<PoseSampler<'a>, TaskError> + Sync),
+    ) -> Result<Vec<Option<Pose>>, TaskError> {
+        let pool = quadwheel_sim::vec::thread_pool(threads);
+        Self::run_attempts_in(&pool, world, attempts, make_sampler)
+    }
+
+    fn run_attempts_in<'a>(
+        pool: &rayon::ThreadPool,
+        world: &SimWorld,
+        attempts: &[u64],
+        make_sampler: &(dyn Fn() -> Result<PoseSampler<'a>, TaskError> + Sync),
+    ) -> Result<Vec<Option<Pose>>, TaskError> {
+        pool.install(|| {
+            attempts
+                .par_chunks(64)
+                .map(|ixs| {
+                    let mut sim = world.make_sim()?;
+                    let mut sample = make_sampler()?;
+                    Ok(ixs.iter().map(|&i| sample(&mut sim, i)).collect::<Vec<_>>())
+                })
+                .collect::<Result<Vec<Vec<_>>, TaskError>>()
+                .map(|v| v.into_iter().flatten().collect())
+        })
+    }
+
+    /// Collects a shard's share of a run (`dataset.header.shard` says which, and how far it got:
+    /// a killed shard resumes from its file): its blocks of attempts in turn, saving to `out` after
+    /// each batch, until the run's collection, at this shard's yield (plus a margin), will not reach
+    /// its next block. The attempts are those an unsharded run makes (attempt `i` depends only on
+    /// `i` and the seed), so [`merge_pose_shards`] gives the unsharded run's file.
+    pub fn collect_shard<'a>(
+        world: &SimWorld,
+        mut dataset: PoseDataset,
+        out: &Path,
+        threads: usize,
+        progress: &(dyn Fn(usize) + Sync),
+        make_sampler: &(dyn Fn() -> Result<PoseSampler<'a>, TaskError> + Sync),
+    ) -> Result<PoseDataset, TaskError> {
+        let Some(mut info) = dataset.header.shard.clone() else {
+            return Err(TaskError::Config {
+                origin: "collect-poses --shard".into(),
+                msg: "the dataset has no shard record".into(),
+            });
+        };
+        let pool = quadwheel_sim::vec::thread_pool(threads);
+        let (shard, block) = (info.run.shard, info.block);
+        let per_batch = (COLLECT_ROUND as u64).div_ceil(block).max(1);
+        loop {
+            // The attempts the whole run needs, at this shard's yield so far (all of the first
+            // `target` before any), with a margin: 2 % and two blocks.
+            let done = info.blocks * block;
+            let need = if done == 0 {
+                info.target as f64
+            } else {
+                let succ = (dataset.poses.len() as f64).max(1.0);
+                info.target as f64 * done as f64 / succ * 1.02 + 2.0 * block as f64
+            };
+            let batch: Vec<u64> = (info.blocks..info.blocks + per_batch)
+                .map(|k| shard.index as u64 + k * shard.count as u64)
+                .take_while(|&b| ((b * block) as f64) < need)
+                .collect();
+            if batch.is_empty() {
+                break;
+            }
+            let attempts: Vec<u64> = batch
+                .iter()
+                .flat_map(|&b| b * block..(b + 1) * block)
+                .collect();
+            let results = Self::run_attempts_in(&pool, world, &attempts, make_sampler)?;
+            for (&i, p) in attempts.iter().zip(results) {
+                if let Some(p) = p {
+                    dataset.poses.push(p);
+                    info.pose_attempts.push(i);
+                }
+            }
+            info.blocks += batch.len() as u64;
+            dataset.header.count = dataset.poses.len();
+            dataset.header.attempts = info.blocks * block;
+            dataset.header.shard = Some(info.clone());
             dataset.save(out)?;
             progress(dataset.poses.len());
         }
@@ -346,6 +467,30 @@ impl PoseDataset {
 
     /// Loads and checks a dataset against the robot and terrain it will be used with.
     pub fn load(path: &Path, world: &SimWorld) -> Result<PoseDataset, TaskError> {
+        let d = Self::read(path)?;
+        let (header, p) = (&d.header, path.display().to_string());
+        let bad = |msg: String| TaskError::BadFile {
+            path: p.clone(),
+            msg,
+        };
+        let expect = Self::new_header(world, header.seed)?;
+        if header.robot_hash != expect.robot_hash
+            || header.nq != expect.nq
+            || header.nv != expect.nv
+        {
+            return Err(bad(format!(
+                "made for robot `{}` with other parameters than `{}`",
+                header.robot, expect.robot
+            )));
+        }
+        if header.terrain_hash != expect.terrain_hash {
+            return Err(bad("made for another terrain config".into()));
+        }
+        Ok(d)
+    }
+
+    /// Reads a dataset file, checking its format only (not the robot or terrain it is for).
+    pub fn read(path: &Path) -> Result<PoseDataset, TaskError> {
         let p = path.display().to_string();
         let bad = |msg: String| TaskError::BadFile {
             path: p.clone(),
@@ -368,19 +513,6 @@ impl PoseDataset {
                 "format version {} (this build reads {FORMAT_VERSION})",
                 header.version
             )));
-        }
-        let expect = Self::new_header(world, header.seed)?;
-        if header.robot_hash != expect.robot_hash
-            || header.nq != expect.nq
-            || header.nv != expect.nv
-        {
-            return Err(bad(format!(
-                "made for robot `{}` with other parameters than `{}`",
-                header.robot, expect.robot
-            )));
-        }
-        if header.terrain_hash != expect.terrain_hash {
-            return Err(bad("made for another terrain config".into()));
         }
         let rec = 4 + 8 * (header.nq + header.nv);
         let body = &bytes[12 + hl..];
@@ -408,4 +540,142 @@ impl PoseDataset {
             .collect();
         Ok(PoseDataset { header, poses })
     }
+}
+
+/// The merge's top-up: given attempts no shard ran, what each gives (see [`merge_pose_shards`]).
+pub type TopUp<'a> = dyn FnMut(&[u64]) -> Result<Vec<Option<Pose>>, TaskError> + 'a;
+
+/// Where an attempt of a sharded run stands: run by a shard (and what it gave), or by none.
+enum Attempt<'p> {
+    Ran(Option<&'p Pose>),
+    NotRun,
+}
+
+/// Puts the shard files of one `collect-poses --shard I/N` run (`files`: a name for the messages and
+/// the file as [`PoseDataset::read`] gives it) back together into the file the unsharded run writes,
+/// byte for byte: the same poses (the first `--count` attempts that gave one, in attempt order) and
+/// the same header (the attempts its rounds used). Refuses files of another run, a shard missing or
+/// given twice, by name. Attempts the run needs that no shard ran (a shard that stopped early, at a
+/// yield below the others') are run by `top_up` (given the attempts, it returns what each gave);
+/// returns the dataset and how many attempts that took.
+pub fn merge_pose_shards(
+    files: &[(&str, PoseDataset)],
+    top_up: &mut TopUp<'_>,
+) -> Result<(PoseDataset, usize), TaskError> {
+    let err = |m: String| TaskError::Merge(m);
+    let mut infos = Vec::with_capacity(files.len());
+    for (name, d) in files {
+        let Some(info) = &d.header.shard else {
+            return Err(err(format!(
+                "{name} is not a shard file (no shard record): an unsharded collection needs no merge"
+            )));
+        };
+        if info.run.kind != POSE_SHARD_KIND {
+            return Err(err(format!(
+                "{name} is a shard of `{}`, not of `{POSE_SHARD_KIND}`",
+                info.run.kind
+            )));
+        }
+        if info.pose_attempts.len() != d.poses.len() {
+            return Err(err(format!(
+                "{name}: {} poses but {} attempts recorded for them",
+                d.poses.len(),
+                info.pose_attempts.len()
+            )));
+        }
+        infos.push(info);
+    }
+    let named: Vec<(&str, &ShardHeader)> = files
+        .iter()
+        .zip(&infos)
+        .map(|((n, _), i)| (*n, &i.run))
+        .collect();
+    // What the file says of its run besides the settings: the same robot, terrain, seed, source,
+    // program version, size and blocks in every shard.
+    let about = |d: &PoseDataset, i: &PoseShardInfo| {
+        let h = &d.header;
+        serde_json::json!({
+            "robot": h.robot, "robot_hash": h.robot_hash, "terrain_hash": h.terrain_hash,
+            "nq": h.nq, "nv": h.nv, "seed": h.seed, "source": h.source, "made_by": h.made_by,
+            "format": h.format, "version": h.version, "target": i.target, "block": i.block,
+        })
+    };
+    let about0 = about(&files[0].1, infos[0]);
+    for ((name, d), i) in files.iter().zip(&infos).skip(1) {
+        if let Some((key, a, b)) = first_difference(&about0, &about(d, i), "header") {
+            return Err(err(format!(
+                "{name} is not of the same run as {}: {key} is {b} there, {a} in {}",
+                files[0].0, files[0].0
+            )));
+        }
+    }
+    let order = check_one_run(&named)?;
+    let n = infos[0].run.shard.count as u64;
+    let (block, target) = (infos[0].block, infos[0].target);
+    for &k in &order {
+        let (name, i) = (files[k].0, infos[k]);
+        let own =
+            |a: u64| (a / block) % n == i.run.shard.index as u64 && (a / block) / n < i.blocks;
+        if let Some(a) = i.pose_attempts.iter().find(|&&a| !own(a)) {
+            return Err(err(format!(
+                "{name} (shard {}) holds a pose of attempt {a}, which it did not run",
+                i.run.shard
+            )));
+        }
+        if i.pose_attempts.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(err(format!("{name}: its poses are not in attempt order")));
+        }
+    }
+    let lookup = |a: u64| -> Attempt<'_> {
+        let b = a / block;
+        let k = order[(b % n) as usize];
+        let (d, i) = (&files[k].1, infos[k]);
+        if b / n >= i.blocks {
+            return Attempt::NotRun;
+        }
+        Attempt::Ran(i.pose_attempts.binary_search(&a).ok().map(|j| &d.poses[j]))
+    };
+    // The unsharded run's rounds, replayed over the shards' attempts.
+    let mut extra: std::collections::HashMap<u64, Option<Pose>> = Default::default();
+    let mut poses: Vec<Pose> = Vec::with_capacity(target);
+    let mut next = 0u64;
+    while poses.len() < target {
+        let n_round = round_attempts((target - poses.len()).min(COLLECT_ROUND));
+        let (start, end) = (next, next + n_round);
+        next = end;
+        let mut a = start;
+        while a < end && poses.len() < target {
+            match lookup(a) {
+                Attempt::Ran(p) => {
+                    poses.extend(p.cloned());
+                    a += 1;
+                }
+                Attempt::NotRun => match extra.get(&a) {
+                    Some(p) => {
+                        poses.extend(p.clone());
+                        a += 1;
+                    }
+                    None => {
+                        let missing: Vec<u64> = (a..end)
+                            .filter(|&x| matches!(lookup(x), Attempt::NotRun))
+                            .collect();
+                        let got = top_up(&missing)?;
+                        if got.len() != missing.len() {
+                            return Err(err(format!(
+                                "the top-up gave {} results for {} attempts",
+                                got.len(),
+                                missing.len()
+                            )));
+                        }
+                        extra.extend(missing.into_iter().zip(got));
+                    }
+                },
+            }
+        }
+    }
+    let mut header = files[order[0]].1.header.clone();
+    header.shard = None;
+    header.count = poses.len();
+    header.attempts = next;
+    Ok((PoseDataset { header, poses }, extra.len()))
 }

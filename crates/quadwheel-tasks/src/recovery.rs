@@ -12,6 +12,7 @@
 
 use crate::obs::{put, ObsNoise, ObsScales, Proprio};
 use crate::poses::PoseDataset;
+use crate::shard::{check_one_run, Shard, ShardHeader};
 use crate::TaskError;
 use quadwheel_rl::{
     EpisodeStats, PolicyLayout, SignedPermutation, StepResult, Symmetry, Term, VecEnv,
@@ -1337,7 +1338,7 @@ pub struct RecoveryEvalRow {
 /// the test, how many of the successes had it failing on the first tick the test failed (a tick can
 /// fail several parts, so the counts may sum to more than the breaks). A trial that ends on a fall
 /// during the hold before its test broke counts in none.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct HoldBreaks {
     /// |clearance| >= epsilon, or no foot in contact.
     pub clearance: usize,
@@ -1406,27 +1407,64 @@ pub fn terrain_relief(terrain: &quadwheel_sim::Terrain, x: f64, y: f64, half: f6
     hi - lo
 }
 
-/// One eval trial; `None` when the drop did not settle.
-#[derive(Debug, Clone, Copy)]
-struct TrialOutcome {
-    success: bool,
+/// One eval trial of a drop that settled (the record of a sharded run; NaN is `null` in JSON).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct TrialOutcome {
+    pub success: bool,
     /// Time to success, s (NaN for a failure).
-    time_s: f64,
+    #[serde(with = "crate::shard::nan_null")]
+    pub time_s: f64,
     /// Time to the first upright tick (the test's orientation part), s (NaN if never upright).
-    upright_s: f64,
-    difficulty: f64,
+    #[serde(with = "crate::shard::nan_null")]
+    pub upright_s: f64,
+    /// The tile's difficulty in [0, 1] (NaN off the tiles).
+    #[serde(with = "crate::shard::nan_null")]
+    pub difficulty: f64,
     /// The terrain's relief under the start (see [`RecoveryEvalRow::by_start_relief`]), m.
-    start_relief_m: f64,
+    #[serde(with = "crate::shard::nan_null")]
+    pub start_relief_m: f64,
     /// Horizontal travel of the base from release to the success (or the end), m.
-    travel_m: f64,
+    #[serde(with = "crate::shard::nan_null")]
+    pub travel_m: f64,
     /// The success test held through the hold (success and a hold only).
-    held: bool,
+    pub held: bool,
     /// The robot fell during the hold (success and a hold only).
-    fell_after: bool,
+    pub fell_after: bool,
     /// The parts of the success test that failed on its first broken tick of the hold.
-    first_break: HoldBreaks,
+    pub first_break: HoldBreaks,
     /// Control ticks of the hold the test passed before its first break (all of them if none).
-    held_ticks: u32,
+    pub held_ticks: u32,
+}
+
+/// One trial of a row: its index in the row and its outcome (`None`: the drop did not settle).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct TrialRecord {
+    pub trial: usize,
+    pub outcome: Option<TrialOutcome>,
+}
+
+/// Trials are run in chunks of this many, by trial index (each chunk one simulator and one
+/// observation-noise seed, `eval_seed ^ first trial`, its trials in turn): a trial's outcome is a
+/// function of the run seed and its index, and the chunk is the unit a shard takes (chunk c goes to
+/// shard c % N).
+pub const EVAL_CHUNK: usize = 32;
+
+/// The trials of one row (all of them, or a shard's chunks) and what its summary needs besides
+/// them: [`summarise_recovery`] turns them into the row's figures.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RecoveryRowRecords {
+    pub terrain: String,
+    /// Trials in the whole row (a shard's records are its chunks' share of them).
+    pub trials: usize,
+    pub control_dt: f64,
+    /// Control ticks the success test must hold.
+    pub success_hold_ticks: u32,
+    /// Control ticks of the watch after a success (`--hold`).
+    pub hold_steps: u32,
+    pub success_max_lin_vel: f64,
+    pub success_max_ang_vel: f64,
+    /// The trials, by index.
+    pub records: Vec<TrialRecord>,
 }
 
 /// One trial as the splits see it: success, time to success, time to upright (both NaN when
@@ -1524,7 +1562,8 @@ pub fn evaluate_recovery(
     )
 }
 
-/// As [`evaluate_recovery`], from any [`EvalStarts`].
+/// As [`evaluate_recovery`], from any [`EvalStarts`]: [`run_recovery_trials`] then
+/// [`summarise_recovery`].
 pub fn evaluate_recovery_from(
     world: &SimWorld,
     cfg: &RecoveryConfig,
@@ -1533,6 +1572,29 @@ pub fn evaluate_recovery_from(
     opts: RecoveryEvalOptions<'_>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<RecoveryEvalRow, TaskError> {
+    let records = run_recovery_trials(world, cfg, starts, policy, opts, Shard::ALL, progress)?;
+    Ok(summarise_recovery(&records))
+}
+
+/// Trials in `shard`'s chunks of a row of `trials` (what its progress counts to).
+pub fn shard_trials(trials: usize, shard: Shard) -> usize {
+    (0..trials.div_ceil(EVAL_CHUNK))
+        .filter(|&c| shard.owns(c))
+        .map(|c| EVAL_CHUNK.min(trials - c * EVAL_CHUNK))
+        .sum()
+}
+
+/// Runs the trials of `shard`'s chunks of a row (all of them with [`Shard::ALL`]) and returns their
+/// records, by trial index; each trial's outcome is the one an unsharded run gives it.
+pub fn run_recovery_trials(
+    world: &SimWorld,
+    cfg: &RecoveryConfig,
+    starts: EvalStarts<'_>,
+    policy: &quadwheel_rl::policy::Policy,
+    opts: RecoveryEvalOptions<'_>,
+    shard: Shard,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<RecoveryRowRecords, TaskError> {
     let RecoveryEvalOptions {
         name,
         trials,
@@ -1566,11 +1628,13 @@ pub fn evaluate_recovery_from(
     let done = std::sync::atomic::AtomicUsize::new(0);
     let layout = recovery_layout(cfg);
     let eval_seed = seed ^ 0x5eed_0000_e7a1_0000;
-    let results: Vec<Option<TrialOutcome>> = pool.install(|| {
+    let records: Vec<TrialRecord> = pool.install(|| {
         (0..trials)
             .collect::<Vec<_>>()
-            .par_chunks(32)
-            .map(|chunk| -> Result<Vec<Option<TrialOutcome>>, TaskError> {
+            .par_chunks(EVAL_CHUNK)
+            .enumerate()
+            .filter(|(c, _)| shard.owns(*c))
+            .map(|(_, chunk)| -> Result<Vec<TrialRecord>, TaskError> {
                 let mut pol = policy.clone();
                 let mut state = RecoveryEnvState::new(
                     world.make_sim()?,
@@ -1595,7 +1659,10 @@ pub fn evaluate_recovery_from(
                             ) {
                                 Some(pose) => pose.tile,
                                 None => {
-                                    out.push(None);
+                                    out.push(TrialRecord {
+                                        trial: t,
+                                        outcome: None,
+                                    });
                                     continue;
                                 }
                             }
@@ -1676,18 +1743,21 @@ pub fn evaluate_recovery_from(
                         .tiles
                         .get(tile as usize)
                         .map_or(f64::NAN, |t| t.difficulty);
-                    out.push(Some(TrialOutcome {
-                        success: result.0,
-                        time_s: result.1,
-                        upright_s,
-                        difficulty,
-                        start_relief_m,
-                        travel_m: (end[0] - start[0]).hypot(end[1] - start[1]),
-                        held,
-                        fell_after,
-                        first_break,
-                        held_ticks,
-                    }));
+                    out.push(TrialRecord {
+                        trial: t,
+                        outcome: Some(TrialOutcome {
+                            success: result.0,
+                            time_s: result.1,
+                            upright_s,
+                            difficulty,
+                            start_relief_m,
+                            travel_m: (end[0] - start[0]).hypot(end[1] - start[1]),
+                            held,
+                            fell_after,
+                            first_break,
+                            held_ticks,
+                        }),
+                    });
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 }
                 Ok(out)
@@ -1695,6 +1765,24 @@ pub fn evaluate_recovery_from(
             .collect::<Result<Vec<_>, TaskError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;
+    Ok(RecoveryRowRecords {
+        terrain: name.to_string(),
+        trials,
+        control_dt: dt,
+        success_hold_ticks: success_hold,
+        hold_steps,
+        success_max_lin_vel: cfg.success_max_lin_vel,
+        success_max_ang_vel: cfg.success_max_ang_vel,
+        records,
+    })
+}
+
+/// A row's figures from its trials' records (taken in the order given: by trial index, as a run
+/// or [`merge_recovery_rows`] gives them). The one summary of an unsharded run and of a merge.
+pub fn summarise_recovery(rows: &RecoveryRowRecords) -> RecoveryEvalRow {
+    let dt = rows.control_dt;
+    let hold_steps = rows.hold_steps;
+    let results: Vec<Option<TrialOutcome>> = rows.records.iter().map(|r| r.outcome).collect();
     let valid: Vec<(bool, f64, f64)> = results
         .iter()
         .flatten()
@@ -1725,8 +1813,8 @@ pub fn evaluate_recovery_from(
     };
     let ok_travel: Vec<f64> = successes.iter().map(|r| r.travel_m).collect();
     let ok_upright: Vec<f64> = successes.iter().map(|r| r.upright_s).collect();
-    Ok(RecoveryEvalRow {
-        terrain: name.to_string(),
+    RecoveryEvalRow {
+        terrain: rows.terrain.clone(),
         trials: valid.len(),
         mean_upright_s: mean(&ok_upright),
         mean_travel_m: mean(&ok_travel),
@@ -1747,9 +1835,9 @@ pub fn evaluate_recovery_from(
         },
         by_difficulty: difficulty_bins(&binned(&|r| r.difficulty)),
         by_start_relief: trial_bins(&binned(&|r| r.start_relief_m), &START_RELIEF_EDGES),
-        success_hold_s: success_hold as f64 * dt,
-        success_max_lin_vel: cfg.success_max_lin_vel,
-        success_max_ang_vel: cfg.success_max_ang_vel,
+        success_hold_s: rows.success_hold_ticks as f64 * dt,
+        success_max_lin_vel: rows.success_max_lin_vel,
+        success_max_ang_vel: rows.success_max_ang_vel,
         hold_s: hold_steps as f64 * dt,
         held_rate: share(&|r| r.held),
         fell_after_rate: share(&|r| r.fell_after),
@@ -1758,7 +1846,123 @@ pub fn evaluate_recovery_from(
             a
         }),
         mean_held_s: hold_mean(&|r| f64::from(r.held_ticks) * dt),
-    })
+    }
+}
+
+/// The JSON a sharded `eval recovery --shard I/N --json` prints: the [`ShardHeader`] fields, then
+/// each row's records (its chunks' trials).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RecoveryShardFile {
+    pub kind: String,
+    pub shard: Shard,
+    pub settings: serde_json::Value,
+    pub inputs: serde_json::Value,
+    pub rows: Vec<RecoveryRowRecords>,
+}
+
+/// The `kind` of a recovery shard file.
+pub const RECOVERY_SHARD_KIND: &str = "eval recovery";
+
+impl RecoveryShardFile {
+    pub fn header(&self) -> ShardHeader {
+        ShardHeader {
+            kind: self.kind.clone(),
+            shard: self.shard,
+            settings: self.settings.clone(),
+            inputs: self.inputs.clone(),
+        }
+    }
+}
+
+/// Puts the shards of one `eval recovery` run back together (`files`: a name for the messages and
+/// the parsed file): checks they are one run ([`check_one_run`]), that each holds exactly its own
+/// chunks' trials of the same rows, and returns the rows' records, every trial once, by index, for
+/// [`summarise_recovery`] (and the header of shard 0).
+pub fn merge_recovery_rows(
+    files: &[(&str, RecoveryShardFile)],
+) -> Result<(ShardHeader, Vec<RecoveryRowRecords>), TaskError> {
+    let err = |m: String| TaskError::Merge(m);
+    let headers: Vec<ShardHeader> = files.iter().map(|(_, f)| f.header()).collect();
+    let named: Vec<(&str, &ShardHeader)> =
+        files.iter().map(|(n, _)| *n).zip(headers.iter()).collect();
+    if let Some((name, h)) = named.iter().find(|(_, h)| h.kind != RECOVERY_SHARD_KIND) {
+        return Err(err(format!(
+            "{name} is a shard of `{}`, not of `{RECOVERY_SHARD_KIND}`",
+            h.kind
+        )));
+    }
+    let order = check_one_run(&named)?;
+    let (first, f0) = (files[order[0]].0, &files[order[0]].1);
+    let mut rows = Vec::with_capacity(f0.rows.len());
+    for (j, r0) in f0.rows.iter().enumerate() {
+        let mut all: Vec<(TrialRecord, &str)> = Vec::with_capacity(r0.trials);
+        for &k in &order {
+            let (name, f) = (files[k].0, &files[k].1);
+            let Some(r) = f.rows.get(j) else {
+                return Err(err(format!(
+                    "{name} holds {} rows, {first} {}",
+                    f.rows.len(),
+                    f0.rows.len()
+                )));
+            };
+            let meta = |r: &RecoveryRowRecords| {
+                serde_json::json!([
+                    r.terrain,
+                    r.trials,
+                    r.control_dt,
+                    r.success_hold_ticks,
+                    r.hold_steps,
+                    r.success_max_lin_vel,
+                    r.success_max_ang_vel
+                ])
+            };
+            if meta(r) != meta(r0) {
+                return Err(err(format!(
+                    "{name}'s row {j} ({} of {} trials) is not {first}'s ({} of {} trials)",
+                    r.terrain, r.trials, r0.terrain, r0.trials
+                )));
+            }
+            for rec in &r.records {
+                let owner = (rec.trial / EVAL_CHUNK) % f.shard.count;
+                if rec.trial >= r.trials || owner != f.shard.index {
+                    return Err(err(format!(
+                        "{name} (shard {}) holds trial {} of {}, which is not its own",
+                        f.shard, rec.trial, r.terrain
+                    )));
+                }
+                all.push((*rec, name));
+            }
+        }
+        all.sort_by_key(|(r, _)| r.trial);
+        for w in all.windows(2) {
+            if w[0].0.trial == w[1].0.trial {
+                return Err(err(format!(
+                    "trial {} of {} is in {} twice{}",
+                    w[0].0.trial,
+                    r0.terrain,
+                    w[0].1,
+                    if w[0].1 == w[1].1 {
+                        String::new()
+                    } else {
+                        format!(" and {}", w[1].1)
+                    }
+                )));
+            }
+        }
+        if let Some(t) = (0..r0.trials).find(|&t| all.get(t).is_none_or(|(r, _)| r.trial != t)) {
+            let owner = (t / EVAL_CHUNK) % f0.shard.count;
+            let name = files[order[owner]].0;
+            return Err(err(format!(
+                "trial {t} of {} is missing from {name} (shard {owner}/{})",
+                r0.terrain, f0.shard.count
+            )));
+        }
+        rows.push(RecoveryRowRecords {
+            records: all.into_iter().map(|(r, _)| r).collect(),
+            ..r0.clone()
+        });
+    }
+    Ok((headers[order[0]].clone(), rows))
 }
 
 /// Wilson score interval (95 %) of a success rate of `k` in `n` trials; `[0, 1]` when `n` is 0.

@@ -132,9 +132,10 @@ pub fn check_one_run(files: &[(&str, &ShardHeader)]) -> Result<Vec<usize>, TaskE
         .collect();
     if !missing.is_empty() {
         return Err(merge_err(format!(
-            "shard{} {} of the run of {first} missing ({} of {n} given)",
-            if missing.len() == 1 { " is" } else { "s are" },
+            "shard{} {} of the run of {first} {} missing ({} of {n} given)",
+            if missing.len() == 1 { "" } else { "s" },
             missing.join(", "),
+            if missing.len() == 1 { "is" } else { "are" },
             files.len()
         )));
     }
@@ -187,22 +188,43 @@ pub fn first_difference(a: &Value, b: &Value, path: &str) -> Option<(String, Str
     }
 }
 
-/// `f64` as JSON with NaN (and infinities) as `null`, read back as NaN: a trial's time to success
-/// is NaN when it failed. serde_json's `float_roundtrip` (on in this workspace) reads every finite
-/// value back to the same bits.
+/// `f64` as JSON with NaN as `null` and the infinities as `"inf"` / `"-inf"`, read back as they
+/// were: a trial's time to success is NaN when it failed. serde_json's `float_roundtrip` (on in this
+/// workspace) reads every finite value back to the same bits.
 pub mod nan_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
         if v.is_finite() {
             s.serialize_f64(*v)
-        } else {
+        } else if v.is_nan() {
             s.serialize_none()
+        } else if *v > 0.0 {
+            s.serialize_str("inf")
+        } else {
+            s.serialize_str("-inf")
         }
     }
 
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Num {
+        F(f64),
+        S(String),
+    }
+
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+        match Option::<Num>::deserialize(d)? {
+            None => Ok(f64::NAN),
+            Some(Num::F(v)) => Ok(v),
+            Some(Num::S(s)) => match s.as_str() {
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                _ => Err(serde::de::Error::custom(format!(
+                    "`{s}` is not a number, null, \"inf\" or \"-inf\""
+                ))),
+            },
+        }
     }
 }
 

@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod locomotion;
+mod merge;
 mod nav;
 mod plot;
 mod poses;
@@ -70,7 +71,15 @@ enum Command {
         /// With --push-falls: the locomotion policy that walks the robot.
         #[arg(long, default_value = "policies/locomotion.safetensors")]
         locomotion_policy: PathBuf,
+        /// Collect shard I of N (0 <= I < N) of the run into its own file at --out: the drop
+        /// attempts go in blocks round robin, each attempt as the unsharded run makes it;
+        /// `quadwheel merge` puts the shard files together into the unsharded run's file.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<quadwheel_tasks::shard::Shard>,
     },
+    /// Put the shards of a sharded run back together: `eval recovery --shard I/N --json` outputs
+    /// into the unsharded run's table (or JSON), `collect-poses --shard I/N` files into its pose file.
+    Merge(merge::MergeArgs),
     /// Train a policy with PPO.
     Train {
         #[command(subcommand)]
@@ -257,6 +266,7 @@ fn run(cli: Cli) -> Result<()> {
             push_falls,
             lateral_push,
             locomotion_policy,
+            shard,
         } => poses::collect(
             count,
             &out,
@@ -272,7 +282,9 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 poses::PoseSource::Drops
             },
+            shard,
         ),
+        Command::Merge(a) => merge::run(a),
         Command::Train { task } => match task {
             TrainTask::Recovery(a) => recovery::train(a, robot),
             TrainTask::Locomotion(a) => locomotion::train(a, robot),

@@ -7,9 +7,10 @@ use quadwheel_robot::RobotConfig;
 use quadwheel_sim::TerrainKind;
 use quadwheel_tasks::poses::PoseDataset;
 use quadwheel_tasks::recovery::{
-    evaluate_recovery, evaluate_recovery_from, recovery_layout, EvalStarts, RecoveryEnv,
-    RecoveryEvalOptions,
+    recovery_layout, run_recovery_trials, shard_trials, summarise_recovery, EvalStarts,
+    RecoveryEnv, RecoveryEvalOptions, RecoveryEvalRow, RecoveryShardFile, RECOVERY_SHARD_KIND,
 };
+use quadwheel_tasks::shard::{file_hash, Shard};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -53,6 +54,12 @@ pub struct EvalArgs {
     /// (`fell_after_rate`). 0, the default, ends each trial at its success, as the paper's episodes.
     #[arg(long, default_value_t = 0.0)]
     pub hold: f64,
+    /// Run shard I of N (0 <= I < N, e.g. 3/8) of the trials: the trials go in chunks of 32 by
+    /// index, chunk c to shard c % N, each trial with the seed an unsharded run gives it. With
+    /// --json it prints its per-trial records, the run's settings and input hashes, for
+    /// `quadwheel merge` to print the unsharded run's table and JSON from.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
 }
 
 pub fn train(mut a: TrainArgs, robot: &RobotConfig) -> Result<()> {
@@ -179,6 +186,11 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
         "--hold must be a duration >= 0 s, got {}",
         a.hold
     );
+    anyhow::ensure!(
+        a.shard.is_none() || a.plot.is_none(),
+        "--plot needs every trial: give it to `quadwheel merge` with the shards' files, not to --shard"
+    );
+    let shard = a.shard.unwrap_or(Shard::ALL);
     let cfg = crate::poses::load_train_config(&a.config)?;
     let kinds = terrain_kinds(&a.terrain)?;
     let world = cfg.world(robot.clone())?;
@@ -190,8 +202,11 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
         let d = PoseDataset::load(path, &world)
             .with_context(|| format!("loading start states {}", path.display()))?;
         let n = a.trials.min(d.poses.len());
-        let pb = crate::progress_bar(n as u64, &format!("eval {}", d.header.source));
-        rows.push(evaluate_recovery_from(
+        let pb = crate::progress_bar(
+            shard_trials(n, shard) as u64,
+            &format!("eval {}", d.header.source),
+        );
+        rows.push(run_recovery_trials(
             &world,
             &cfg.task,
             EvalStarts::Poses(&d.poses[..n]),
@@ -203,6 +218,7 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                 threads: a.threads,
                 hold_s: a.hold,
             },
+            shard,
             &|n| pb.set_position(n as u64),
         )?);
         pb.finish_and_clear();
@@ -211,12 +227,17 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
         rows_have_tiles(t, &kinds, &a.config)?;
     }
     for (name, ks) in kinds.into_iter().filter(|_| a.poses.is_none()) {
-        let pb = crate::progress_bar(a.trials as u64, &format!("eval {name}"));
-        let row = evaluate_recovery(
+        let pb = crate::progress_bar(
+            shard_trials(a.trials, shard) as u64,
+            &format!("eval {name}"),
+        );
+        let row = run_recovery_trials(
             &world,
             &cfg.task,
-            &cfg.drop,
-            &ks,
+            EvalStarts::Drops {
+                drop: &cfg.drop,
+                kinds: &ks,
+            },
             &policy,
             RecoveryEvalOptions {
                 name,
@@ -225,18 +246,78 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                 threads: a.threads,
                 hold_s: a.hold,
             },
+            shard,
             &|n| pb.set_position(n as u64),
         )?;
         pb.finish_and_clear();
         rows.push(row);
     }
+    if let Some(s) = a.shard {
+        let file = RecoveryShardFile {
+            kind: RECOVERY_SHARD_KIND.into(),
+            shard: s,
+            settings: settings(&a, &cfg, robot)?,
+            inputs: inputs(&a)?,
+            rows,
+        };
+        if a.json {
+            println!("{}", serde_json::to_string(&file)?);
+        } else {
+            eprintln!(
+                "shard {s}: the table of its {} trials only (--json prints its records for `quadwheel merge`)",
+                file.rows.iter().map(|r| r.records.len()).sum::<usize>()
+            );
+            let rows: Vec<RecoveryEvalRow> = file.rows.iter().map(summarise_recovery).collect();
+            report(&rows, false, &a.policy.display().to_string(), a.seed);
+        }
+        return Ok(());
+    }
+    let rows: Vec<RecoveryEvalRow> = rows.iter().map(summarise_recovery).collect();
     if let Some(png) = &a.plot {
         quadwheel_eval::recovery::write_time_to_success_plot(&rows, cfg.task.episode_s, png)?;
     }
-    if a.json {
+    report(&rows, a.json, &a.policy.display().to_string(), a.seed);
+    Ok(())
+}
+
+/// Everything of an `eval recovery` run that changes its numbers: the arguments (the paths as
+/// given: the policy's is in the report) and the merged task config and robot. `--threads`, `--json`
+/// and `--plot` change none.
+fn settings(
+    a: &EvalArgs,
+    cfg: &quadwheel_tasks::recovery::RecoveryTrainConfig,
+    robot: &RobotConfig,
+) -> Result<serde_json::Value> {
+    Ok(serde_json::json!({
+        "policy": a.policy.display().to_string(),
+        "config": a.config.display().to_string(),
+        "terrain": a.terrain,
+        "trials": a.trials,
+        "seed": a.seed,
+        "poses": a.poses.as_ref().map(|p| p.display().to_string()),
+        "hold": a.hold,
+        "config_toml": toml::to_string(cfg)?,
+        "robot_toml": toml::to_string(robot)?,
+    }))
+}
+
+/// FNV-1a 64 of the input files' bytes: the policy, the config (its merged text is in the
+/// settings), the pose file.
+fn inputs(a: &EvalArgs) -> Result<serde_json::Value> {
+    Ok(serde_json::json!({
+        "policy_fnv1a": file_hash(&a.policy)?,
+        "config_fnv1a": file_hash(&a.config)?,
+        "poses_fnv1a": a.poses.as_deref().map(file_hash).transpose()?,
+    }))
+}
+
+/// `eval recovery`'s report of its rows (and `quadwheel merge`'s of a sharded run's): the table, or
+/// with `json` one JSON object.
+pub fn report(rows: &[RecoveryEvalRow], json: bool, policy: &str, seed: u64) {
+    if json {
         println!(
             "{}",
-            serde_json::json!({ "terrains": rows, "policy": a.policy.display().to_string(), "seed": a.seed })
+            serde_json::json!({ "terrains": rows, "policy": policy, "seed": seed })
         );
     } else {
         println!(
@@ -250,7 +331,7 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
                 (_, false) => format!("{:.0} (-)", 100.0 * b.success_rate),
                 _ => format!("{:.0} ({:.2})", 100.0 * b.success_rate, b.mean_time_s),
             };
-        for r in &rows {
+        for r in rows {
             let bins: Vec<String> = r.by_difficulty.iter().map(bin_text).collect();
             let ci = format!(
                 "{:.1}-{:.1}",
@@ -318,7 +399,6 @@ pub fn eval(a: EvalArgs, robot: &RobotConfig) -> Result<()> {
             }
         }
     }
-    Ok(())
 }
 
 #[cfg(test)]
