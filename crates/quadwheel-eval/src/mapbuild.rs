@@ -60,7 +60,7 @@ impl EvalError {
 
 /// Version of the survey's position layout ([`survey_positions`]): a map cache keyed by it is
 /// rebuilt when the layout changes.
-pub const SURVEY_VERSION: u32 = 2;
+pub const SURVEY_VERSION: u32 = 3;
 
 /// Survey settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -185,7 +185,7 @@ pub fn prior_world(world: &World) -> World {
 
 /// The survey's positions: a serpentine grid at `spacing` over the boxes' bounding box (less
 /// `margin`), skipping positions within `clearance` of a box; then the start, the goal and the
-/// points of a grid four times finer that lie farther than 0.75 `spacing` from every position so
+/// points of a grid four times finer that lie farther than 1.5 `spacing` from every position so
 /// far, so passages narrower than the grid (a corridor between two grid lines) are surveyed too.
 pub fn survey_positions(world: &World, bounds: [f64; 4], cfg: &MapBuildConfig) -> Vec<(f64, f64)> {
     let clear = |x: f64, y: f64| {
@@ -210,7 +210,7 @@ pub fn survey_positions(world: &World, bounds: [f64; 4], cfg: &MapBuildConfig) -
     let mut spots: Vec<(f64, f64)> = serpentine(cfg.spacing)
         .filter(|&(x, y)| clear(x, y))
         .collect();
-    let fill = 0.75 * cfg.spacing;
+    let fill = 1.5 * cfg.spacing;
     let ends = [(world.start.x, world.start.y), (world.goal.x, world.goal.y)];
     for (x, y) in ends.into_iter().chain(serpentine(cfg.spacing / 4.0)) {
         if clear(x, y) && spots.iter().all(|&(a, b)| (x - a).hypot(y - b) > fill) {

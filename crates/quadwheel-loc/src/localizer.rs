@@ -145,9 +145,9 @@ pub struct LocalizerConfig {
     /// Lost after this many untrusted or gated frames in a row of any kind (also empty ones).
     pub lost_after_untrusted: usize,
     /// A frame that fits badly (low inlier ratio, high residual) while the filter's position std
-    /// is under this (m) does not count towards `lost_after_misaligned`: with a confident
-    /// prediction (odometry, a recent correction) a view the prior map cannot explain is the map
-    /// that changed (an obstacle absent from it filling the view), not a wrong pose. Such frames
+    /// is under this (m) and odometry backs the prediction (a sample applied within 0.5 s) does
+    /// not count towards `lost_after_misaligned`: with such a prediction a view the prior map
+    /// cannot explain is the map that changed (an obstacle absent from it filling the view), not a wrong pose. Such frames
     /// still coast (no correction) and count towards `lost_after_untrusted`, and the
     /// position-std loss still applies. 0: every such frame counts.
     pub unexplained_max_position_std: f64,
@@ -431,6 +431,8 @@ pub struct Localizer {
     /// Between [`Localizer::on_upright`] and the relocalisation: the robot stands still.
     still: bool,
     stats: LocalizerStats,
+    /// Stamp of the last odometry sample applied.
+    last_odometry: Option<f64>,
 }
 
 impl Localizer {
@@ -460,6 +462,7 @@ impl Localizer {
             fallen: None,
             still: false,
             stats: LocalizerStats::default(),
+            last_odometry: None,
             cfg,
         })
     }
@@ -509,6 +512,7 @@ impl Localizer {
         match self.apply_odometry(sample) {
             Some(true) => {
                 self.stats.odometry_applied += 1;
+                self.last_odometry = Some(sample.stamp);
                 true
             }
             Some(false) => {
@@ -684,9 +688,15 @@ impl Localizer {
             let cov0 = self.filter.pose_covariance();
             let pos_std0 = (0..3).map(|i| cov0[(i, i)]).fold(0.0f64, f64::max).sqrt();
             let mut step = self.track(&pts, &cam, sdf, depth.stamp);
+            // Only a prediction the wheels back (odometry within the last half second) is
+            // confident enough to outvote the view: vision's own or the IMU's alone is not.
+            let odometry_backed = self
+                .last_odometry
+                .is_some_and(|t| (depth.stamp - t).abs() < 0.5);
             if step.misaligned
                 && !step.corrected
                 && step.mahalanobis2.is_none()
+                && odometry_backed
                 && pos_std0 < self.cfg.unexplained_max_position_std
             {
                 // A bad fit under a confident prediction: the view holds what the map lacks.
