@@ -912,12 +912,39 @@ impl<'m> NavStack<'m> {
 
     /// NAV2's layered global costmap, as the planner sees it: the prior's static layer with the
     /// live map's obstacles (everything the live map holds, inflated as the prior was) laid over
-    /// it, so a replan goes round an obstacle the prior map lacks instead of through it.
+    /// it, so a replan goes round an obstacle the prior map lacks instead of through it; every
+    /// cell within MPPI's robot radius plus its collision margin of an obstacle is inscribed (the
+    /// footprint the controller checks is the planner's too).
     fn update_global_costmap(&mut self) {
+        use quadwheel_map::costmap::{INSCRIBED, UNKNOWN};
+        self.global.data.copy_from_slice(&self.prior.costmap.data);
+        let obstacles = &self.mppi.config().obstacles;
+        let radius = f64::from(obstacles.robot_radius + obstacles.collision_margin_distance);
+        // The controller's footprint: a cell closer than MPPI's robot radius and its collision
+        // margin to an obstacle is one MPPI punishes as (near) collision, so the planner treats
+        // it as inscribed too (a gap the planner threads but MPPI refuses leaves the robot
+        // hovering at its mouth).
+        let mark = |g: &mut Costmap2D, x: f64, y: f64, d: f64| {
+            if let Some((ci, cj)) = g.world_to_cell(x, y) {
+                let c = &mut g.data[cj * g.width + ci];
+                if *c != UNKNOWN && d < radius {
+                    *c = (*c).max(INSCRIBED);
+                }
+            }
+        };
+        let prior = self.prior.slice;
+        for j in 0..prior.height {
+            for i in 0..prior.width {
+                let d = f64::from(prior.data[j * prior.width + i]);
+                if d < radius {
+                    let (x, y) = prior.cell_center(i, j);
+                    mark(&mut self.global, x, y, d);
+                }
+            }
+        }
         let (Some(live), Some(inf)) = (self.live.as_ref(), self.prior.inflation) else {
             return;
         };
-        self.global.data.copy_from_slice(&self.prior.costmap.data);
         let slice = slice_2d(&live.tsdf, &live.config().slice, None).distance;
         for j in 0..slice.height {
             for i in 0..slice.width {
@@ -930,6 +957,7 @@ impl<'m> NavStack<'m> {
                     let c = &mut self.global.data[cj * self.global.width + ci];
                     *c = (*c).max(inf.cost(f64::from(d)));
                 }
+                mark(&mut self.global, x, y, f64::from(d));
             }
         }
     }
