@@ -134,6 +134,12 @@ enum Command {
         #[command(subcommand)]
         what: world::WorldWhat,
     },
+    /// ROS 2 (cargo feature `ros2`): the onboard stack as a ROS 2 node.
+    #[cfg(feature = "ros2")]
+    Ros2 {
+        #[command(subcommand)]
+        what: Ros2What,
+    },
 }
 
 #[derive(clap::Args)]
@@ -359,6 +365,10 @@ fn run(cli: Cli) -> Result<()> {
             );
             world::run(what)
         }
+        #[cfg(feature = "ros2")]
+        Command::Ros2 {
+            what: Ros2What::Run(a),
+        } => ros2_run(a, cli.robot.as_deref()),
     }
 }
 
@@ -481,4 +491,95 @@ mod tests {
         assert!(e.contains("bad.toml") && e.contains("mass"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+#[cfg(feature = "ros2")]
+#[derive(Subcommand)]
+enum Ros2What {
+    /// The robot's computer: the onboard stack as a ROS 2 node (topics, QoS and frames:
+    /// crates/quadwheel-ros2). Runs until killed or for --seconds, then prints what it did.
+    Run(Ros2RunArgs),
+}
+
+#[cfg(feature = "ros2")]
+#[derive(clap::Args)]
+struct Ros2RunArgs {
+    /// The prior map (`quadwheel map build`'s .qwmap).
+    #[arg(long)]
+    map: PathBuf,
+    /// Node parameters (TOML, as crates/quadwheel-ros2/ros2-node.example.toml); default: defaults.
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Stop after this many seconds (default: run until killed).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Seed of the stack's sampling (default: the parameters' `seed`).
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    json: bool,
+}
+
+/// `ros2 run`: the prior map loaded as `nav::prior_map` loads it (the survey's mapping settings),
+/// the node run on it; `--robot` overrides the parameters' `robot_config`.
+#[cfg(feature = "ros2")]
+fn ros2_run(a: Ros2RunArgs, robot: Option<&std::path::Path>) -> Result<()> {
+    let mut params = match &a.params {
+        Some(p) => quadwheel_ros2::NodeParams::load(p)?,
+        None => quadwheel_ros2::NodeParams::default(),
+    };
+    if let Some(r) = robot {
+        params.robot_config = Some(r.to_path_buf());
+    }
+    if let Some(s) = a.seed {
+        params.seed = s;
+    }
+    let map_cfg = quadwheel_eval::mapbuild::MapBuildConfig::default().map;
+    let (map, world) = quadwheel_ros2::load_prior_map(&a.map, map_cfg)?;
+    tracing::info!("prior map {} (world `{world}`)", a.map.display());
+    let stop = quadwheel_ros2::StopFlag::new();
+    if let Some(s) = a.seconds {
+        anyhow::ensure!(
+            s.is_finite() && s > 0.0,
+            "--seconds {s} is not a positive duration"
+        );
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_secs_f64(s));
+            stop.stop();
+        });
+    }
+    let r = quadwheel_ros2::run_node(&params, &map, &stop)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "ticks {}, final mode {}",
+            r.ticks,
+            r.final_mode.as_deref().unwrap_or("-")
+        );
+        for (name, c) in [
+            ("depth", r.depth),
+            ("camera_info", r.camera_info),
+            ("imu", r.imu),
+            ("joint_states", r.joint_states),
+            ("goal_pose", r.goals),
+            ("clock", r.clock),
+        ] {
+            println!(
+                "in  {name:12} {:7} received {:6} refused {:6} dropped",
+                c.received, c.refused, c.dropped
+            );
+        }
+        for (topic, n) in &r.published {
+            println!("out {topic:12} {n:7}");
+        }
+        if let Some(m) = r.latency_ms_median {
+            println!(
+                "depth in -> /cmd_vel out: median {m:.1} ms, p95 {:.1} ms",
+                r.latency_ms_p95.unwrap_or(m)
+            );
+        }
+    }
+    Ok(())
 }
