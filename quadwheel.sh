@@ -11,6 +11,8 @@ cmd=${1:-demo}; shift || true
 case "$cmd" in
   test)
     cargo test --workspace --release "$@"
+    # The optional ROS 2 front end builds too (the default binary leaves it out).
+    cargo check --release -p quadwheel --features ros2
     ;;
   *)
     cargo build --release -p quadwheel
