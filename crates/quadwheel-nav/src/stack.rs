@@ -913,17 +913,16 @@ impl<'m> NavStack<'m> {
     /// NAV2's layered global costmap, as the planner sees it: the prior's static layer with the
     /// live map's obstacles (everything the live map holds, inflated as the prior was) laid over
     /// it, so a replan goes round an obstacle the prior map lacks instead of through it; every
-    /// cell within MPPI's robot radius plus its collision margin of an obstacle is inscribed (the
-    /// footprint the controller checks is the planner's too).
+    /// cell within MPPI's robot radius of an obstacle is inscribed (the footprint the controller
+    /// checks is the planner's too).
     fn update_global_costmap(&mut self) {
         use quadwheel_map::costmap::{INSCRIBED, UNKNOWN};
         self.global.data.copy_from_slice(&self.prior.costmap.data);
-        let obstacles = &self.mppi.config().obstacles;
-        let radius = f64::from(obstacles.robot_radius + obstacles.collision_margin_distance);
-        // The controller's footprint: a cell closer than MPPI's robot radius and its collision
-        // margin to an obstacle is one MPPI punishes as (near) collision, so the planner treats
-        // it as inscribed too (a gap the planner threads but MPPI refuses leaves the robot
-        // hovering at its mouth).
+        let radius = f64::from(self.mppi.config().obstacles.robot_radius);
+        // The controller's footprint: a cell closer than MPPI's robot radius to an obstacle is
+        // one MPPI counts as a collision, so the planner treats it as inscribed too. (Adding
+        // MPPI's collision margin as well closed passages the generator guarantees once the
+        // ESDF's discretisation and the live map's noise shaved them.)
         let mark = |g: &mut Costmap2D, x: f64, y: f64, d: f64| {
             if let Some((ci, cj)) = g.world_to_cell(x, y) {
                 let c = &mut g.data[cj * g.width + ci];
