@@ -26,6 +26,7 @@ use std::path::Path;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use quadwheel_loc::{gravity_aligned_rotation, LocalizerConfig};
 use quadwheel_map::{DepthImage, DistanceMap2D, VoxelMap};
+use quadwheel_nav::stack::pose2;
 use quadwheel_nav::supervisor::Transition;
 use quadwheel_nav::{
     path_length, AbortCause, Mode, MppiConfig, NavStack, PlannerConfig, PolicyCommand, Pose2D,
@@ -603,11 +604,6 @@ fn saturate(v: &mut [f64; 3], range: f64) {
     for x in v.iter_mut() {
         *x = x.clamp(-r, r);
     }
-}
-
-fn pose2(iso: &Isometry3<f64>) -> Pose2D {
-    let (_, _, yaw) = iso.rotation.euler_angles();
-    Pose2D::new(iso.translation.x, iso.translation.y, yaw)
 }
 
 /// The onboard stack's settings for a trial of `cfg` (the tracker side-steps or not; the recovery

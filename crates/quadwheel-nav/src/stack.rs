@@ -428,7 +428,8 @@ pub struct NavStack<'m> {
     mppi_n: usize,
 }
 
-fn pose2(iso: &Isometry3<f64>) -> Pose2D {
+/// The planar pose (x, y, yaw) of a 3D pose.
+pub fn pose2(iso: &Isometry3<f64>) -> Pose2D {
     let (_, _, yaw) = iso.rotation.euler_angles();
     Pose2D::new(iso.translation.x, iso.translation.y, yaw)
 }

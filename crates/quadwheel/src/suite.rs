@@ -68,9 +68,10 @@ fn load_folder(dir: &Path) -> Result<Vec<SuiteEntry>> {
     files
         .iter()
         .map(|p| {
-            let world = World::from_file(p)?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading world file {}", p.display()))?;
+            let world = World::from_toml_str(&text, &p.display().to_string())?;
             // A generated world's header names its kind.
-            let text = std::fs::read_to_string(p).unwrap_or_default();
             let kind = text
                 .lines()
                 .take_while(|l| l.starts_with('#'))
