@@ -122,12 +122,12 @@ pub struct SupervisorConfig {
     pub relocalize_timeout_s: f64,
     /// Turn slowly after this long in RELOCALIZE (0: at once), to show the camera more when the
     /// view cannot fix the pose. Standing still first pays a little on average: with 0 instead
-    /// of 2 s (session 19, recovery policy 8950, the relocalisation's uniqueness test) the demo
+    /// of 2 s (recovery policy 8950, the relocalisation's uniqueness test) the demo
     /// reached B at 26.0 s instead of 28.1 s, and the slow trials of `eval nav --push` gained
     /// 2-3 s, but others that relocalise within a second when still lost 4-7 s; 150 pushed trials
     /// (seeds 0 and 1) took 23.5 and 23.6 s on average instead of 22.9 and 23.0 s.
     pub relocalize_spin_after_s: f64,
-    /// The turn's yaw rate (rad/s). 1.2 (session 21; 0.4 before): after a fall the robot often
+    /// The turn's yaw rate (rad/s). 1.2: after a fall the robot often
     /// stands facing a wall that leaves the pose ambiguous along it, and the faster turn brings a
     /// constraining view sooner. `eval nav --trials 50 --push` (seed 0): 0.4 / 0.8 / 1.2 / 1.6 rad/s
     /// took 22.86 / 22.56 / 22.46 / 22.41 s (no trial slower at 0.8-1.6, 9 faster by up to 3.6-5.3

@@ -49,9 +49,9 @@ pub struct StackArgs {
     pub tracker: String,
     #[arg(long, default_value = "policies/locomotion.safetensors")]
     pub locomotion_policy: PathBuf,
-    /// Recovery policy used after a fall: the shipped one, iteration 8950 (pushed A-to-B trials,
-    /// session 19: 100 of 100 reach B on seed 1, 50 of 50 on seed 0; `policies/recovery-nav.safetensors`,
-    /// iteration 1225 of the first run, nav's policy until session 12: 49 of 50, 25.1 s).
+    /// Recovery policy used after a fall: the shipped one, iteration 8950 (`eval nav --trials 100
+    /// --push --seed 1`: 100 of 100 reach B); `policies/recovery-nav.safetensors` is iteration 1225
+    /// of the first run.
     #[arg(long, default_value = "policies/recovery.safetensors")]
     pub recovery_policy: PathBuf,
     /// The recovery task config whose observation scales the policy takes and whose success test
