@@ -21,8 +21,6 @@
 //! (also: the supervisor aborted as stuck), `fall_unrecovered`, `localization_lost` (the
 //! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not).
 
-use std::path::Path;
-
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use quadwheel_loc::{gravity_aligned_rotation, LocalizerConfig};
 use quadwheel_map::{DepthImage, DistanceMap2D, VoxelMap};
@@ -32,13 +30,10 @@ use quadwheel_nav::{
     path_length, AbortCause, Mode, MppiConfig, NavStack, PlannerConfig, PolicyCommand, Pose2D,
     PriorMap, RecoveryCheckConfig, RotationShimConfig, StackConfig, SupervisorConfig,
 };
-use quadwheel_rl::policy::Policy;
-use quadwheel_robot::{World, NUM_JOINTS};
+use quadwheel_policy::{Policies, RecoveryActor, TrackerKind};
+use quadwheel_robot::{RobotConfig, World};
 use quadwheel_sim::sensors::{DepthCamera, DepthCameraConfig, ImuNoiseConfig};
-use quadwheel_sim::{JointTargets, SimWorld};
-use quadwheel_tasks::recovery::{
-    action_to_targets, recovery_layout, write_obs, RecoveryConfig, RecoveryEnvState,
-};
+use quadwheel_sim::{JointTargets, RobotSim};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -48,34 +43,21 @@ use crate::localization::{
     ShakeConfig, WheelOdometryConfig,
 };
 use crate::mapbuild::{camera_intrinsics, footprint_distance, EvalError};
-use crate::nav_tracker::{ShakeTracker, VelocityTracker};
+use crate::nav_tracker::Shake;
 
-/// A trained recovery policy with the task settings it was trained with.
-#[derive(Debug, Clone)]
-pub struct RecoveryController {
-    /// The actor.
-    pub policy: Policy,
-    /// Observation / action settings (scales, clip, epsilon of the success test).
-    pub config: RecoveryConfig,
-}
-
-/// What RECOVER runs: joint targets each control tick until the paper's clearance test passes.
-pub trait RecoveryPolicy {
-    /// Joint targets for this tick. `st` holds the sim and the observation state (last action,
-    /// noise counters); `world` is the sim's world (for observation terms such as the height scan).
-    fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets;
-    /// The success test that ends RECOVER, as the onboard stack runs it on its estimates: by
-    /// default the paper's clearance test with epsilon 0.1; a trained policy gives its task's
-    /// epsilon and rate gate, so RECOVER ends on the test the policy was trained on.
-    fn recovery_check(&self) -> RecoveryCheckConfig {
-        RecoveryCheckConfig::default()
-    }
+/// What RECOVER runs in a trial.
+#[derive(Clone)]
+pub enum NavRecovery {
+    /// The learned recovery policy, run by the onboard stack on its own estimates.
+    Learned(Box<RecoveryActor>),
+    /// A scripted stand-up run by the harness (a test double, see [`ScriptedStandUp`]).
+    Scripted(ScriptedStandUp),
 }
 
 /// A scripted stand-up for RECOVER, with no policy behind it: lets the robot lie for `wait_ticks`
 /// control ticks, then sets it upright in the default pose where it lies (x, y and heading kept)
 /// and holds that pose. A test double that exercises the loop around RECOVER (clearance test,
-/// RELOCALIZE, replan, NAVIGATE again), not a policy.
+/// RELOCALIZE, replan, NAVIGATE again), not a policy: it moves the simulator's state.
 #[derive(Debug, Clone, Default)]
 pub struct ScriptedStandUp {
     /// Control ticks to lie fallen before standing up.
@@ -91,16 +73,15 @@ impl ScriptedStandUp {
             ticks: 0,
         }
     }
-}
 
-impl RecoveryPolicy for ScriptedStandUp {
-    fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets {
-        let q = world.robot.default_joint_pos();
+    /// This tick's joint targets (and, at `wait_ticks`, the robot set upright).
+    pub fn targets(&mut self, sim: &mut RobotSim, robot: &RobotConfig) -> JointTargets {
+        let q = robot.default_joint_pos();
         if self.ticks == self.wait_ticks {
-            let p = st.sim.base_pos();
-            let yaw = st.sim.yaw();
-            let h = world.robot.nominal_base_height();
-            st.sim.set_pose(
+            let p = sim.base_pos();
+            let yaw = sim.yaw();
+            let h = robot.nominal_base_height();
+            sim.set_pose(
                 [p[0], p[1], h],
                 [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()],
                 &q,
@@ -112,52 +93,6 @@ impl RecoveryPolicy for ScriptedStandUp {
             wheel_vel: [0.0; 4],
             wheel_hold: None,
         }
-    }
-}
-
-impl RecoveryPolicy for RecoveryController {
-    fn targets(&mut self, st: &mut RecoveryEnvState, world: &SimWorld) -> JointTargets {
-        let layout = recovery_layout(&self.config);
-        let (mut obs, mut critic) = (
-            vec![0.0f32; layout.obs_dim()],
-            vec![0.0f32; layout.critic_obs_dim()],
-        );
-        let mut action = vec![0.0f32; layout.action_dim()];
-        let default_q = world.robot.default_joint_pos();
-        write_obs(st, &self.config, world, &default_q, &mut obs, &mut critic);
-        self.policy.act(&obs, &mut action);
-        st.record_history(&self.config, &default_q);
-        st.last_action.copy_from_slice(&action[..NUM_JOINTS]);
-        st.noise_step += 1;
-        let c = &self.config;
-        action_to_targets(
-            &action,
-            c.action_clip,
-            c.leg_action_scale,
-            c.wheel_action_scale,
-            &default_q,
-            &world.robot.joint_limits(),
-        )
-    }
-    fn recovery_check(&self) -> RecoveryCheckConfig {
-        let c = &self.config;
-        RecoveryCheckConfig {
-            epsilon: c.epsilon,
-            max_ang_vel: if c.success_max_ang_vel > 0.0 {
-                c.success_max_ang_vel
-            } else {
-                RecoveryCheckConfig::default().max_ang_vel
-            },
-            ..RecoveryCheckConfig::default()
-        }
-    }
-}
-
-impl RecoveryController {
-    /// Loads a recovery policy file, refusing one whose layout does not match `config`'s.
-    pub fn load(path: &Path, config: RecoveryConfig) -> Result<Self, EvalError> {
-        let policy = Policy::load(path, &recovery_layout(&config))?;
-        Ok(Self { policy, config })
     }
 }
 
@@ -644,13 +579,13 @@ pub fn time_limit(cfg: &NavEvalConfig, route_m: f64) -> f64 {
 /// Runs one trial: the harness (physics, sensors, the push, the policies, scoring with truth)
 /// around the onboard stack ([`NavStack`]), which sees only the sensor messages.
 #[allow(clippy::too_many_arguments)]
-fn run_trial<'p>(
+fn run_trial(
     world: &World,
     prior_map: &VoxelMap,
     prior_slice: &DistanceMap2D,
     global_costmap: &quadwheel_map::Costmap2D,
-    tracker: &mut dyn VelocityTracker,
-    mut recovery: Option<&mut (dyn RecoveryPolicy + 'p)>,
+    tracker: &TrackerKind,
+    recovery: Option<&NavRecovery>,
     cfg: &NavEvalConfig,
     trial: usize,
     push: bool,
@@ -666,42 +601,56 @@ fn run_trial<'p>(
     let substeps = cfg.imu_substeps.max(1);
     let dt_sub = sw.physics.dt;
     let dt = dt_sub * substeps as f64;
-    let mut st = RecoveryEnvState::new(
-        sim,
-        seed ^ 0x0b5e_7a71_0000_0000 ^ trial as u64,
-        ChaCha8Rng::seed_from_u64(seed ^ 0x7ec0_7e11),
-    );
+    let mut sim = sim;
+    // The sensors' noise stream (camera, IMU).
+    let mut sensor_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7ec0_7e11);
     // Start pose.
     let j = cfg.start_jitter;
     let sx = world.start.x + rng.gen_range(-j..=j);
     let sy = world.start.y + rng.gen_range(-j..=j);
     let syaw = world.start.yaw + rng.gen_range(-cfg.start_yaw_jitter..=cfg.start_yaw_jitter);
-    st.sim
-        .set_pose([sx, sy, h_star + 0.02], yaw_quat(syaw), &default_q);
-    tracker.reset();
-    // Trial 0's stream is the one the tracker was made with (`seed`), so a one-trial run (the demo)
-    // and trial 0 of a long evaluation agree.
-    tracker.reseed(seed.wrapping_add(trial as u64));
-    let mut shake = ShakeTracker::new(tracker, cfg.shake.amplitude, cfg.shake.frequency, dt);
-    let hold = shake.inner.targets(&st.sim, [0.0; 3]);
+    sim.set_pose([sx, sy, h_star + 0.02], yaw_quat(syaw), &default_q);
+    // The policies the stack runs, fresh for this trial; trial 0's noise stream is the one the
+    // tracker was made with (`seed`), so a one-trial run (the demo) and trial 0 of a long
+    // evaluation agree.
+    let mut policies = Policies {
+        tracker: tracker.clone(),
+        recovery: match recovery {
+            Some(NavRecovery::Learned(a)) => Some(a.as_ref().clone()),
+            _ => None,
+        },
+    };
+    policies.reseed(seed.wrapping_add(trial as u64));
+    let mut scripted = match recovery {
+        Some(NavRecovery::Scripted(s)) => Some(s.clone()),
+        _ => None,
+    };
+    let mut shake = Shake::new(cfg.shake.amplitude, cfg.shake.frequency, dt);
+    let hold = JointTargets {
+        leg_pos: std::array::from_fn(|i| default_q[i]),
+        wheel_vel: [0.0; 4],
+        wheel_hold: None,
+    };
     for _ in 0..(cfg.settle_s / dt).round() as usize {
         for _ in 0..substeps {
-            st.sim.control_step(&hold);
+            sim.control_step(&hold);
         }
     }
     // The stack, its localizer at the nominal A pose (roll and pitch from the resting
     // accelerometer).
-    let (_, accel) = st.sim.imu();
+    let (_, accel) = sim.imu();
     let rot = gravity_aligned_rotation(&Vector3::from(accel), world.start.yaw)
         .unwrap_or_else(|| UnitQuaternion::from_euler_angles(0.0, 0.0, world.start.yaw));
     let init = Isometry3::from_parts(
-        nalgebra::Translation3::new(world.start.x, world.start.y, st.sim.base_pos()[2]),
+        nalgebra::Translation3::new(world.start.x, world.start.y, sim.base_pos()[2]),
         rot,
     );
-    let check = recovery
-        .as_deref()
-        .map_or_else(RecoveryCheckConfig::default, |r| r.recovery_check());
-    let stack_cfg = stack_config(cfg, shake.omnidirectional(), check, seed ^ trial as u64);
+    let stack_cfg = stack_config(
+        cfg,
+        quadwheel_policy::Tracker::omnidirectional(tracker),
+        RecoveryCheckConfig::default(),
+        seed ^ trial as u64,
+    );
     let mut stack = NavStack::with_localizer(
         stack_cfg,
         (*robot).clone(),
@@ -710,6 +659,7 @@ fn run_trial<'p>(
         seed.wrapping_add(trial as u64),
     )
     .map_err(|e| EvalError::Config(e.to_string()))?;
+    stack.set_policies(policies);
     let body_cam = stack.body_cam();
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
     let mut odo_rng = WheelOdometryConfig::noise_rng(seed, trial);
@@ -738,7 +688,7 @@ fn run_trial<'p>(
     let (mut err2, mut nerr, mut max_err) = (0.0, 0usize, 0.0f64);
     let mut driven_dist = 0.0;
     let mut loc_error = Vec::new();
-    let mut prev = st.sim.base_pos();
+    let mut prev = sim.base_pos();
     let (mut driven, mut estimated) = (Vec::new(), Vec::new());
     let mut velocity = Vec::new();
     let mut recovered = false;
@@ -752,8 +702,8 @@ fn run_trial<'p>(
     let mut t = 0.0;
     let mut tick = 0usize;
     while tick < ticks && !no_plan {
-        let truth_pos = st.sim.base_pos();
-        let truth_yaw = st.sim.yaw();
+        let truth_pos = sim.base_pos();
+        let truth_yaw = sim.yaw();
         // The push.
         if let Some(at) = push_at {
             // Pushed over in the open: the side the push throws the robot to must be clear for
@@ -761,7 +711,7 @@ fn run_trial<'p>(
             // push that slams the trunk into a box tests the pusher, not the recovery.
             let side = (pushed_at_s.is_none() && driven_dist >= at)
                 .then(|| {
-                    let vel = st.sim.base_lin_vel_world();
+                    let vel = sim.base_lin_vel_world();
                     [push_sign, -push_sign].into_iter().find(|&sg| {
                         let perp = truth_yaw + sg * std::f64::consts::FRAC_PI_2;
                         let push = [cfg.push_speed * perp.cos(), cfg.push_speed * perp.sin()];
@@ -771,7 +721,7 @@ fn run_trial<'p>(
                 .flatten();
             if let Some(sg) = side {
                 let perp = truth_yaw + sg * std::f64::consts::FRAC_PI_2;
-                st.sim.push([
+                sim.push([
                     cfg.push_speed * perp.cos(),
                     cfg.push_speed * perp.sin(),
                     0.5,
@@ -782,7 +732,7 @@ fn run_trial<'p>(
         }
         // Depth frame: localization, live map.
         if tick.is_multiple_of(frame_every) {
-            cam.capture(&mut st.sim, &mut st.rng, &mut depth);
+            cam.capture(&mut sim, &mut sensor_rng, &mut depth);
             let img = DepthImage {
                 intrinsics: intr,
                 depth: depth.clone(),
@@ -806,7 +756,7 @@ fn run_trial<'p>(
                     "untrusted frame"
                 );
             }
-            let e = (u.pose.translation.vector - Vector3::from(st.sim.base_pos())).norm();
+            let e = (u.pose.translation.vector - Vector3::from(sim.base_pos())).norm();
             err2 += e * e;
             nerr += 1;
             loc_error.push([t, e]);
@@ -861,50 +811,54 @@ fn run_trial<'p>(
         }
         let cmd = [out.cmd_vel.vx, out.cmd_vel.vy, out.cmd_vel.wz];
         // Joint targets for this tick.
-        let targets = match out.policy {
-            PolicyCommand::Locomotion(tw) => shake.targets(&st.sim, [tw.vx, tw.vy, tw.wz]),
-            PolicyCommand::Recovery => match recovery.as_deref_mut() {
-                Some(rc) => rc.targets(&mut st, &sw),
+        // Joint targets for this tick: the stack's policies; the scripted stand-up (a test
+        // double that moves the simulator) is the harness's.
+        let targets = match (out.policy, out.joint_targets) {
+            (PolicyCommand::Locomotion(_), Some(mut jt)) => {
+                shake.apply(&mut jt);
+                jt
+            }
+            (PolicyCommand::Recovery, Some(jt)) => jt,
+            (PolicyCommand::Recovery, None) => match scripted.as_mut() {
+                Some(s) => s.targets(&mut sim, &robot),
                 None => {
                     failure = Some(FailureCause::FallUnrecovered);
                     break;
                 }
             },
+            (PolicyCommand::Locomotion(_), None) => hold,
         };
-        if !matches!(out.policy, PolicyCommand::Recovery) {
-            st.clear_memory();
-        }
         for _ in 0..substeps {
-            if !st.sim.control_step(&targets) {
+            if !sim.control_step(&targets) {
                 return Err(EvalError::Config(format!(
                     "nav trial {trial}: the simulation went unstable"
                 )));
             }
             t += dt_sub;
-            let mut s = noise.sample(&st.sim, t, &mut st.rng);
+            let mut s = noise.sample(&sim, t, &mut sensor_rng);
             saturate(&mut s.accel, cfg.imu_accel_range);
             saturate(&mut s.gyro, cfg.imu_gyro_range);
             stack.on_imu(&s);
         }
         // The joint states the robot's driver reports, at the control rate.
-        stack.on_joint_states(&cfg.odometry.joint_states(&st.sim, t, &mut odo_rng));
+        stack.on_joint_states(&cfg.odometry.joint_states(&sim, t, &mut odo_rng));
         tick += 1;
-        let p = st.sim.base_pos();
+        let p = sim.base_pos();
         driven_dist += (p[0] - prev[0]).hypot(p[1] - prev[1]);
         prev = p;
         if tick.is_multiple_of(cfg.record_every.max(1)) {
-            driven.push([p[0], p[1], st.sim.yaw()]);
+            driven.push([p[0], p[1], sim.yaw()]);
             let e = pose2(&stack.pose());
             estimated.push([e.x, e.y, e.yaw]);
-            let (v, w) = (st.sim.base_lin_vel(), st.sim.base_ang_vel());
+            let (v, w) = (sim.base_lin_vel(), sim.base_ang_vel());
             velocity.push((t, cmd, [v[0], v[1], w[2]]));
         }
-        if trunk_hits_box(world, trunk, p, st.sim.yaw()) {
+        if trunk_hits_box(world, trunk, p, sim.yaw()) {
             failure = Some(FailureCause::Collision);
             break;
         }
     }
-    let p = st.sim.base_pos();
+    let p = sim.base_pos();
     let final_distance_m = (p[0] - goal.x).hypot(p[1] - goal.y);
     let stats = stack.localizer_stats();
     let plans = stack.plans().to_vec();
@@ -943,8 +897,8 @@ fn run_trial<'p>(
 pub fn eval_nav(
     world: &World,
     prior_map: &VoxelMap,
-    tracker: &mut dyn VelocityTracker,
-    recovery: Option<&mut dyn RecoveryPolicy>,
+    tracker: &TrackerKind,
+    recovery: Option<&NavRecovery>,
     cfg: &NavEvalConfig,
     trials: usize,
     push: bool,
@@ -969,8 +923,8 @@ pub fn eval_nav(
 pub fn eval_nav_trials(
     world: &World,
     prior_map: &VoxelMap,
-    tracker: &mut dyn VelocityTracker,
-    mut recovery: Option<&mut dyn RecoveryPolicy>,
+    tracker: &TrackerKind,
+    recovery: Option<&NavRecovery>,
     cfg: &NavEvalConfig,
     trials: std::ops::Range<usize>,
     push: bool,
@@ -987,7 +941,7 @@ pub fn eval_nav_trials(
             &slice.distance,
             &costmap,
             tracker,
-            recovery.as_deref_mut(),
+            recovery,
             cfg,
             trial,
             push,

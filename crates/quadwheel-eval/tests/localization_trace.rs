@@ -8,7 +8,6 @@
 
 use quadwheel_eval::localization::{localizer_config_for, record_trial, LocalizationEvalConfig};
 use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
-use quadwheel_eval::nav_policy::PolicyTracker;
 use quadwheel_loc::eval::replay;
 use quadwheel_loc::{FusionMode, LocalizerConfig};
 use quadwheel_map::VoxelMap;
@@ -48,11 +47,11 @@ fn localization_trace() {
     let world = World::default_world();
     let map = prior(&world);
     let lcfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).expect("config");
-    let mut policy = PolicyTracker::load(
+    let mut policy = quadwheel_eval::nav_policy::load_tracker(
         &repo("policies/locomotion.safetensors"),
-        lcfg.task.clone(),
+        &lcfg.task,
         &RobotConfig::default(),
-        seed,
+        Some(seed),
     )
     .expect("policy");
     let mut wheels = quadwheel_eval::nav_tracker::WheelTracker::new(&RobotConfig::default());
@@ -153,11 +152,11 @@ fn localization_frame_probe() {
     let world = World::default_world();
     let map = prior(&world);
     let lcfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).expect("config");
-    let mut tracker = PolicyTracker::load(
+    let mut tracker = quadwheel_eval::nav_policy::load_tracker(
         &repo("policies/locomotion.safetensors"),
-        lcfg.task.clone(),
+        &lcfg.task,
         &RobotConfig::default(),
-        0,
+        Some(0),
     )
     .expect("policy");
     let cfg = LocalizationEvalConfig::default();

@@ -13,14 +13,14 @@ fn pushed_trial_keeps_the_estimate_near_and_relocalises_before_navigating() {
     let world = World::default_world();
     let (map, _) =
         build_prior_map(&world, &MapBuildConfig::default()).expect("the prior map builds");
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
     // One second lying fallen (50 Hz control ticks).
-    let mut rec = ScriptedStandUp::new(50);
+    let rec = quadwheel_eval::nav::NavRecovery::Scripted(ScriptedStandUp::new(50));
     let r = eval_nav(
         &world,
         &map,
-        &mut tracker,
-        Some(&mut rec),
+        &tracker,
+        Some(&rec),
         &NavEvalConfig::default(),
         1,
         true,

@@ -9,7 +9,6 @@ use quadwheel_eval::mapbuild::{
     build_prior_map, footprint_distance, MapBuildConfig, MapBuildReport,
 };
 use quadwheel_eval::nav::{eval_nav, eval_nav_trials, NavEvalConfig};
-use quadwheel_eval::nav_policy::PolicyTracker;
 use quadwheel_eval::nav_tracker::WheelTracker;
 use quadwheel_map::costmap::LETHAL;
 use quadwheel_map::VoxelMap;
@@ -91,7 +90,8 @@ fn prior_map_marks_obstacles_and_walls() {
 fn localization_eval_fused_beats_vision() {
     let world = World::default_world();
     let (map, _) = prior();
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let mut tracker =
+        quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
     let cfg = LocalizationEvalConfig {
         duration_s: 8.0,
         ..LocalizationEvalConfig::default()
@@ -113,10 +113,10 @@ fn localization_eval_fused_beats_vision() {
 fn nav_eval_reaches_the_goal_with_the_wheel_tracker() {
     let world = World::default_world();
     let (map, _) = prior();
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
     let cfg = NavEvalConfig::default();
     let t0 = std::time::Instant::now();
-    let r = eval_nav(&world, map, &mut tracker, None, &cfg, 1, false, 3).expect("eval runs");
+    let r = eval_nav(&world, map, &tracker, None, &cfg, 1, false, 3).expect("eval runs");
     eprintln!(
         "{} in {:.1}s",
         serde_json::to_string(&r).unwrap_or_default(),
@@ -155,11 +155,11 @@ fn nav_eval_reaches_the_goal_with_the_wheel_tracker() {
 fn push_topples_the_robot_and_without_a_recovery_policy_the_trial_fails() {
     let world = World::default_world();
     let (map, _) = prior();
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
     let r = eval_nav(
         &world,
         map,
-        &mut tracker,
+        &tracker,
         None,
         &NavEvalConfig::default(),
         1,
@@ -181,13 +181,14 @@ fn push_topples_the_robot_and_without_a_recovery_policy_the_trial_fails() {
 fn pushed_trial_resumes_navigation_after_recovery() {
     let world = World::default_world();
     let (map, _) = prior();
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
-    let mut rec = quadwheel_eval::nav::ScriptedStandUp::new(0);
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
+    let rec =
+        quadwheel_eval::nav::NavRecovery::Scripted(quadwheel_eval::nav::ScriptedStandUp::new(0));
     let r = eval_nav(
         &world,
         map,
-        &mut tracker,
-        Some(&mut rec),
+        &tracker,
+        Some(&rec),
         &NavEvalConfig::default(),
         1,
         true,
@@ -213,7 +214,6 @@ fn pushed_trial_resumes_navigation_after_recovery() {
 #[test]
 #[ignore = "needs a trained recovery policy (QW_RECOVERY_POLICY, QW_RECOVERY_CONFIG)"]
 fn pushed_trial_recovers_with_the_recovery_policy() {
-    use quadwheel_eval::nav::RecoveryController;
     use quadwheel_tasks::recovery::RecoveryTrainConfig;
     let config = std::env::var("QW_RECOVERY_CONFIG").expect("QW_RECOVERY_CONFIG");
     let train = RecoveryTrainConfig::from_file(std::path::Path::new(&config)).expect("config");
@@ -249,10 +249,18 @@ fn pushed_trial_recovers_with_the_recovery_policy() {
         Err(_) => std::env::var("QW_RECOVERY_POLICY").expect("QW_RECOVERY_POLICY"),
     };
     let task = train.task;
-    let mut rc = RecoveryController::load(std::path::Path::new(&policy), task).expect("policy");
+    let rc = quadwheel_eval::nav::NavRecovery::Learned(Box::new(
+        quadwheel_eval::nav_policy::load_recovery(
+            std::path::Path::new(&policy),
+            &task,
+            &RobotConfig::default(),
+            Some(0),
+        )
+        .expect("policy"),
+    ));
     let world = World::default_world();
     let (map, _) = prior();
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
     let trials: usize = std::env::var("QW_TRIALS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -260,8 +268,8 @@ fn pushed_trial_recovers_with_the_recovery_policy() {
     let r = eval_nav(
         &world,
         map,
-        &mut tracker,
-        Some(&mut rc as &mut dyn quadwheel_eval::nav::RecoveryPolicy),
+        &tracker,
+        Some(&rc),
         &NavEvalConfig::default(),
         trials,
         true,
@@ -289,7 +297,8 @@ fn measure_default_world() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(10);
-    let mut tracker = WheelTracker::new(&RobotConfig::default());
+    let mut tracker =
+        quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
     let t0 = std::time::Instant::now();
     let mut lcfg = LocalizationEvalConfig::default();
     let ncfg = NavEvalConfig::default();
@@ -304,7 +313,7 @@ fn measure_default_world() {
         t0.elapsed().as_secs_f64()
     );
     let t0 = std::time::Instant::now();
-    let r = eval_nav(&world, map, &mut tracker, None, &ncfg, trials, false, 1).expect("nav eval");
+    let r = eval_nav(&world, map, &tracker, None, &ncfg, trials, false, 1).expect("nav eval");
     eprintln!(
         "nav {} in {:.1}s",
         serde_json::to_string(&r).unwrap_or_default(),
@@ -331,20 +340,22 @@ fn a_nav_trial_run_alone_equals_the_same_trial_in_a_run() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let lcfg = LocomotionTrainConfig::from_file(&root.join("configs/locomotion.toml"))
         .expect("locomotion config");
-    let mut tracker = PolicyTracker::load(
-        &root.join("policies/locomotion.safetensors"),
-        lcfg.task,
-        &RobotConfig::default(),
-        0,
-    )
-    .expect("locomotion policy");
+    let tracker = quadwheel_policy::TrackerKind::Legged(Box::new(
+        quadwheel_eval::nav_policy::load_tracker(
+            &root.join("policies/locomotion.safetensors"),
+            &lcfg.task,
+            &RobotConfig::default(),
+            Some(0),
+        )
+        .expect("locomotion policy"),
+    ));
     let cfg = NavEvalConfig {
         time_limit_s: 4.0,
         ..NavEvalConfig::default()
     };
-    let run = eval_nav(&world, map, &mut tracker, None, &cfg, 2, false, 0).expect("eval runs");
+    let run = eval_nav(&world, map, &tracker, None, &cfg, 2, false, 0).expect("eval runs");
     let alone =
-        eval_nav_trials(&world, map, &mut tracker, None, &cfg, 1..2, false, 0).expect("eval runs");
+        eval_nav_trials(&world, map, &tracker, None, &cfg, 1..2, false, 0).expect("eval runs");
     let (a, b) = (&run.per_trial[1], &alone.per_trial[0]);
     assert_eq!(b.trial, 1);
     assert!(a.driven.len() >= 30, "{} poses recorded", a.driven.len());

@@ -307,11 +307,13 @@ fn real_pushed_trial_recording() {
     use quadwheel_eval::nav_tracker::WheelTracker;
     let world = World::default_world();
     let (map, _) = build_prior_map(&world, &MapBuildConfig::default()).expect("map builds");
-    let mut tracker = WheelTracker::new(&quadwheel_robot::RobotConfig::default());
-    let mut rec = quadwheel_eval::nav::ScriptedStandUp::new(0);
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(
+        &quadwheel_robot::RobotConfig::default(),
+    ));
+    let rec =
+        quadwheel_eval::nav::NavRecovery::Scripted(quadwheel_eval::nav::ScriptedStandUp::new(0));
     let cfg = NavEvalConfig::default();
-    let r =
-        eval_nav(&world, &map, &mut tracker, Some(&mut rec), &cfg, 1, true, 5).expect("eval runs");
+    let r = eval_nav(&world, &map, &tracker, Some(&rec), &cfg, 1, true, 5).expect("eval runs");
     let trial = &r.per_trial[0];
     let keep = std::env::var("QW_RECORDING_DIR").ok().map(PathBuf::from);
     let dir = keep.clone().unwrap_or_else(|| temp_dir("real"));

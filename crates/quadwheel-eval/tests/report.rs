@@ -216,13 +216,16 @@ fn real_pushed_trial_report() {
     use quadwheel_eval::nav_tracker::WheelTracker;
     let world = World::default_world();
     let (map, _) = build_prior_map(&world, &MapBuildConfig::default()).expect("map builds");
-    let mut tracker = WheelTracker::new(&quadwheel_robot::RobotConfig::default());
-    let mut rec = quadwheel_eval::nav::ScriptedStandUp::new(0);
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(
+        &quadwheel_robot::RobotConfig::default(),
+    ));
+    let rec =
+        quadwheel_eval::nav::NavRecovery::Scripted(quadwheel_eval::nav::ScriptedStandUp::new(0));
     let r = eval_nav(
         &world,
         &map,
-        &mut tracker,
-        Some(&mut rec),
+        &tracker,
+        Some(&rec),
         &NavEvalConfig::default(),
         1,
         true,

@@ -19,11 +19,11 @@ fn repo(p: &str) -> std::path::PathBuf {
 fn locomotion_on_flat_ground() -> (PolicyTracker, quadwheel_sim::RobotSim, RobotConfig) {
     let cfg = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
     let robot = RobotConfig::default();
-    let tracker = PolicyTracker::load(
+    let tracker = quadwheel_eval::nav_policy::load_tracker(
         &repo("policies/locomotion.safetensors"),
-        cfg.task.clone(),
+        &cfg.task,
         &robot,
-        7,
+        Some(7),
     )
     .unwrap();
     let tc = TerrainConfig {
@@ -139,11 +139,11 @@ fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them(
     let cfg = RecoveryTrainConfig::from_file(&repo("configs/recovery.toml")).unwrap();
     let world = cfg.world(RobotConfig::default()).unwrap();
     let loco = LocomotionTrainConfig::from_file(&repo("configs/locomotion.toml")).unwrap();
-    let mut walker = PolicyTracker::load(
+    let mut walker = quadwheel_eval::nav_policy::load_tracker(
         &repo("policies/locomotion.safetensors"),
-        loco.task,
+        &loco.task,
         &world.robot,
-        5,
+        Some(5),
     )
     .unwrap();
     let pcfg = PushFallConfig::default();

@@ -2,9 +2,11 @@
 //!
 //! [`NavStack`] takes timestamped sensor messages (IMU samples, joint states, depth images, a goal)
 //! and returns, each 50 Hz tick, what the robot does next: which policy runs and with which velocity
-//! command, the supervisor's mode, the plan, the pose estimate and diagnostics. It owns the
-//! localizer (depth + IMU, optionally leg-wheel odometry), the live map, the global planner, MPPI
-//! with NAV2's rotation shim, and the recovery-aware supervisor.
+//! command, the joint targets of that policy (when the stack is given its [`Policies`]), the
+//! supervisor's mode, the plan, the pose estimate and diagnostics. It owns the localizer (depth +
+//! IMU, optionally leg-wheel odometry), the live map, the global planner, MPPI with NAV2's rotation
+//! shim, the recovery-aware supervisor and the policies (locomotion tracker, recovery actor), whose
+//! observations it fills from its own estimates ([`NavStack::proprio`]).
 //!
 //! It knows nothing of a simulator and never reads truth. What the supervisor needs about the
 //! body comes from the robot's own signals:
@@ -35,6 +37,7 @@ use quadwheel_map::{
     Costmap2D, DepthImage, DistanceMap2D, ImuSample, InflationConfig, MapConfig, OdometrySample,
     SignedDistanceField, TsdfConfig, VoxelMap,
 };
+use quadwheel_policy::{JointTargets, Policies, Proprio};
 use quadwheel_robot::odometry::{leg_wheel_odometry_with_radius, wheel_centres};
 use quadwheel_robot::{RobotConfig, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
@@ -180,6 +183,60 @@ impl TiltEstimator {
                 UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
             },
         )
+    }
+}
+
+/// The base's body-frame linear velocity from the IMU alone, for the recovery actor while the
+/// localizer holds its position through a fall: `dv/dt = f + |g| g_b - w x v` (specific force plus
+/// gravity along the tilt filter's direction, less the frame's rotation), with a leak towards
+/// zero (time constant `tau_s`, `tau_still_s` while the IMU reads rest) that bounds the drift of
+/// the integration. Synced to the localizer's velocity while the localizer tracks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyVelocityEstimator {
+    v_b: Vector3<f64>,
+    stamp: Option<f64>,
+    /// Leak time constant while moving (s).
+    pub tau_s: f64,
+    /// Leak time constant at rest (gyro under 0.2 rad/s, specific force within 5 % of 1 g) (s).
+    pub tau_still_s: f64,
+}
+
+impl Default for BodyVelocityEstimator {
+    fn default() -> Self {
+        Self {
+            v_b: Vector3::zeros(),
+            stamp: None,
+            tau_s: 1.0,
+            tau_still_s: 0.2,
+        }
+    }
+}
+
+impl BodyVelocityEstimator {
+    /// One IMU sample, with the tilt filter's gravity direction (unit, body frame) after it.
+    pub fn update(&mut self, s: &ImuSample, g_b: [f64; 3]) {
+        let Some(t0) = self.stamp.replace(s.stamp) else {
+            return;
+        };
+        let dt = (s.stamp - t0).clamp(0.0, 0.1);
+        let (f, w) = (Vector3::from(s.accel), Vector3::from(s.gyro));
+        if !(f.iter().chain(w.iter()).all(|x| x.is_finite())) {
+            return;
+        }
+        let g0 = quadwheel_loc::synthetic::GRAVITY;
+        let a = f + Vector3::from(g_b) * g0 - w.cross(&self.v_b);
+        self.v_b += a * dt;
+        let still = w.norm() < 0.2 && (f.norm() - g0).abs() < 0.05 * g0;
+        let tau = if still { self.tau_still_s } else { self.tau_s };
+        self.v_b *= (-dt / tau.max(1e-3)).exp();
+    }
+    /// Restart from a known body-frame velocity.
+    pub fn set(&mut self, v_b: Vector3<f64>) {
+        self.v_b = v_b;
+    }
+    /// The estimate (m/s, body frame).
+    pub fn velocity(&self) -> [f64; 3] {
+        [self.v_b.x, self.v_b.y, self.v_b.z]
     }
 }
 
@@ -398,6 +455,10 @@ pub struct StackOutput {
     pub distance_to_goal: f64,
     /// Diagnostics.
     pub diagnostics: Diagnostics,
+    /// The joint targets of the policy that runs this tick, from the stack's own proprioception
+    /// estimate; `None` when the stack was given no [`Policies`] (the driver then runs them) or
+    /// when it recovers without a recovery actor.
+    pub joint_targets: Option<JointTargets>,
 }
 
 /// The onboard stack; see the module documentation.
@@ -426,6 +487,10 @@ pub struct NavStack<'m> {
     mode: Mode,
     mppi_s: f64,
     mppi_n: usize,
+    policies: Option<Policies>,
+    /// Whether the last tick ran the recovery actor.
+    recovering: bool,
+    body_velocity: BodyVelocityEstimator,
 }
 
 /// The planar pose (x, y, yaw) of a 3D pose.
@@ -544,7 +609,82 @@ impl<'m> NavStack<'m> {
             mode,
             mppi_s: 0.0,
             mppi_n: 0,
+            policies: None,
+            recovering: false,
+            body_velocity: BodyVelocityEstimator::default(),
         })
+    }
+
+    /// Hands the stack the policies it runs; from now on each tick's output carries their joint
+    /// targets. A recovery actor's success test (epsilon, rate gate) becomes the stack's
+    /// RECOVER exit test, so RECOVER ends on the test the policy was trained on.
+    pub fn set_policies(&mut self, policies: Policies) {
+        if let Some(r) = &policies.recovery {
+            let s = r.spec();
+            self.cfg.recovery_check.epsilon = s.epsilon;
+            if s.success_max_ang_vel > 0.0 {
+                self.cfg.recovery_check.max_ang_vel = s.success_max_ang_vel;
+            }
+        }
+        self.policies = Some(policies);
+    }
+
+    /// The pose source's base velocity in the estimated body frame.
+    fn source_body_velocity(&self) -> Vector3<f64> {
+        match &self.source {
+            PoseSource::Localizer(loc) => loc.pose().rotation.inverse() * loc.velocity(),
+            PoseSource::External { velocity, .. } => Vector3::new(velocity.vx, velocity.vy, 0.0),
+        }
+    }
+
+    /// The proprioception the policies observe, from the stack's own estimates: the gyro's last
+    /// sample, the tilt filter's projected gravity, the joint states, and the base velocity (the
+    /// pose source's while it tracks; through a fall, when the localizer holds its position, the
+    /// IMU-integrated [`BodyVelocityEstimator`]). `None` before the first joint states.
+    pub fn proprio(&self, default_q: &[f64; NUM_JOINTS]) -> Option<Proprio> {
+        let js = self.joints.as_ref()?;
+        let v = if self.mode == Mode::Recover {
+            self.body_velocity.velocity()
+        } else {
+            let b = self.source_body_velocity();
+            [b.x, b.y, b.z]
+        };
+        Some(Proprio::new(
+            v,
+            self.gyro,
+            self.tilt.projected_gravity(),
+            &js.position,
+            &js.velocity,
+            default_q,
+        ))
+    }
+
+    /// The policies' joint targets for this tick's command.
+    fn policy_targets(&mut self, policy: PolicyCommand) -> Option<JointTargets> {
+        if self.mode != Mode::Recover {
+            let v = self.source_body_velocity();
+            self.body_velocity.set(v);
+        }
+        let mut pol = self.policies.take()?;
+        let dq = pol.default_joint_pos();
+        let out = self.proprio(&dq).and_then(|p| match policy {
+            PolicyCommand::Locomotion(tw) => {
+                if self.recovering {
+                    pol.reset_tracker();
+                }
+                self.recovering = false;
+                Some(pol.track(&p, [tw.vx, tw.vy, tw.wz]))
+            }
+            PolicyCommand::Recovery => {
+                if !self.recovering {
+                    pol.reset_recovery();
+                }
+                self.recovering = true;
+                pol.recover(&p)
+            }
+        });
+        self.policies = Some(pol);
+        out
     }
 
     /// A stack whose pose comes from outside ([`NavStack::on_pose`]), starting at `pose`.
@@ -607,6 +747,7 @@ impl<'m> NavStack<'m> {
     pub fn on_imu(&mut self, s: &ImuSample) {
         self.gyro = s.gyro;
         self.tilt.update(s);
+        self.body_velocity.update(s, self.tilt.projected_gravity());
         if let PoseSource::Localizer(loc) = &mut self.source {
             loc.on_imu(s);
         }
@@ -894,6 +1035,7 @@ impl<'m> NavStack<'m> {
             PolicyCommand::Locomotion(tw) => tw,
             PolicyCommand::Recovery => Twist::ZERO,
         };
+        let joint_targets = self.policy_targets(out.policy);
         StackOutput {
             policy: out.policy,
             cmd_vel,
@@ -908,6 +1050,7 @@ impl<'m> NavStack<'m> {
                 f64::INFINITY
             },
             diagnostics: diag,
+            joint_targets,
         }
     }
 

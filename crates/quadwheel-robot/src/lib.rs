@@ -4,6 +4,7 @@
 pub mod mjcf;
 pub mod odometry;
 pub mod robot;
+pub mod targets;
 pub mod world;
 pub mod worldgen;
 
@@ -11,6 +12,7 @@ pub use robot::{
     JointKind, RobotConfig, RobotError, JOINT_NAMES, LEG_NAMES, NUM_JOINTS, NUM_LEG_JOINTS,
     NUM_WHEELS,
 };
+pub use targets::JointTargets;
 pub use world::{World, WorldBox, WorldError};
 pub use worldgen::{
     generate, route_length, shortest_route, to_toml, GenConfig, GenError, GeneratedWorld, Route,

@@ -22,7 +22,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector
 use quadwheel_map::costmap::{INSCRIBED, LETHAL, UNKNOWN};
 use quadwheel_map::{CameraIntrinsics, Costmap2D, DepthImage, ImuSample};
 use quadwheel_nav::{JointStates, Mode, Pose2D, Twist as NavTwist};
-use quadwheel_robot::NUM_JOINTS;
+use quadwheel_robot::{NUM_JOINTS, NUM_LEG_JOINTS};
 
 use crate::msgs::{
     CameraInfo, Header, Image, Imu, JointState, MapMetaData, OccupancyGrid, Odometry, Path, Point,
@@ -435,6 +435,34 @@ pub fn goal_pose(ps: &PoseStamped, map_frame: &str) -> Result<Pose2D, ConvertErr
 // Out
 
 /// `geometry_msgs/Twist` of the stack's body-frame command (vx, vy, wz).
+/// `/joint_commands`: the 16 joints by the project's names; legs carry their position target
+/// (rad) with velocity NaN, wheels their velocity target (rad/s) with position NaN (NaN: not
+/// commanded, as `sensor_msgs/JointState` leaves a field it does not fill). A wheel hold (the
+/// parking brake) is a wheel position target with velocity NaN.
+pub fn joint_command_msg(
+    stamp: Time,
+    targets: &quadwheel_policy::JointTargets,
+    names: &[&str; NUM_JOINTS],
+) -> JointState {
+    let mut position = vec![f64::NAN; NUM_JOINTS];
+    let mut velocity = vec![f64::NAN; NUM_JOINTS];
+    position[..NUM_LEG_JOINTS].copy_from_slice(&targets.leg_pos);
+    match targets.wheel_hold {
+        Some(hold) => position[NUM_LEG_JOINTS..].copy_from_slice(&hold),
+        None => velocity[NUM_LEG_JOINTS..].copy_from_slice(&targets.wheel_vel),
+    }
+    JointState {
+        header: Header {
+            stamp,
+            frame_id: String::new(),
+        },
+        name: names.iter().map(|n| n.to_string()).collect(),
+        position,
+        velocity,
+        effort: Vec::new(),
+    }
+}
+
 pub fn twist_msg(t: &NavTwist) -> Twist {
     Twist {
         linear: Vector3::new(t.vx, t.vy, 0.0),

@@ -21,5 +21,5 @@ pub mod node;
 pub mod params;
 
 pub use convert::ConvertError;
-pub use node::{load_prior_map, run_node, NodeError, NodeReport, StopFlag};
+pub use node::{load_prior_map, run_node, run_node_with, NodeError, NodeReport, StopFlag};
 pub use params::{NodeParams, ParamsError};

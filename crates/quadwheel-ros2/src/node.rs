@@ -37,11 +37,13 @@
 //! x, y, yaw from `initial_pose`); before that, depth frames and joint states are dropped and a
 //! goal is held. Depth frames wait for the first camera info.
 //!
-//! Not published: `/joint_commands` (issue 37 part 1): the policies would run inside the node, and
-//! what turns the stack's estimate and joint states into a policy's observation lives in
-//! `quadwheel-tasks` (MuJoCo) today. Until a MuJoCo-free observation builder exists, the node
-//! publishes the velocity command (`/cmd_vel`) and the mode; which policy runs is the mode
-//! (`RECOVER`: the recovery policy, else locomotion tracking `/cmd_vel`).
+//! The policies: given [`Policies`] ([`NodeCore::with_policies`], [`run_node_with`]), the stack
+//! runs them each tick on its own estimates (gyro, tilt filter, joint states, velocity estimate)
+//! and the node publishes their joint targets on `/joint_commands` (`sensor_msgs/JointState`: leg
+//! position targets, wheel velocity targets, NaN where a joint's field is not commanded) at the
+//! tick rate, for the robot's joint controllers (PD on the legs, velocity loops on the wheels).
+//! Without policies the node publishes `/cmd_vel` and the mode only, for a robot that runs its
+//! own (`RECOVER`: the recovery policy, else locomotion tracking `/cmd_vel`).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
@@ -53,6 +55,7 @@ use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3};
 use quadwheel_loc::eskf::gravity_aligned_rotation;
 use quadwheel_map::{CameraIntrinsics, Costmap2D, DistanceMap2D, MapConfig, VoxelMap};
 use quadwheel_nav::{Mode, NavStack, Pose2D, PriorMap, StackError};
+use quadwheel_policy::Policies;
 use quadwheel_robot::{RobotConfig, JOINT_NAMES};
 use serde::Serialize;
 
@@ -195,6 +198,8 @@ pub enum Outgoing {
     Plan(PathMsg),
     /// `/quadwheel/mode`.
     Mode(StringMsg),
+    /// `/joint_commands`.
+    JointCommands(Box<JointState>),
 }
 
 impl Outgoing {
@@ -207,6 +212,7 @@ impl Outgoing {
             Outgoing::Map(_) => "map",
             Outgoing::Plan(_) => "plan",
             Outgoing::Mode(_) => "mode",
+            Outgoing::JointCommands(_) => "joint_commands",
         }
     }
 }
@@ -259,6 +265,7 @@ pub struct NodeCore<'m> {
     depth_s: f64,
     outbox: VecDeque<Outgoing>,
     report: NodeReport,
+    policies: Option<Policies>,
 }
 
 impl<'m> NodeCore<'m> {
@@ -298,7 +305,14 @@ impl<'m> NodeCore<'m> {
             depth_s: 0.0,
             outbox: VecDeque::new(),
             report: NodeReport::default(),
+            policies: None,
         })
+    }
+
+    /// The same core running `policies` inside the stack and publishing `/joint_commands`.
+    pub fn with_policies(mut self, policies: Policies) -> Self {
+        self.policies = Some(policies);
+        self
     }
 
     fn frames(&self) -> Frames<'_> {
@@ -391,6 +405,10 @@ impl<'m> NodeCore<'m> {
             self.params.seed,
         )?;
         tracing::info!(x = ip.x, y = ip.y, z, yaw = ip.yaw, t, "stack started");
+        let mut stack = stack;
+        if let Some(p) = self.policies.clone() {
+            stack.set_policies(p);
+        }
         self.stack = Some(stack);
         if let Some(g) = self.pending_goal.take() {
             self.apply_goal(g, t);
@@ -591,6 +609,11 @@ impl<'m> NodeCore<'m> {
         self.outbox.push_back(Outgoing::CmdVel(cmd));
         self.outbox.push_back(Outgoing::Odom(Box::new(odom)));
         self.outbox.push_back(Outgoing::Tf(tf));
+        if let Some(jt) = &out.joint_targets {
+            self.outbox.push_back(Outgoing::JointCommands(Box::new(
+                convert::joint_command_msg(stamp, jt, &JOINT_NAMES),
+            )));
+        }
         let period = (self.params.mode_period_s * 1e9) as i64;
         if self.last_mode != Some(out.mode) || now - self.last_mode_ns >= period {
             if self.last_mode != Some(out.mode) {
@@ -746,6 +769,7 @@ struct Publishers {
     map: Publisher<OccupancyGrid>,
     plan: Publisher<PathMsg>,
     mode: Publisher<StringMsg>,
+    joint_commands: Option<Publisher<JointState>>,
 }
 
 fn send<M: serde::Serialize>(p: &Publisher<M>, m: M, topic: &str, errors: &mut u64) -> bool {
@@ -789,14 +813,28 @@ fn system_now_ns() -> i64 {
 }
 
 /// Runs the node on the prior map `map` until `stop` is set; returns what it did. See the module
-/// documentation for the topics, QoS and timing.
+/// documentation for the topics, QoS and timing. No policies: `/cmd_vel` and the mode only.
 pub fn run_node(
     params: &NodeParams,
     map: &VoxelMap,
     stop: &StopFlag,
 ) -> Result<NodeReport, NodeError> {
+    run_node_with(params, map, None, stop)
+}
+
+/// [`run_node`] with the policies the stack runs (`/joint_commands` published).
+pub fn run_node_with(
+    params: &NodeParams,
+    map: &VoxelMap,
+    policies: Option<Policies>,
+    stop: &StopFlag,
+) -> Result<NodeReport, NodeError> {
     let parts = PriorParts::of(map);
     let mut core = NodeCore::new(params, map, &parts)?;
+    let runs_policies = policies.is_some();
+    if let Some(p) = policies {
+        core = core.with_policies(p);
+    }
     let (_ctx, mut node) = make_node(params)?;
     let tp = |name: &str| params.topic(name);
     let topics = &params.topics;
@@ -856,6 +894,15 @@ pub fn run_node(
             &tp(&topics.mode),
             reliable_qos(1, Durability::TransientLocal),
         )?,
+        joint_commands: if runs_policies {
+            Some(advertise(
+                &mut node,
+                &tp(&topics.joint_commands),
+                reliable_qos(1, Durability::Volatile),
+            )?)
+        } else {
+            None
+        },
     };
 
     let mut poll = Poll::new()?;
@@ -873,7 +920,8 @@ pub fn run_node(
         node = %params.node_name,
         use_sim_time = params.use_sim_time,
         tick_hz = params.tick_hz,
-        "ROS 2 node up (no /joint_commands: the policies do not run inside the node yet)"
+        joint_commands = runs_policies,
+        "ROS 2 node up"
     );
 
     let mut errors = 0u64;
@@ -926,6 +974,10 @@ pub fn run_node(
                 Outgoing::Map(m) => send(&pubs.map, *m, topic, &mut errors),
                 Outgoing::Plan(m) => send(&pubs.plan, m, topic, &mut errors),
                 Outgoing::Mode(m) => send(&pubs.mode, m, topic, &mut errors),
+                Outgoing::JointCommands(m) => match &pubs.joint_commands {
+                    Some(p) => send(p, *m, topic, &mut errors),
+                    None => false,
+                },
             };
             core.count_published(topic, ok);
         }

@@ -84,6 +84,9 @@ pub struct Topics {
     pub plan: String,
     /// Out: `std_msgs/String`, the supervisor's mode.
     pub mode: String,
+    /// Out: `sensor_msgs/JointState`, the running policy's joint targets (leg positions, wheel
+    /// velocities), when the node runs the policies.
+    pub joint_commands: String,
 }
 
 impl Default for Topics {
@@ -101,13 +104,14 @@ impl Default for Topics {
             map: "/map".into(),
             plan: "/plan".into(),
             mode: "/quadwheel/mode".into(),
+            joint_commands: "/joint_commands".into(),
         }
     }
 }
 
 impl Topics {
     /// (field, name) of every topic.
-    pub fn all(&self) -> [(&'static str, &str); 12] {
+    pub fn all(&self) -> [(&'static str, &str); 13] {
         [
             ("depth_image", &self.depth_image),
             ("camera_info", &self.camera_info),
@@ -121,6 +125,7 @@ impl Topics {
             ("map", &self.map),
             ("plan", &self.plan),
             ("mode", &self.mode),
+            ("joint_commands", &self.joint_commands),
         ]
     }
 }

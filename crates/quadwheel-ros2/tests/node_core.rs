@@ -259,3 +259,75 @@ fn latency_runs_from_depth_arrival_to_the_next_cmd_vel() {
     let l = r.latency_ms_median.expect("one latency");
     assert!((l - 7.0).abs() < 1e-6, "{l}");
 }
+
+/// With policies the node publishes `/joint_commands` each tick: the wheel tracker's targets
+/// (legs at the default pose, wheels turning forward while the stack drives to the goal), leg
+/// velocities and wheel positions NaN (not commanded).
+#[test]
+fn with_policies_joint_commands_are_published_each_tick() {
+    let params = sim_params();
+    let robot = RobotConfig::default();
+    let z = robot.nominal_base_height();
+    let body_cam = params.stack.localizer.camera.body_cam();
+    let map = prior_map(&body_cam, z);
+    let parts = PriorParts::of(&map);
+    let policies = quadwheel_policy::Policies {
+        tracker: quadwheel_policy::TrackerKind::Wheels(quadwheel_policy::WheelTracker::new(&robot)),
+        recovery: None,
+    };
+    let mut core = NodeCore::new(&params, &map, &parts)
+        .expect("core")
+        .with_policies(policies);
+    let t0 = 50.0;
+    core.on_clock(&Clock { clock: stamp(t0) });
+    core.on_camera_info(&camera_info(&camera(), t0));
+    core.on_imu(&imu_msg(t0)).expect("imu");
+    core.on_goal(&goal_msg(4.2, 0.0, 0.0, "map"));
+    let body = body_pose(0.0, 0.0, 0.0, z);
+    let (mut ticks, mut outs) = (0, Vec::new());
+    for i in 1..=200 {
+        let t = t0 + i as f64 * 0.005;
+        core.on_clock(&Clock { clock: stamp(t) });
+        core.on_imu(&imu_msg(t)).expect("imu");
+        if i % 4 == 0 {
+            core.on_joint_states(&joints_msg(&robot, t));
+        }
+        if i % 20 == 0 {
+            core.on_depth(&depth_msg(&body, &body_cam, t), Instant::now());
+        }
+        if core.maybe_tick() {
+            ticks += 1;
+        }
+        outs.extend(drain(&mut core));
+    }
+    let n = count(&outs, "joint_commands");
+    // Every tick after the first joint states.
+    assert!(
+        n + 2 >= ticks && n <= ticks && n > 0,
+        "{n} of {ticks} ticks"
+    );
+    let Some(Outgoing::JointCommands(js)) =
+        outs.iter().rev().find(|o| o.topic() == "joint_commands")
+    else {
+        unreachable!()
+    };
+    assert_eq!(js.name.len(), 16);
+    assert_eq!(js.name[0], quadwheel_robot::JOINT_NAMES[0]);
+    let q = robot.default_joint_pos();
+    for (i, qi) in q.iter().enumerate().take(12) {
+        assert!(
+            (js.position[i] - qi).abs() < 1e-9,
+            "leg {i}: {}",
+            js.position[i]
+        );
+        assert!(js.velocity[i].is_nan());
+    }
+    for w in 12..16 {
+        assert!(js.position[w].is_nan());
+        assert!(
+            js.velocity[w] > 0.0,
+            "wheel {w} turns forward: {}",
+            js.velocity[w]
+        );
+    }
+}

@@ -10,7 +10,7 @@
 //! - terrain curriculum: promote a robot that walked beyond half a tile, demote one that covered
 //!   less than half its commanded distance.
 
-use crate::obs::{put, ObsNoise, ObsScales, Proprio};
+use crate::obs::{put, read_proprio, ObsNoise, ObsScales, Proprio};
 use crate::recovery::action_to_targets;
 use crate::TaskError;
 use quadwheel_rl::{EpisodeStats, PolicyLayout, StepResult, Term, VecEnv};
@@ -131,6 +131,24 @@ pub struct LocomotionConfig {
     pub fall_gz: f64,
 }
 
+impl LocomotionConfig {
+    /// What the actor needs at run time (observation, command ranges, action map), for
+    /// [`quadwheel_policy::LocomotionActor`].
+    pub fn actor_spec(&self) -> quadwheel_policy::LocomotionSpec {
+        quadwheel_policy::LocomotionSpec {
+            noise: self.noise.clone(),
+            scales: self.scales.clone(),
+            ranges: [self.vx, self.vy, self.wz],
+            action: quadwheel_policy::ActionMap {
+                clip: self.action_clip,
+                leg_scale: self.leg_action_scale,
+                hip_scale: Some(self.hip_action_scale),
+                wheel_scale: self.wheel_action_scale,
+            },
+        }
+    }
+}
+
 impl Default for LocomotionConfig {
     fn default() -> Self {
         LocomotionConfig {
@@ -210,11 +228,12 @@ pub fn loco_actor_obs(
     noise: Option<&mut ChaCha8Rng>,
     obs: &mut [f32],
 ) {
-    let p = Proprio::read(sim, default_q);
+    let p = read_proprio(sim, default_q);
     actor_obs_from(&p, command, last_action, cfg, noise, obs);
 }
 
-/// [`loco_actor_obs`] from already-read proprioception; returns the number of values written.
+/// [`loco_actor_obs`] from already-read proprioception, as
+/// [`quadwheel_policy::obs::locomotion_frame`] writes it; returns the number of values written.
 fn actor_obs_from(
     p: &Proprio,
     command: &[f64; 3],
@@ -223,37 +242,15 @@ fn actor_obs_from(
     noise: Option<&mut ChaCha8Rng>,
     obs: &mut [f32],
 ) -> usize {
-    let (n, s) = (&cfg.noise, &cfg.scales);
-    let mut k = 0;
-    let mut rng = if n.enabled { noise } else { None };
-    put(
+    quadwheel_policy::obs::locomotion_frame(
+        p,
+        command,
+        last_action,
+        &cfg.noise,
+        &cfg.scales,
+        noise,
         obs,
-        &mut k,
-        &p.base_ang_vel,
-        n.base_ang_vel,
-        s.base_ang_vel,
-        rng.as_deref_mut(),
-    );
-    put(
-        obs,
-        &mut k,
-        &p.projected_gravity,
-        n.projected_gravity,
-        1.0,
-        rng.as_deref_mut(),
-    );
-    put::<ChaCha8Rng>(obs, &mut k, command, 0.0, 1.0, None);
-    put(
-        obs,
-        &mut k,
-        &p.joint_pos_rel,
-        n.joint_pos,
-        1.0,
-        rng.as_deref_mut(),
-    );
-    put(obs, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
-    obs[k..k + NUM_JOINTS].copy_from_slice(&last_action[..NUM_JOINTS]);
-    k + NUM_JOINTS
+    )
 }
 
 /// Writes the actor and critic observations of one env.
@@ -269,7 +266,7 @@ pub fn write_loco_obs(
     let mut noise = ChaCha8Rng::seed_from_u64(e.noise_seed);
     noise.set_stream(e.noise_step);
     // One read of the state serves both: the actor's terms with noise, the critic's without.
-    let p = Proprio::read(&e.sim, default_q);
+    let p = read_proprio(&e.sim, default_q);
     actor_obs_from(&p, &e.command, &e.last_action, cfg, Some(&mut noise), obs);
     let mut c = actor_obs_from(&p, &e.command, &e.last_action, cfg, None, critic);
     let s = &cfg.scales;

@@ -10,7 +10,7 @@
 //!   feet in contact and g_bz <= -1 + eps/2; an episode ends on success or timeout;
 //! - resets sample the fallen-pose dataset.
 
-use crate::obs::{put, ObsNoise, ObsScales, Proprio};
+use crate::obs::{read_proprio, ObsNoise, ObsScales, Proprio};
 use crate::poses::PoseDataset;
 use crate::shard::{check_one_run, Shard, ShardHeader};
 use crate::TaskError;
@@ -19,7 +19,7 @@ use quadwheel_rl::{
 };
 use quadwheel_robot::{NUM_JOINTS, NUM_LEG_JOINTS};
 use quadwheel_sim::sensors::{height_scan, HeightScanConfig};
-use quadwheel_sim::{JointTargets, RobotSim, SimWorld};
+use quadwheel_sim::{RobotSim, SimWorld};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -141,7 +141,7 @@ pub struct RecoveryConfig {
 }
 
 /// Values in the actor's proprioceptive observation (paper Table I).
-pub const PROPRIO_OBS: usize = 9 + 3 * NUM_JOINTS;
+pub use quadwheel_policy::PROPRIO_OBS;
 /// The most frames [`RecoveryConfig::actor_history`] accepts.
 pub const MAX_ACTOR_HISTORY: usize = 16;
 
@@ -151,6 +151,24 @@ pub const HOLD_CURRICULUM_MIN_EPISODES: u64 = 500;
 const HOLD_CURRICULUM_EMA: f64 = 0.01;
 
 impl RecoveryConfig {
+    /// What the actor needs at run time (observation, action map, success test), for
+    /// [`quadwheel_policy::RecoveryActor`].
+    pub fn actor_spec(&self) -> quadwheel_policy::RecoverySpec {
+        quadwheel_policy::RecoverySpec {
+            noise: self.noise.clone(),
+            scales: self.scales.clone(),
+            actor_history: self.actor_history,
+            action: quadwheel_policy::ActionMap {
+                clip: self.action_clip,
+                leg_scale: self.leg_action_scale,
+                hip_scale: None,
+                wheel_scale: self.wheel_action_scale,
+            },
+            epsilon: self.epsilon,
+            success_max_ang_vel: self.success_max_ang_vel,
+        }
+    }
+
     /// Consecutive control ticks the success test must pass (at least 1).
     pub fn success_hold_ticks(&self, control_dt: f64) -> u32 {
         ((self.success_hold_s / control_dt).round() as u32).max(1)
@@ -654,9 +672,8 @@ fn reset_env(e: &mut RecoveryEnvState, poses: &PoseDataset, sampler: &ResetSampl
     e.success_streak = 0;
 }
 
-/// The proprioceptive block (paper Table I, 57 values): base linear and angular velocity, projected
-/// gravity, joint positions and velocities, each with its noise when `noise` is given and enabled,
-/// then the last action. Returns the number of values written.
+/// The proprioceptive block (paper Table I, 57 values), as [`quadwheel_policy::obs::recovery_frame`]
+/// writes it with the task's noise and scales. Returns the number of values written.
 fn proprio_obs(
     p: &Proprio,
     last_action: &[f32; NUM_JOINTS],
@@ -664,44 +681,7 @@ fn proprio_obs(
     noise: Option<&mut ChaCha8Rng>,
     out: &mut [f32],
 ) -> usize {
-    let (n, s) = (&cfg.noise, &cfg.scales);
-    let mut rng = if n.enabled { noise } else { None };
-    let mut k = 0;
-    put(
-        out,
-        &mut k,
-        &p.base_lin_vel,
-        n.base_lin_vel,
-        s.base_lin_vel,
-        rng.as_deref_mut(),
-    );
-    put(
-        out,
-        &mut k,
-        &p.base_ang_vel,
-        n.base_ang_vel,
-        s.base_ang_vel,
-        rng.as_deref_mut(),
-    );
-    put(
-        out,
-        &mut k,
-        &p.projected_gravity,
-        n.projected_gravity,
-        1.0,
-        rng.as_deref_mut(),
-    );
-    put(
-        out,
-        &mut k,
-        &p.joint_pos_rel,
-        n.joint_pos,
-        1.0,
-        rng.as_deref_mut(),
-    );
-    put(out, &mut k, &p.joint_vel, n.joint_vel, s.joint_vel, rng);
-    out[k..k + NUM_JOINTS].copy_from_slice(last_action);
-    k + NUM_JOINTS
+    quadwheel_policy::obs::recovery_frame(p, last_action, &cfg.noise, &cfg.scales, noise, out)
 }
 
 /// The observation noise of this control step: a pure function of (noise_seed, noise_step), so
@@ -719,7 +699,7 @@ fn actor_frame(
     default_q: &[f64; NUM_JOINTS],
     out: &mut [f32; PROPRIO_OBS],
 ) {
-    let p = Proprio::read(&e.sim, default_q);
+    let p = read_proprio(&e.sim, default_q);
     proprio_obs(&p, &e.last_action, cfg, Some(&mut obs_noise(e)), out);
 }
 
@@ -733,7 +713,7 @@ pub fn write_obs(
     obs: &mut [f32],
     critic: &mut [f32],
 ) {
-    let p = Proprio::read(&e.sim, default_q);
+    let p = read_proprio(&e.sim, default_q);
     let n = &cfg.noise;
     let mut noise = obs_noise(e);
     let k = proprio_obs(&p, &e.last_action, cfg, Some(&mut noise), obs);
@@ -762,24 +742,7 @@ pub fn write_obs(
     }
 }
 
-/// Maps a policy action to joint targets (clipped to the action clip and the joint limits).
-pub fn action_to_targets(
-    action: &[f32],
-    clip: f64,
-    leg_scale: f64,
-    wheel_scale: f64,
-    default_q: &[f64; NUM_JOINTS],
-    limits: &[[f64; 2]; NUM_JOINTS],
-) -> JointTargets {
-    let a = |i: usize| (action[i] as f64).clamp(-clip, clip);
-    JointTargets {
-        leg_pos: std::array::from_fn(|i| {
-            (default_q[i] + leg_scale * a(i)).clamp(limits[i][0], limits[i][1])
-        }),
-        wheel_vel: std::array::from_fn(|w| wheel_scale * a(NUM_LEG_JOINTS + w)),
-        wheel_hold: None,
-    }
-}
+pub use quadwheel_policy::action::action_to_targets;
 
 /// The robot's left-right mirror on the 16 joints (project order): FL <-> FR and RL <-> RR; hip
 /// abduction (axis x) changes sign, hip flexion, knee and wheel (axis y) keep it.

@@ -30,11 +30,9 @@ pub fn run(a: DemoArgs, robot: &quadwheel_robot::RobotConfig) -> Result<()> {
         &world,
         &PathBuf::from(format!("out/maps/{}.qwmap", world.name)),
     )?;
-    let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
-    let mut rc = a.stack.recovery_controller(a.push != 0, robot)?;
-    let recovery = rc
-        .as_mut()
-        .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+    let tracker = make_tracker(&a.stack, robot, Some(a.seed))?;
+    let rc = a.stack.recovery_controller(a.push != 0, robot)?;
+    let recovery = rc.as_ref();
     let mut cfg = a.stack.nav_config(robot)?;
     // Live progress line: mode, distance to goal, sim time, real-time factor.
     let pb = indicatif::ProgressBar::new_spinner();
@@ -67,7 +65,7 @@ pub fn run(a: DemoArgs, robot: &quadwheel_robot::RobotConfig) -> Result<()> {
     let e = quadwheel_eval::nav::eval_nav_trials(
         &world,
         &map,
-        tracker.as_mut(),
+        &tracker,
         recovery,
         &cfg,
         a.trial..a.trial + 1,

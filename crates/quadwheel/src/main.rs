@@ -516,8 +516,61 @@ struct Ros2RunArgs {
     /// Seed of the stack's sampling (default: the parameters' `seed`).
     #[arg(long)]
     seed: Option<u64>,
+    /// The policies the node runs and publishes `/joint_commands` for: `policy` (the learned
+    /// locomotion policy and the recovery policy), `wheels` (legs locked, skid-steer wheels, and
+    /// the recovery policy), or `none` (`/cmd_vel` and the mode only: the robot runs its own).
+    #[arg(long, default_value = "policy")]
+    policies: String,
+    #[arg(long, default_value = "policies/locomotion.safetensors")]
+    locomotion_policy: PathBuf,
+    #[arg(long, default_value = "policies/recovery.safetensors")]
+    recovery_policy: PathBuf,
+    /// The recovery task config whose observation scales the recovery policy takes.
+    #[arg(long, default_value = "configs/recovery.toml")]
+    recovery_config: PathBuf,
     #[arg(long)]
     json: bool,
+}
+
+/// The policies `ros2 run` hands the node.
+#[cfg(feature = "ros2")]
+fn ros2_policies(
+    a: &Ros2RunArgs,
+    robot: &quadwheel_robot::RobotConfig,
+) -> Result<Option<quadwheel_policy::Policies>> {
+    use anyhow::Context;
+    use quadwheel_policy::TrackerKind;
+    let tracker = match a.policies.as_str() {
+        "none" => return Ok(None),
+        "wheels" => TrackerKind::Wheels(quadwheel_policy::WheelTracker::new(robot)),
+        "policy" => {
+            let cfg = locomotion::load_config(std::path::Path::new("configs/locomotion.toml"))?;
+            let t = quadwheel_eval::nav_policy::load_tracker(
+                &a.locomotion_policy,
+                &cfg.task,
+                robot,
+                Some(a.seed.unwrap_or(0)),
+            )
+            .with_context(|| {
+                format!(
+                    "loading locomotion policy {} (or pass --policies wheels|none)",
+                    a.locomotion_policy.display()
+                )
+            })?;
+            warn_if_other_robot(t.task_meta(), robot, &a.locomotion_policy);
+            TrackerKind::Legged(Box::new(t))
+        }
+        other => anyhow::bail!("--policies `{other}` is not one of policy, wheels, none"),
+    };
+    let task = poses::load_train_config(&a.recovery_config)?.task;
+    let recovery =
+        quadwheel_eval::nav_policy::load_recovery(&a.recovery_policy, &task, robot, None)
+            .with_context(|| format!("loading recovery policy {}", a.recovery_policy.display()))?;
+    warn_if_other_robot(recovery.task_meta(), robot, &a.recovery_policy);
+    Ok(Some(quadwheel_policy::Policies {
+        tracker,
+        recovery: Some(recovery),
+    }))
 }
 
 /// `ros2 run`: the prior map loaded as `nav::prior_map` loads it (the survey's mapping settings),
@@ -549,7 +602,13 @@ fn ros2_run(a: Ros2RunArgs, robot: Option<&std::path::Path>) -> Result<()> {
             stop.stop();
         });
     }
-    let r = quadwheel_ros2::run_node(&params, &map, &stop)?;
+    let robot_cfg = match &params.robot_config {
+        Some(p) => quadwheel_robot::RobotConfig::from_file(p)
+            .map_err(|e| anyhow::anyhow!("robot config {}: {e}", p.display()))?,
+        None => quadwheel_robot::RobotConfig::default(),
+    };
+    let policies = ros2_policies(&a, &robot_cfg)?;
+    let r = quadwheel_ros2::run_node_with(&params, &map, policies, &stop)?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {

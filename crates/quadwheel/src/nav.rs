@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
-use quadwheel_eval::nav_tracker::{VelocityTracker, WheelTracker};
 use quadwheel_map::VoxelMap;
+use quadwheel_policy::{TrackerKind, WheelTracker};
 use quadwheel_robot::{RobotConfig, World};
 use std::path::{Path, PathBuf};
 
@@ -147,7 +147,7 @@ impl StackArgs {
         &self,
         falls_expected: bool,
         robot: &RobotConfig,
-    ) -> Result<Option<quadwheel_eval::nav::RecoveryController>> {
+    ) -> Result<Option<quadwheel_eval::nav::NavRecovery>> {
         if !self.recovery_policy.exists() {
             if falls_expected {
                 tracing::warn!(
@@ -158,12 +158,15 @@ impl StackArgs {
             return Ok(None);
         }
         let task = crate::poses::load_train_config(&self.recovery_config)?.task;
-        let rc = quadwheel_eval::nav::RecoveryController::load(&self.recovery_policy, task)
-            .with_context(|| {
-                format!("loading recovery policy {}", self.recovery_policy.display())
-            })?;
-        crate::warn_if_other_robot(rc.policy.task_meta(), robot, &self.recovery_policy);
-        Ok(Some(rc))
+        let rc =
+            quadwheel_eval::nav_policy::load_recovery(&self.recovery_policy, &task, robot, None)
+                .with_context(|| {
+                    format!("loading recovery policy {}", self.recovery_policy.display())
+                })?;
+        crate::warn_if_other_robot(rc.task_meta(), robot, &self.recovery_policy);
+        Ok(Some(quadwheel_eval::nav::NavRecovery::Learned(Box::new(
+            rc,
+        ))))
     }
 }
 
@@ -280,21 +283,22 @@ pub fn map_build(a: MapBuildArgs) -> Result<()> {
     Ok(())
 }
 
-/// The velocity tracker the arguments ask for.
+/// The velocity tracker the arguments ask for, adding the task's observation noise from
+/// `obs_noise_seed` (the navigation evals restart the stream per trial).
 pub fn make_tracker(
     a: &StackArgs,
-    seed: u64,
     robot: &RobotConfig,
-) -> Result<Box<dyn VelocityTracker>> {
+    obs_noise_seed: Option<u64>,
+) -> Result<TrackerKind> {
     match a.tracker.as_str() {
-        "wheels" => Ok(Box::new(WheelTracker::new(robot))),
+        "wheels" => Ok(TrackerKind::Wheels(WheelTracker::new(robot))),
         "policy" => {
             let cfg = crate::locomotion::load_config(Path::new("configs/locomotion.toml"))?;
-            let t = quadwheel_eval::nav_policy::PolicyTracker::load(
+            let t = quadwheel_eval::nav_policy::load_tracker(
                 &a.locomotion_policy,
-                cfg.task,
+                &cfg.task,
                 robot,
-                seed,
+                obs_noise_seed,
             )
             .with_context(|| {
                 format!(
@@ -303,7 +307,7 @@ pub fn make_tracker(
                 )
             })?;
             crate::warn_if_other_robot(t.task_meta(), robot, &a.locomotion_policy);
-            Ok(Box::new(t))
+            Ok(TrackerKind::Legged(Box::new(t)))
         }
         other => anyhow::bail!("--tracker `{other}` is not one of policy, wheels"),
     }
@@ -315,7 +319,7 @@ pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+    let mut tracker = make_tracker(&a.stack, robot, Some(a.seed))?;
     let mut cfg = quadwheel_eval::localization::LocalizationEvalConfig {
         robot: robot.clone(),
         ..Default::default()
@@ -332,7 +336,7 @@ pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let e = quadwheel_eval::localization::eval_localization(
         &world,
         &map,
-        tracker.as_mut(),
+        &mut tracker,
         &cfg,
         a.trials,
         a.seed,
@@ -357,7 +361,7 @@ pub fn eval_nav(a: NavArgs, robot: &RobotConfig) -> Result<()> {
         &world,
         &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
     )?;
-    let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+    let tracker = make_tracker(&a.stack, robot, Some(a.seed))?;
     let mut cfg = a.stack.nav_config(robot)?;
     let pb = crate::progress_bar(a.trials as u64, "eval nav");
     let bar = pb.clone();
@@ -370,19 +374,10 @@ pub fn eval_nav(a: NavArgs, robot: &RobotConfig) -> Result<()> {
             ));
         },
     )));
-    let mut rc = a.stack.recovery_controller(a.push, robot)?;
-    let recovery = rc
-        .as_mut()
-        .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+    let rc = a.stack.recovery_controller(a.push, robot)?;
+    let recovery = rc.as_ref();
     let e = quadwheel_eval::nav::eval_nav(
-        &world,
-        &map,
-        tracker.as_mut(),
-        recovery,
-        &cfg,
-        a.trials,
-        a.push,
-        a.seed,
+        &world, &map, &tracker, recovery, &cfg, a.trials, a.push, a.seed,
     )?;
     pb.finish_and_clear();
     if a.json {

@@ -57,10 +57,15 @@ impl<'w> Sampling<'w> {
                 lateral_push,
             } => {
                 let loco = crate::locomotion::load_config(Path::new(LOCOMOTION_CONFIG))?;
-                let walker = PolicyTracker::load(locomotion_policy, loco.task, &world.robot, seed)
-                    .with_context(|| {
-                        format!("loading locomotion policy {}", locomotion_policy.display())
-                    })?;
+                let walker = quadwheel_eval::nav_policy::load_tracker(
+                    locomotion_policy,
+                    &loco.task,
+                    &world.robot,
+                    Some(seed),
+                )
+                .with_context(|| {
+                    format!("loading locomotion policy {}", locomotion_policy.display())
+                })?;
                 crate::warn_if_other_robot(walker.task_meta(), robot, locomotion_policy);
                 let mut pcfg = PushFallConfig::default();
                 if let Some(v) = lateral_push {

@@ -142,7 +142,7 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
     let cfg = a.stack.nav_config(robot)?;
     // Fail early on a bad policy file, before any world is surveyed.
     a.stack.recovery_controller(a.push, robot)?;
-    make_tracker(&a.stack, a.seed, robot)?;
+    make_tracker(&a.stack, robot, Some(a.seed))?;
     let total = (entries.len() * a.trials_per_world) as u64;
     let pb = crate::progress_bar(total, "eval nav-suite");
     let jobs = if a.jobs == 0 {
@@ -160,8 +160,8 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
         let key = world_key(&e.world);
         let map_path = a.map_dir.join(format!("{}-{key}.qwmap", e.world.name));
         let map = crate::nav::prior_map(&e.world, &map_path)?;
-        let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
-        let mut rc = a.stack.recovery_controller(false, robot)?;
+        let tracker = make_tracker(&a.stack, robot, Some(a.seed))?;
+        let rc = a.stack.recovery_controller(false, robot)?;
         let bar = pb.clone();
         let name = e.world.name.clone();
         let mut wcfg = cfg.clone();
@@ -173,13 +173,11 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
                 ));
             },
         )));
-        let recovery = rc
-            .as_mut()
-            .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+        let recovery = rc.as_ref();
         let ev = quadwheel_eval::nav::eval_nav(
             &e.world,
             &map,
-            tracker.as_mut(),
+            &tracker,
             recovery,
             &wcfg,
             a.trials_per_world,
