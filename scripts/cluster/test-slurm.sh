@@ -119,7 +119,7 @@ done
 t_up=$(date +%s)
 echo "slurm up on $host ($(nproc) CPUs) after $((t_up - t_installed)) s" >&2
 
-read -r array merge < <(scripts/cluster/submit.sh "$shards" "$tmp/out" "${args[@]}")
+read -r array merge < <(EVAL=recovery scripts/cluster/submit.sh "$shards" "$tmp/out" "${args[@]}")
 deadline=$(($(date +%s) + ${TIMEOUT_S:-1800}))
 while squeue -h -j "$array,$merge" 2> /dev/null | grep -q .; do
     if squeue -h -j "$merge" -o %r 2> /dev/null | grep -q DependencyNeverSatisfied; then

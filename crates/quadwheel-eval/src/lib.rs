@@ -7,6 +7,7 @@ pub mod locomotion;
 pub mod mapbuild;
 pub mod nav;
 pub mod nav_policy;
+pub mod nav_records;
 pub mod nav_tracker;
 pub mod plot;
 pub mod push_falls;

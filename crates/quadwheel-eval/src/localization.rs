@@ -573,6 +573,60 @@ pub fn record_trial(
     Ok((log, init, dist, max_tilt_rate))
 }
 
+/// One localization trial of a run: its route recorded and replayed ([`localization_trial`]),
+/// what [`summarise_localization`] needs of it (the record of a sharded `eval localization`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LocalizationTrial {
+    /// Trial index (its seed's).
+    pub trial: usize,
+    /// Depth frames recorded.
+    pub frames: usize,
+    /// Frames scored (after the skipped first ones).
+    pub scored_frames: usize,
+    /// IMU samples recorded.
+    pub imu_samples: usize,
+    /// Distance driven (m).
+    pub distance_m: f64,
+    /// Largest body roll/pitch rate (rad/s).
+    pub max_tilt_rate: f64,
+    /// The trial's replays compared.
+    pub comparison: Comparison,
+}
+
+/// Records trial `trial` of a run seeded `seed` and replays it fused and vision-only against
+/// `prior_map`: the same trial whatever other trials the run holds.
+pub fn localization_trial(
+    world: &World,
+    prior_map: &VoxelMap,
+    tracker: &mut dyn VelocityTracker,
+    cfg: &LocalizationEvalConfig,
+    trial: usize,
+    seed: u64,
+) -> Result<LocalizationTrial, EvalError> {
+    let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
+    loc_cfg.validate()?;
+    cfg.odometry.validate()?;
+    let (log, init, d, tr) = record_trial(world, prior_map, tracker, cfg, trial, seed)?;
+    tracing::info!(
+        trial,
+        frames = log.frames.len(),
+        distance_m = d,
+        "localization trial recorded"
+    );
+    let frames = log.frames.len();
+    let imu_samples = log.imu.len();
+    let comparison = compare(&[(log, init)], &loc_cfg, prior_map, cfg.skip_frames)?;
+    Ok(LocalizationTrial {
+        trial,
+        frames,
+        scored_frames: frames.saturating_sub(cfg.skip_frames),
+        imu_samples,
+        distance_m: d,
+        max_tilt_rate: tr,
+        comparison,
+    })
+}
+
 /// Runs the localization evaluation: `trials` routes recorded once each, replayed fused and
 /// vision-only against `prior_map`.
 pub fn eval_localization(
@@ -586,31 +640,28 @@ pub fn eval_localization(
     let loc_cfg = localizer_config_for(&cfg.localizer, &cfg.camera);
     loc_cfg.validate()?;
     cfg.odometry.validate()?;
-    let mut logs = Vec::with_capacity(trials);
+    let records = (0..trials)
+        .map(|t| localization_trial(world, prior_map, tracker, cfg, t, seed))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(summarise_localization(cfg, &records))
+}
+
+/// The evaluation of the trials `records` (in trial order): per trial, then pooled over all
+/// frames as `compare` pools them. [`eval_localization`] and `quadwheel merge` both summarise
+/// with it.
+pub fn summarise_localization(
+    cfg: &LocalizationEvalConfig,
+    records: &[LocalizationTrial],
+) -> LocalizationEval {
+    let trials = records.len();
     let (mut distance, mut tilt) = (0.0, 0.0f64);
-    for trial in 0..trials {
-        let (log, init, d, tr) = record_trial(world, prior_map, tracker, cfg, trial, seed)?;
-        distance += d;
-        tilt = tilt.max(tr);
-        tracing::info!(
-            trial,
-            frames = log.frames.len(),
-            distance_m = d,
-            "localization trial recorded"
-        );
-        logs.push((log, init));
-    }
-    // Per trial (for the report), then pooled over all frames as `compare` pools them.
     let mut per_trial = Vec::with_capacity(trials);
     let (mut se_f, mut se_v, mut se_o, mut n_all) = (0.0, 0.0, 0.0, 0usize);
-    for (log, init) in &logs {
-        let c = compare(
-            std::slice::from_ref(&(log.clone(), *init)),
-            &loc_cfg,
-            prior_map,
-            cfg.skip_frames,
-        )?;
-        let n = log.frames.len().saturating_sub(cfg.skip_frames);
+    for r in records {
+        distance += r.distance_m;
+        tilt = tilt.max(r.max_tilt_rate);
+        let c = r.comparison;
+        let n = r.scored_frames;
         se_f += c.rmse_fused_m.powi(2) * n as f64;
         se_v += c.rmse_vision_m.powi(2) * n as f64;
         se_o += c
@@ -639,7 +690,7 @@ pub fn eval_localization(
     let frame_every = ((1.0 / cfg.camera_hz.max(1e-3)) / (dt * substeps))
         .round()
         .max(1.0);
-    Ok(LocalizationEval {
+    LocalizationEval {
         trials,
         rmse_vision_m: rv,
         rmse_fused_m: rf,
@@ -650,8 +701,8 @@ pub fn eval_localization(
         relocalizations_vision: sum(|c| c.relocalizations_vision),
         unrecovered_fused: sum(|c| c.unrecovered_fused),
         unrecovered_vision: sum(|c| c.unrecovered_vision),
-        frames: logs.iter().map(|l| l.0.frames.len()).sum(),
-        imu_samples: logs.iter().map(|l| l.0.imu.len()).sum(),
+        frames: records.iter().map(|r| r.frames).sum(),
+        imu_samples: records.iter().map(|r| r.imu_samples).sum(),
         imu_hz: 1.0 / dt,
         camera_hz: 1.0 / (frame_every * dt * substeps),
         distance_m: distance,
@@ -665,7 +716,7 @@ pub fn eval_localization(
             .zip(odo_sum(|o| o.refused))
             .map(|(a, r)| [a, r]),
         per_trial,
-    })
+    }
 }
 
 #[cfg(test)]

@@ -30,10 +30,11 @@ use quadwheel_tasks::locomotion::{
     locomotion_layout, write_loco_obs, LocoEnvState, LocomotionConfig, LocomotionTrainConfig,
 };
 use quadwheel_tasks::recovery::action_to_targets;
+use quadwheel_tasks::shard::Shard;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Salt of the tracking evaluation's random streams (keeps them apart from training's).
@@ -333,7 +334,7 @@ impl Default for TrackingOptions {
 }
 
 /// One held command and the measured response.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackingSample {
     /// Index of the episode the hold belongs to.
     pub episode: usize,
@@ -381,11 +382,29 @@ pub struct TrackingEval {
     pub samples: Vec<TrackingSample>,
 }
 
-enum End {
+/// How a tracking episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackingEnd {
+    /// Left the arena (the protocol's normal end).
     LeftArena,
+    /// Fell (trunk contact or tilt).
     Fell,
+    /// Reached the time limit.
     TimedOut,
+    /// The physics went unstable.
     Unstable,
+}
+
+/// One tracking episode: its holds and how it ended (the record of a sharded `eval tracking`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackingEpisode {
+    /// Episode index (its random streams').
+    pub episode: usize,
+    /// How it ended.
+    pub end: TrackingEnd,
+    /// Its holds' pairs.
+    pub samples: Vec<TrackingSample>,
 }
 
 fn tracking_episode(
@@ -395,7 +414,7 @@ fn tracking_episode(
     opts: &TrackingOptions,
     seed: u64,
     ep: usize,
-) -> Result<(Vec<TrackingSample>, End), SimError> {
+) -> Result<(Vec<TrackingSample>, TrackingEnd), SimError> {
     let mut cmd_rng = seeded(seed, TRACKING_SALT, 2 * ep as u64 + 1);
     let mut e = new_state(world, seeded(seed, TRACKING_SALT, 2 * ep as u64 + 2))?;
     let mut d = Driver::new(policy, cfg, world);
@@ -417,10 +436,10 @@ fn tracking_episode(
     e.command = [0.0; 3];
     for _ in 0..(opts.settle_s / dt).round() as u32 {
         if !d.step(&mut e) {
-            return Ok((samples, End::Unstable));
+            return Ok((samples, TrackingEnd::Unstable));
         }
         if d.fell(&e) {
-            return Ok((samples, End::Fell));
+            return Ok((samples, TrackingEnd::Fell));
         }
     }
     loop {
@@ -433,15 +452,15 @@ fn tracking_episode(
         let mut end = None;
         for k in 0..hold_steps {
             if !d.step(&mut e) {
-                return Ok((samples, End::Unstable));
+                return Ok((samples, TrackingEnd::Unstable));
             }
             if d.fell(&e) {
                 // The hold in progress is contaminated by the fall: dropped.
-                return Ok((samples, End::Fell));
+                return Ok((samples, TrackingEnd::Fell));
             }
             let p = e.sim.base_pos();
             if p[0].abs() > half || p[1].abs() > half {
-                end = Some(End::LeftArena);
+                end = Some(TrackingEnd::LeftArena);
                 break;
             }
             if k >= window_start {
@@ -452,7 +471,7 @@ fn tracking_episode(
                 count += 1;
             }
             if e.step >= max_steps {
-                end = Some(End::TimedOut);
+                end = Some(TrackingEnd::TimedOut);
                 break;
             }
         }
@@ -518,6 +537,32 @@ pub fn eval_tracking_with(
     seed: u64,
     threads: usize,
 ) -> Result<TrackingEval, LocoEvalError> {
+    let records = tracking_episodes(
+        policy,
+        cfg,
+        robot,
+        opts,
+        episodes,
+        seed,
+        threads,
+        Shard::ALL,
+    )?;
+    Ok(summarise_tracking(cfg, opts, seed, &records))
+}
+
+/// Runs `shard`'s episodes of an `episodes`-episode [`eval_tracking_with`] run (episode e is
+/// shard e % N's), each as the unsharded run runs it; returns them in episode order.
+#[allow(clippy::too_many_arguments)]
+pub fn tracking_episodes(
+    policy: &Policy,
+    cfg: &LocomotionTrainConfig,
+    robot: RobotConfig,
+    opts: &TrackingOptions,
+    episodes: usize,
+    seed: u64,
+    threads: usize,
+    shard: Shard,
+) -> Result<Vec<TrackingEpisode>, LocoEvalError> {
     check_policy(policy, &cfg.task)?;
     if !(opts.arena_m > 0.0
         && opts.hold_s > 0.0
@@ -538,28 +583,50 @@ pub fn eval_tracking_with(
     }
     let world = tracking_world(cfg, robot, opts.arena_m)?;
     let pool = quadwheel_sim::vec::thread_pool(threads);
-    let ids: Vec<usize> = (0..episodes).collect();
-    let results: Vec<(Vec<TrackingSample>, End)> = pool.install(|| {
+    let ids: Vec<usize> = (0..episodes).filter(|&ep| shard.owns(ep)).collect();
+    let results: Vec<TrackingEpisode> = pool.install(|| {
         ids.par_chunks(CHUNK)
             .map(|chunk| {
                 chunk
                     .iter()
-                    .map(|&ep| tracking_episode(&world, task, policy, opts, seed, ep))
+                    .map(|&ep| {
+                        tracking_episode(&world, task, policy, opts, seed, ep).map(
+                            |(samples, end)| TrackingEpisode {
+                                episode: ep,
+                                end,
+                                samples,
+                            },
+                        )
+                    })
                     .collect::<Result<Vec<_>, _>>()
             })
             .collect::<Result<Vec<_>, SimError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;
+    Ok(results)
+}
+
+/// The evaluation of the episodes `records` (in episode order) of a run seeded `seed`: the fits
+/// over their holds in that order. [`eval_tracking_with`] and `quadwheel merge` both summarise
+/// with it.
+pub fn summarise_tracking(
+    cfg: &LocomotionTrainConfig,
+    opts: &TrackingOptions,
+    seed: u64,
+    records: &[TrackingEpisode],
+) -> TrackingEval {
+    let task = &cfg.task;
+    let episodes = records.len();
     let mut ends = TrackingEnds::default();
     let mut samples = Vec::new();
-    for (s, end) in results {
-        match end {
-            End::LeftArena => ends.left_arena += 1,
-            End::Fell => ends.fell += 1,
-            End::TimedOut => ends.timed_out += 1,
-            End::Unstable => ends.unstable += 1,
+    for r in records {
+        match r.end {
+            TrackingEnd::LeftArena => ends.left_arena += 1,
+            TrackingEnd::Fell => ends.fell += 1,
+            TrackingEnd::TimedOut => ends.timed_out += 1,
+            TrackingEnd::Unstable => ends.unstable += 1,
         }
-        samples.extend(s);
+        samples.extend_from_slice(&r.samples);
     }
     let axis_fit = |k: usize| {
         let x: Vec<f64> = samples.iter().map(|s| s.commanded[k]).collect();
@@ -579,7 +646,7 @@ pub fn eval_tracking_with(
         r2_wz = fits.wz.r2,
         "eval tracking"
     );
-    Ok(TrackingEval {
+    TrackingEval {
         episodes,
         r2: Axes {
             vx: fits.vx.r2,
@@ -597,7 +664,7 @@ pub fn eval_tracking_with(
         options: opts.clone(),
         seed,
         samples,
-    })
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -696,14 +763,46 @@ pub struct TerrainEval {
     pub seed: u64,
 }
 
-#[derive(Clone, Copy)]
-enum TrialEnd {
+/// How a terrain trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialEnd {
+    /// Left the tile after this long (s).
     Success(f64),
+    /// Trunk contact.
     Trunk,
+    /// Tilted past the fall threshold.
     Fell,
+    /// Did not leave the tile in time.
     Timeout,
+    /// The physics went unstable.
     Unstable,
 }
+
+/// One terrain trial (the record of a sharded `eval terrain`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TerrainTrial {
+    /// Index among the run's trials (curve, then level, then trial): shard `job % N`'s.
+    pub job: usize,
+    /// Curve (slope ascent, slope descent, step ascent, step descent).
+    pub curve: usize,
+    /// Level of the curve.
+    pub level: usize,
+    /// Trial of the level.
+    pub trial: usize,
+    /// How it ended.
+    pub end: TrialEnd,
+}
+
+/// (terrain, direction, unit, tile kind, heading, levels as (difficulty, value)).
+type CurveSpec = (
+    &'static str,
+    &'static str,
+    &'static str,
+    TerrainKind,
+    f64,
+    Vec<(f64, f64)>,
+);
 
 /// One trial on `world` (tile centred at the origin): heading `yaw0` plus jitter.
 #[allow(clippy::too_many_arguments)]
@@ -792,7 +891,24 @@ pub fn eval_terrain_with(
     seed: u64,
     threads: usize,
 ) -> Result<TerrainEval, LocoEvalError> {
-    check_policy(policy, &cfg.task)?;
+    let records = terrain_trials(
+        policy,
+        cfg,
+        robot,
+        opts,
+        trials_per_level,
+        seed,
+        threads,
+        Shard::ALL,
+    )?;
+    summarise_terrain(cfg, opts, trials_per_level, seed, &records)
+}
+
+/// The test tiles' terrain config and the four curves of [`eval_terrain_with`].
+fn terrain_specs(
+    cfg: &LocomotionTrainConfig,
+    opts: &TerrainOptions,
+) -> Result<(TerrainConfig, Vec<CurveSpec>), LocoEvalError> {
     let bad = |m: String| Err(LocoEvalError::Config(m));
     if opts.slope_levels_deg.is_empty() || opts.step_levels_m.is_empty() {
         return bad("terrain levels must not be empty".into());
@@ -852,14 +968,14 @@ pub fn eval_terrain_with(
         .map(|&v| (slope_d(v), v))
         .collect();
     let step_levels: Vec<(f64, f64)> = opts.step_levels_m.iter().map(|&v| (step_d(v), v)).collect();
-    let specs = [
+    let specs = vec![
         (
             "slope",
             "ascent",
             "deg",
             TerrainKind::Slope,
             0.0,
-            &slope_levels,
+            slope_levels.clone(),
         ),
         (
             "slope",
@@ -867,7 +983,7 @@ pub fn eval_terrain_with(
             "deg",
             TerrainKind::Slope,
             std::f64::consts::PI,
-            &slope_levels,
+            slope_levels,
         ),
         (
             "step",
@@ -875,7 +991,7 @@ pub fn eval_terrain_with(
             "m",
             TerrainKind::StairsDown,
             0.0,
-            &step_levels,
+            step_levels.clone(),
         ),
         (
             "step",
@@ -883,9 +999,27 @@ pub fn eval_terrain_with(
             "m",
             TerrainKind::StairsUp,
             0.0,
-            &step_levels,
+            step_levels,
         ),
     ];
+    Ok((tcfg, specs))
+}
+
+/// Runs `shard`'s trials of a [`eval_terrain_with`] run (trial `job` is shard `job % N`'s), each as
+/// the unsharded run runs it; returns them in job order.
+#[allow(clippy::too_many_arguments)]
+pub fn terrain_trials(
+    policy: &Policy,
+    cfg: &LocomotionTrainConfig,
+    robot: RobotConfig,
+    opts: &TerrainOptions,
+    trials_per_level: usize,
+    seed: u64,
+    threads: usize,
+    shard: Shard,
+) -> Result<Vec<TerrainTrial>, LocoEvalError> {
+    check_policy(policy, &cfg.task)?;
+    let (tcfg, specs) = terrain_specs(cfg, opts)?;
     // One world per (curve, level); slope ascent and descent could share theirs but compiling a
     // box world takes milliseconds.
     let mut worlds = Vec::new();
@@ -905,17 +1039,20 @@ pub fn eval_terrain_with(
             worlds.push((ci, li, world, terrain, angle));
         }
     }
-    let jobs: Vec<(usize, usize)> = (0..worlds.len())
+    let jobs: Vec<(usize, usize, usize)> = (0..worlds.len())
         .flat_map(|w| (0..trials_per_level).map(move |t| (w, t)))
+        .enumerate()
+        .filter(|(job, _)| shard.owns(*job))
+        .map(|(job, (w, t))| (job, w, t))
         .collect();
     let pool = quadwheel_sim::vec::thread_pool(threads);
     let task = &cfg.task;
-    let ends: Vec<TrialEnd> = pool.install(|| {
+    let trials: Vec<TerrainTrial> = pool.install(|| {
         jobs.par_chunks(CHUNK)
             .map(|chunk| {
                 chunk
                     .iter()
-                    .map(|&(w, t)| {
+                    .map(|&(job, w, t)| {
                         let (ci, li, world, terrain, angle) = &worlds[w];
                         let stream = ((*ci as u64) << 48) | ((*li as u64) << 32) | t as u64;
                         terrain_trial(
@@ -928,12 +1065,33 @@ pub fn eval_terrain_with(
                             opts,
                             seeded(seed, TERRAIN_SALT, stream),
                         )
+                        .map(|end| TerrainTrial {
+                            job,
+                            curve: *ci,
+                            level: *li,
+                            trial: t,
+                            end,
+                        })
                     })
                     .collect::<Result<Vec<_>, _>>()
             })
             .collect::<Result<Vec<_>, SimError>>()
             .map(|v| v.into_iter().flatten().collect())
     })?;
+    Ok(trials)
+}
+
+/// The evaluation of the trials `records` (in job order) of a [`eval_terrain_with`] run seeded
+/// `seed`: each level's figures over its trials in that order. [`eval_terrain_with`] and
+/// `quadwheel merge` both summarise with it.
+pub fn summarise_terrain(
+    cfg: &LocomotionTrainConfig,
+    opts: &TerrainOptions,
+    trials_per_level: usize,
+    seed: u64,
+    records: &[TerrainTrial],
+) -> Result<TerrainEval, LocoEvalError> {
+    let (tcfg, specs) = terrain_specs(cfg, opts)?;
     let mut curves: Vec<TerrainCurve> = specs
         .iter()
         .map(|s| TerrainCurve {
@@ -943,44 +1101,45 @@ pub fn eval_terrain_with(
             levels: Vec::new(),
         })
         .collect();
-    for (w, (ci, li, ..)) in worlds.iter().enumerate() {
-        let trial_ends = &ends[w * trials_per_level..(w + 1) * trials_per_level];
-        let mut failures = TerrainFailures::default();
-        let mut times = Vec::new();
-        for end in trial_ends {
-            match *end {
-                TrialEnd::Success(t) => times.push(t),
-                TrialEnd::Trunk => failures.trunk_contact += 1,
-                TrialEnd::Fell => failures.fell += 1,
-                TrialEnd::Timeout => failures.timeout += 1,
-                TrialEnd::Unstable => failures.unstable += 1,
+    for (ci, s) in specs.iter().enumerate() {
+        for (li, &(difficulty, value)) in s.5.iter().enumerate() {
+            let mut failures = TerrainFailures::default();
+            let mut times = Vec::new();
+            let mut n = 0;
+            for r in records.iter().filter(|r| r.curve == ci && r.level == li) {
+                n += 1;
+                match r.end {
+                    TrialEnd::Success(t) => times.push(t),
+                    TrialEnd::Trunk => failures.trunk_contact += 1,
+                    TrialEnd::Fell => failures.fell += 1,
+                    TrialEnd::Timeout => failures.timeout += 1,
+                    TrialEnd::Unstable => failures.unstable += 1,
+                }
             }
+            let p = if n > 0 {
+                times.len() as f64 / n as f64
+            } else {
+                f64::NAN
+            };
+            curves[ci].levels.push(TerrainLevel {
+                difficulty,
+                value,
+                success_rate: p,
+                trials: n,
+                successes: times.len(),
+                std_err: if n > 0 {
+                    (p * (1.0 - p) / n as f64).sqrt()
+                } else {
+                    f64::NAN
+                },
+                mean_time_s: if times.is_empty() {
+                    f64::NAN
+                } else {
+                    times.iter().sum::<f64>() / times.len() as f64
+                },
+                failures,
+            });
         }
-        let n = trial_ends.len();
-        let p = if n > 0 {
-            times.len() as f64 / n as f64
-        } else {
-            f64::NAN
-        };
-        let (difficulty, value) = specs[*ci].5[*li];
-        curves[*ci].levels.push(TerrainLevel {
-            difficulty,
-            value,
-            success_rate: p,
-            trials: n,
-            successes: times.len(),
-            std_err: if n > 0 {
-                (p * (1.0 - p) / n as f64).sqrt()
-            } else {
-                f64::NAN
-            },
-            mean_time_s: if times.is_empty() {
-                f64::NAN
-            } else {
-                times.iter().sum::<f64>() / times.len() as f64
-            },
-            failures,
-        });
     }
     for c in &curves {
         let rates: Vec<String> = c
@@ -997,6 +1156,11 @@ pub fn eval_terrain_with(
         options: opts.clone(),
         seed,
     })
+}
+
+/// Trials of a [`eval_terrain_with`] run: every level of the four curves, `trials_per_level` each.
+pub fn terrain_trial_count(opts: &TerrainOptions, trials_per_level: usize) -> usize {
+    2 * (opts.slope_levels_deg.len() + opts.step_levels_m.len()) * trials_per_level
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -1003,48 +1003,14 @@ pub fn eval_nav_trials(
         );
         per_trial.push(r);
     }
-    let ok: Vec<f64> = per_trial
+    let records: Vec<_> = per_trial
         .iter()
-        .filter(|r| r.success)
-        .map(|r| r.time_s)
+        .map(crate::nav_records::NavTrialRecord::of)
         .collect();
-    let mut failures = NavFailures::default();
-    for r in &per_trial {
-        match r.failure {
-            Some(FailureCause::Collision) => failures.collision += 1,
-            Some(FailureCause::Timeout) => failures.timeout += 1,
-            Some(FailureCause::FallUnrecovered) => failures.fall_unrecovered += 1,
-            Some(FailureCause::LocalizationLost) => failures.localization_lost += 1,
-            Some(FailureCause::NoPlan) => failures.no_plan += 1,
-            None => {}
-        }
-    }
-    let falls = per_trial
-        .iter()
-        .filter(|r| r.modes.iter().any(|m| m.to == Mode::Recover))
-        .count();
-    let n = per_trial.len().max(1) as f64;
+    let localization = crate::nav_records::localization_name(cfg.odometry.enabled);
     Ok(NavEval {
-        trials: per_trial.len(),
-        success_rate: ok.len() as f64 / n,
-        mean_time_s: if ok.is_empty() {
-            f64::NAN
-        } else {
-            ok.iter().sum::<f64>() / ok.len() as f64
-        },
-        failures,
-        push,
-        falls,
-        recoveries: per_trial.iter().filter(|r| r.recovered).count(),
-        localization: if cfg.odometry.enabled {
-            "localizer_fused_odometry".into()
-        } else {
-            "localizer_fused".into()
-        },
-        loc_rmse_m: (per_trial.iter().map(|r| r.loc_rmse_m.powi(2)).sum::<f64>() / n).sqrt(),
-        mppi_ms: per_trial.iter().map(|r| r.mppi_ms).sum::<f64>() / n,
-        trial_summaries: per_trial.iter().map(NavTrialSummary::of).collect(),
         per_trial,
+        ..crate::nav_records::summarise_nav(&records, push, localization)
     })
 }
 

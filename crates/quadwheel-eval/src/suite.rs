@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::nav::{NavEval, NavFailures};
+use crate::nav_records::NavTrialRecord;
 use quadwheel_tasks::recovery::wilson_ci95;
 
 /// One world's row of the suite.
@@ -60,12 +61,21 @@ pub struct NavSuite {
     pub worlds: Vec<SuiteWorld>,
 }
 
-/// A world's row from its evaluation.
-pub fn suite_world(name: &str, kind: &str, friction: f64, e: &NavEval) -> SuiteWorld {
+/// A world's row from its evaluation and its trials' records (in trial order).
+pub fn suite_world(
+    name: &str,
+    kind: &str,
+    friction: f64,
+    e: &NavEval,
+    records: &[NavTrialRecord],
+) -> SuiteWorld {
     SuiteWorld {
         name: name.to_string(),
         kind: kind.to_string(),
-        route_m: e.per_trial.first().map_or(f64::NAN, |t| t.route_m),
+        route_m: records
+            .iter()
+            .find(|t| t.trial == 0)
+            .map_or(f64::NAN, |t| t.route_m),
         trials: e.trials,
         success_rate: e.success_rate,
         failures: e.failures,
@@ -77,13 +87,17 @@ pub fn suite_world(name: &str, kind: &str, friction: f64, e: &NavEval) -> SuiteW
     }
 }
 
-/// The suite's summary of the worlds' evaluations (`evals` pairs a row with its evaluation, for
-/// the successful trials' times).
-pub fn summarise(rows: Vec<(SuiteWorld, &NavEval)>, push: bool, localization: &str) -> NavSuite {
+/// The suite's summary of the worlds' rows (`rows` pairs a row with its trials' records, for the
+/// successful trials' times).
+pub fn summarise(
+    rows: Vec<(SuiteWorld, &[NavTrialRecord])>,
+    push: bool,
+    localization: &str,
+) -> NavSuite {
     let trials: usize = rows.iter().map(|(w, _)| w.trials).sum();
     let ok_times: Vec<f64> = rows
         .iter()
-        .flat_map(|(_, e)| e.per_trial.iter().filter(|t| t.success).map(|t| t.time_s))
+        .flat_map(|(_, r)| r.iter().filter(|t| t.success).map(|t| t.time_s))
         .collect();
     let ok = ok_times.len();
     let mut failures = NavFailures::default();

@@ -46,6 +46,20 @@ impl Shard {
     pub fn owns(&self, unit: usize) -> bool {
         unit % self.count == self.index
     }
+
+    /// This shard's contiguous block of `total` units: `[I * total / N, (I + 1) * total / N)`
+    /// (for the evaluations whose trials run in one loop, or whose worlds cost a survey each).
+    pub fn block(&self, total: usize) -> std::ops::Range<usize> {
+        let at = |i: usize| (i as u128 * total as u128 / self.count as u128) as usize;
+        at(self.index)..at(self.index + 1)
+    }
+
+    /// The index of the shard of `count` whose [`Shard::block`] of `total` holds `unit`.
+    pub fn block_owner(unit: usize, count: usize, total: usize) -> usize {
+        (0..count)
+            .find(|&i| Shard { index: i, count }.block(total).contains(&unit))
+            .unwrap_or(count)
+    }
 }
 
 /// FNV-1a 64 of `bytes` as 16 hex digits (the inputs' hashes in a shard's record).
@@ -252,6 +266,14 @@ mod tests {
         let s = Shard { index: 1, count: 3 };
         let owned: Vec<usize> = (0..8).filter(|&u| s.owns(u)).collect();
         assert_eq!(owned, [1, 4, 7]);
+        let blocks: Vec<_> = (0..3)
+            .map(|i| Shard { index: i, count: 3 }.block(8))
+            .collect();
+        assert_eq!(blocks, [0..2, 2..5, 5..8]);
+        for u in 0..8 {
+            assert!(blocks[Shard::block_owner(u, 3, 8)].contains(&u));
+        }
+        assert_eq!(Shard { index: 1, count: 4 }.block(2), 0..1);
     }
 
     #[test]

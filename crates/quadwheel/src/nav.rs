@@ -2,10 +2,14 @@
 
 use anyhow::{Context, Result};
 use quadwheel_eval::mapbuild::{build_prior_map, MapBuildConfig};
+use quadwheel_eval::nav_records::{localization_name, NavTrialRecord};
 use quadwheel_eval::nav_tracker::{VelocityTracker, WheelTracker};
 use quadwheel_map::VoxelMap;
 use quadwheel_robot::{RobotConfig, World};
+use quadwheel_tasks::shard::Shard;
 use std::path::{Path, PathBuf};
+
+use crate::evalshard::{self, ShardFile};
 
 #[derive(clap::Args)]
 pub struct MapBuildArgs {
@@ -38,10 +42,16 @@ pub struct NavArgs {
     pub json: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Run shard I of N (0 <= I < N, e.g. 3/8) of the trials: shard I runs trials
+    /// [I * trials / N, (I + 1) * trials / N), each with the seed an unsharded run gives it. With
+    /// --json it prints its per-trial records, the run's settings and input hashes, for
+    /// `quadwheel merge` to print the unsharded run's table and JSON from.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
 }
 
 /// What `eval nav`, `eval localization` and `demo` share: the policies and the navigation settings.
-#[derive(clap::Args, Clone, Debug)]
+#[derive(clap::Args, Clone, Debug, serde::Serialize)]
 pub struct StackArgs {
     /// What tracks the velocity commands: `policy` (the learned locomotion policy) or `wheels`
     /// (legs locked, skid-steer wheels: a baseline that needs no trained policy).
@@ -165,6 +175,71 @@ impl StackArgs {
         crate::warn_if_other_robot(rc.policy.task_meta(), robot, &self.recovery_policy);
         Ok(Some(rc))
     }
+}
+
+impl StackArgs {
+    /// FNV-1a hashes of the files the stack reads: the policies, the recovery and locomotion
+    /// configs and the overlays given (`null` for an absent one).
+    pub fn input_hashes(&self) -> Result<serde_json::Value> {
+        let policy_tracker = self.tracker == "policy";
+        evalshard::hashes(&[
+            (
+                "locomotion_policy",
+                policy_tracker.then_some(self.locomotion_policy.as_path()),
+            ),
+            (
+                "locomotion_config",
+                policy_tracker.then_some(Path::new("configs/locomotion.toml")),
+            ),
+            ("recovery_policy", Some(&self.recovery_policy)),
+            ("recovery_config", Some(&self.recovery_config)),
+            ("mppi_config", self.mppi_config.as_deref()),
+            ("supervisor_config", self.supervisor_config.as_deref()),
+            ("localizer_config", self.localizer_config.as_deref()),
+            ("odometry_config", self.odometry_config.as_deref()),
+        ])
+    }
+}
+
+/// FNV-1a 64 of a world's content (as `world generate` writes it).
+pub fn world_hash(w: &World) -> String {
+    quadwheel_tasks::shard::fnv1a_hex(quadwheel_robot::worldgen::to_toml(w).as_bytes())
+}
+
+/// The settings of an `eval nav` / `eval localization` run that change its numbers (the paths as
+/// given, the arguments, the robot), and the hashes of its inputs (world, map, the stack's files).
+fn nav_run(
+    a: &NavArgs,
+    world: &World,
+    map: &Path,
+    robot: &RobotConfig,
+    extra: serde_json::Value,
+) -> Result<(serde_json::Value, serde_json::Value)> {
+    let mut settings = serde_json::json!({
+        "world": a.world.as_ref().map(|p| p.display().to_string()),
+        "world_name": world.name,
+        "map": map.display().to_string(),
+        "trials": a.trials,
+        "units": a.trials,
+        "push": a.push,
+        "seed": a.seed,
+        "stack": a.stack,
+        "robot_toml": toml::to_string(robot)?,
+    });
+    if let (Some(m), serde_json::Value::Object(x)) = (settings.as_object_mut(), extra) {
+        m.extend(x);
+    }
+    let mut inputs = a.stack.input_hashes()?;
+    if let Some(m) = inputs.as_object_mut() {
+        m.insert("world_fnv1a".into(), world_hash(world).into());
+        m.insert(
+            "map_fnv1a".into(),
+            quadwheel_tasks::shard::file_hash(map)
+                .with_context(|| format!("hashing prior map {}", map.display()))?
+                .into(),
+        );
+    }
+    Ok((settings, inputs))
 }
 
 /// Overlays the TOML file at `path` on `base`: tables merge key by key, other values replace.
@@ -311,10 +386,8 @@ pub fn make_tracker(
 
 pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
-    let map = prior_map(
-        &world,
-        &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
-    )?;
+    let map_path = a.map.clone().unwrap_or_else(|| default_map_path(&world));
+    let map = prior_map(&world, &map_path)?;
     let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
     let mut cfg = quadwheel_eval::localization::LocalizationEvalConfig {
         robot: robot.clone(),
@@ -329,16 +402,46 @@ pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
              --supervisor-config are ignored"
         );
     }
-    let e = quadwheel_eval::localization::eval_localization(
-        &world,
-        &map,
-        tracker.as_mut(),
-        &cfg,
-        a.trials,
-        a.seed,
-    )?;
-    if a.json {
-        println!("{}", serde_json::to_string(&e)?);
+    let shard = a.shard.unwrap_or(Shard::ALL);
+    let records = shard
+        .block(a.trials)
+        .map(|t| {
+            quadwheel_eval::localization::localization_trial(
+                &world,
+                &map,
+                tracker.as_mut(),
+                &cfg,
+                t,
+                a.seed,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let e = quadwheel_eval::localization::summarise_localization(&cfg, &records);
+    if let Some(s) = a.shard {
+        let (settings, inputs) = nav_run(&a, &world, &map_path, robot, serde_json::json!({}))?;
+        let file = ShardFile {
+            kind: evalshard::LOCALIZATION.into(),
+            shard: s,
+            settings,
+            inputs,
+            records,
+        };
+        evalshard::print_shard(&file, a.json)?;
+        if a.json {
+            return Ok(());
+        }
+    }
+    report_localization(&e, a.json)
+}
+
+/// `eval localization`'s report (and `quadwheel merge`'s of a sharded run's): one line, or with
+/// `json` one JSON object.
+pub fn report_localization(
+    e: &quadwheel_eval::localization::LocalizationEval,
+    json: bool,
+) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(e)?);
     } else {
         println!(
             "trials {}: RMSE vision-only {:.3} m, fused (IMU) {:.3} m, improvement {:.0}%",
@@ -353,17 +456,17 @@ pub fn eval_localization(a: NavArgs, robot: &RobotConfig) -> Result<()> {
 
 pub fn eval_nav(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let world = load_world(a.world.as_deref())?;
-    let map = prior_map(
-        &world,
-        &a.map.clone().unwrap_or_else(|| default_map_path(&world)),
-    )?;
+    let map_path = a.map.clone().unwrap_or_else(|| default_map_path(&world));
+    let map = prior_map(&world, &map_path)?;
     let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
     let mut cfg = a.stack.nav_config(robot)?;
-    let pb = crate::progress_bar(a.trials as u64, "eval nav");
+    let trials = a.shard.unwrap_or(Shard::ALL).block(a.trials);
+    let first = trials.start;
+    let pb = crate::progress_bar(trials.len() as u64, "eval nav");
     let bar = pb.clone();
     cfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
         move |p: &quadwheel_eval::nav::NavProgress| {
-            bar.set_position(p.trial as u64);
+            bar.set_position(p.trial.saturating_sub(first) as u64);
             bar.set_message(format!(
                 "{:?} {:.1} m to goal, sim {:.0} s",
                 p.mode, p.distance_to_goal_m, p.time_s
@@ -374,25 +477,58 @@ pub fn eval_nav(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let recovery = rc
         .as_mut()
         .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
-    let e = quadwheel_eval::nav::eval_nav(
+    let e = quadwheel_eval::nav::eval_nav_trials(
         &world,
         &map,
         tracker.as_mut(),
         recovery,
         &cfg,
-        a.trials,
+        trials,
         a.push,
         a.seed,
     )?;
     pb.finish_and_clear();
-    if a.json {
-        println!("{}", serde_json::to_string(&e)?);
+    let records: Vec<NavTrialRecord> = e.per_trial.iter().map(NavTrialRecord::of).collect();
+    if let Some(s) = a.shard {
+        let localization = localization_name(cfg.odometry.enabled);
+        let (settings, inputs) = nav_run(
+            &a,
+            &world,
+            &map_path,
+            robot,
+            serde_json::json!({ "localization": localization }),
+        )?;
+        let file = ShardFile {
+            kind: evalshard::NAV.into(),
+            shard: s,
+            settings,
+            inputs,
+            records,
+        };
+        evalshard::print_shard(&file, a.json)?;
+        if a.json {
+            return Ok(());
+        }
+        return report_nav(&e, &file.records, false);
+    }
+    report_nav(&e, &records, a.json)
+}
+
+/// `eval nav`'s report of its trials (and `quadwheel merge`'s of a sharded run's): the per-trial
+/// table and the totals, or with `json` one JSON object.
+pub fn report_nav(
+    e: &quadwheel_eval::nav::NavEval,
+    records: &[NavTrialRecord],
+    json: bool,
+) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(e)?);
     } else {
         println!(
             "{:>5} {:>8} {:>18} {:>8} {:>12} {:>12} {:>8}",
             "trial", "success", "failure", "time (s)", "to goal (m)", "loc rmse (m)", "pushed"
         );
-        for r in &e.per_trial {
+        for r in records {
             println!(
                 "{:>5} {:>8} {:>18} {:>8.1} {:>12.2} {:>12.3} {:>8}",
                 r.trial,

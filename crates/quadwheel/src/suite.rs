@@ -6,7 +6,11 @@ use anyhow::{Context, Result};
 use quadwheel_robot::worldgen::{generate, GenConfig, WorldKind};
 use quadwheel_robot::{RobotConfig, World};
 
+use crate::evalshard::{self, ShardFile};
 use crate::nav::{make_tracker, StackArgs};
+use quadwheel_eval::nav::NavEval;
+use quadwheel_eval::nav_records::{localization_name, summarise_nav, NavTrialRecord};
+use quadwheel_tasks::shard::Shard;
 
 #[derive(clap::Args)]
 pub struct SuiteArgs {
@@ -45,6 +49,31 @@ pub struct SuiteArgs {
     /// Seed of the trials (start offsets, noise, pushes).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Run shard I of N (0 <= I < N, e.g. 3/8) of the trials: the worlds' trials in order (world
+    /// 0's, then world 1's, ...) go in N contiguous blocks, block I to shard I (so a shard surveys
+    /// only the worlds it drives in), each trial with the seed an unsharded run gives it. With
+    /// --json it prints its per-trial records, the run's settings and input hashes, for
+    /// `quadwheel merge` to print the unsharded run's table and JSON from.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+}
+
+/// A trial of a sharded suite: its world (index in the suite) and its record.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct SuiteTrial {
+    /// Index among the suite's trials: world * trials_per_world + trial.
+    pub unit: usize,
+    pub world: usize,
+    #[serde(flatten)]
+    pub record: NavTrialRecord,
+}
+
+/// A world of the suite as its shard files name it.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct SuiteWorldInfo {
+    pub name: String,
+    pub kind: String,
+    pub friction: f64,
 }
 
 /// A world of the suite: its name, kind and content.
@@ -143,8 +172,10 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
     // Fail early on a bad policy file, before any world is surveyed.
     a.stack.recovery_controller(a.push, robot)?;
     make_tracker(&a.stack, a.seed, robot)?;
-    let total = (entries.len() * a.trials_per_world) as u64;
-    let pb = crate::progress_bar(total, "eval nav-suite");
+    let tpw = a.trials_per_world;
+    let units = entries.len() * tpw;
+    let block = a.shard.unwrap_or(Shard::ALL).block(units);
+    let pb = crate::progress_bar(block.len() as u64, "eval nav-suite");
     let jobs = if a.jobs == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -155,76 +186,186 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
         .build()
         .context("starting the suite's worker threads")?;
     // One world per task: its own prior map, tracker, recovery policy and trials, so a world's
-    // results do not depend on the thread count.
-    let run_world = |e: &SuiteEntry| -> Result<quadwheel_eval::nav::NavEval> {
-        let key = world_key(&e.world);
-        let map_path = a.map_dir.join(format!("{}-{key}.qwmap", e.world.name));
-        let map = crate::nav::prior_map(&e.world, &map_path)?;
-        let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
-        let mut rc = a.stack.recovery_controller(false, robot)?;
-        let bar = pb.clone();
-        let name = e.world.name.clone();
-        let mut wcfg = cfg.clone();
-        wcfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
-            move |p: &quadwheel_eval::nav::NavProgress| {
-                bar.set_message(format!(
-                    "{name}: {:?} {:.1} m to goal, sim {:.0} s",
-                    p.mode, p.distance_to_goal_m, p.time_s
-                ));
-            },
-        )));
-        let recovery = rc
-            .as_mut()
-            .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
-        let ev = quadwheel_eval::nav::eval_nav(
-            &e.world,
-            &map,
-            tracker.as_mut(),
-            recovery,
-            &wcfg,
-            a.trials_per_world,
-            a.push,
-            a.seed,
-        )
-        .with_context(|| format!("world {}", e.world.name))?;
-        tracing::info!(
-            world = %e.world.name,
-            kind = %e.kind,
-            success_rate = ev.success_rate,
-            failures = ?ev.failures,
-            "nav-suite world"
-        );
-        pb.inc(a.trials_per_world as u64);
-        Ok(ev)
-    };
-    let evals: Vec<quadwheel_eval::nav::NavEval> = pool.install(|| {
+    // results do not depend on the thread count. A world none of whose trials is this shard's is
+    // not surveyed.
+    let run_world =
+        |(wi, e): (usize, &SuiteEntry)| -> Result<Option<(NavEval, Vec<NavTrialRecord>)>> {
+            let lo = wi * tpw;
+            let trials = block.start.max(lo) - lo..block.end.min(lo + tpw).max(lo) - lo;
+            if trials.is_empty() {
+                return Ok(None);
+            }
+            let key = world_key(&e.world);
+            let map_path = a.map_dir.join(format!("{}-{key}.qwmap", e.world.name));
+            let map = crate::nav::prior_map(&e.world, &map_path)?;
+            let mut tracker = make_tracker(&a.stack, a.seed, robot)?;
+            let mut rc = a.stack.recovery_controller(false, robot)?;
+            let bar = pb.clone();
+            let name = e.world.name.clone();
+            let mut wcfg = cfg.clone();
+            wcfg.progress = quadwheel_eval::nav::ProgressHook(Some(std::sync::Arc::new(
+                move |p: &quadwheel_eval::nav::NavProgress| {
+                    bar.set_message(format!(
+                        "{name}: {:?} {:.1} m to goal, sim {:.0} s",
+                        p.mode, p.distance_to_goal_m, p.time_s
+                    ));
+                },
+            )));
+            let recovery = rc
+                .as_mut()
+                .map(|r| r as &mut dyn quadwheel_eval::nav::RecoveryPolicy);
+            let n = trials.len();
+            let ev = quadwheel_eval::nav::eval_nav_trials(
+                &e.world,
+                &map,
+                tracker.as_mut(),
+                recovery,
+                &wcfg,
+                trials,
+                a.push,
+                a.seed,
+            )
+            .with_context(|| format!("world {}", e.world.name))?;
+            tracing::info!(
+                world = %e.world.name,
+                kind = %e.kind,
+                success_rate = ev.success_rate,
+                failures = ?ev.failures,
+                "nav-suite world"
+            );
+            pb.inc(n as u64);
+            let records = ev.per_trial.iter().map(NavTrialRecord::of).collect();
+            Ok(Some((ev, records)))
+        };
+    let evals: Vec<Option<(NavEval, Vec<NavTrialRecord>)>> = pool.install(|| {
         use rayon::prelude::*;
-        entries.par_iter().map(run_world).collect::<Result<_>>()
+        entries
+            .par_iter()
+            .enumerate()
+            .map(run_world)
+            .collect::<Result<_>>()
     })?;
     pb.finish_and_clear();
-    let localization = evals
-        .first()
-        .map_or_else(String::new, |e| e.localization.clone());
+    let localization = localization_name(cfg.odometry.enabled);
+    let infos: Vec<SuiteWorldInfo> = entries
+        .iter()
+        .map(|e| SuiteWorldInfo {
+            name: e.world.name.clone(),
+            kind: e.kind.clone(),
+            friction: e.world.ground.friction,
+        })
+        .collect();
+    if let Some(s) = a.shard {
+        let records: Vec<SuiteTrial> = evals
+            .into_iter()
+            .enumerate()
+            .filter_map(|(wi, ev)| ev.map(|(_, r)| (wi, r)))
+            .flat_map(|(wi, rs)| {
+                rs.into_iter().map(move |r| SuiteTrial {
+                    unit: wi * tpw + r.trial,
+                    world: wi,
+                    record: r,
+                })
+            })
+            .collect();
+        let file = ShardFile {
+            kind: evalshard::NAV_SUITE.into(),
+            shard: s,
+            settings: serde_json::json!({
+                "worlds": a.worlds.as_ref().map(|p| p.display().to_string()),
+                "generate": a.generate,
+                "kind": a.kind,
+                "world_seed": a.world_seed,
+                "suite": infos,
+                "trials_per_world": tpw,
+                "units": units,
+                "push": a.push,
+                "seed": a.seed,
+                "stack": a.stack,
+                "localization": localization,
+                "robot_toml": toml::to_string(robot)?,
+            }),
+            inputs: {
+                let mut v = a.stack.input_hashes()?;
+                if let Some(m) = v.as_object_mut() {
+                    let worlds: Vec<String> = entries
+                        .iter()
+                        .map(|e| crate::nav::world_hash(&e.world))
+                        .collect();
+                    m.insert("worlds_fnv1a".into(), serde_json::json!(worlds));
+                }
+                v
+            },
+            records,
+        };
+        evalshard::print_shard(&file, a.json)?;
+        if a.json {
+            return Ok(());
+        }
+        return report(
+            &suite_of(&infos, &file.records, a.push, localization),
+            false,
+        );
+    }
     let rows = entries
         .iter()
         .zip(&evals)
-        .map(|(e, ev)| {
+        .filter_map(|(e, ev)| ev.as_ref().map(|ev| (e, ev)))
+        .map(|(e, (ev, records))| {
             (
                 quadwheel_eval::suite::suite_world(
                     &e.world.name,
                     &e.kind,
                     e.world.ground.friction,
                     ev,
+                    records,
                 ),
-                ev,
+                records.as_slice(),
             )
         })
         .collect();
-    let s = quadwheel_eval::suite::summarise(rows, a.push, &localization);
-    if a.json {
-        println!("{}", serde_json::to_string(&s)?);
+    let s = quadwheel_eval::suite::summarise(rows, a.push, localization);
+    report(&s, a.json)
+}
+
+/// The suite of the trials `records` (in unit order; worlds without a trial left out).
+pub fn suite_of(
+    infos: &[SuiteWorldInfo],
+    records: &[SuiteTrial],
+    push: bool,
+    localization: &str,
+) -> quadwheel_eval::suite::NavSuite {
+    let per_world: Vec<Vec<NavTrialRecord>> = (0..infos.len())
+        .map(|wi| {
+            records
+                .iter()
+                .filter(|r| r.world == wi)
+                .map(|r| r.record.clone())
+                .collect()
+        })
+        .collect();
+    let rows = infos
+        .iter()
+        .zip(&per_world)
+        .filter(|(_, rs)| !rs.is_empty())
+        .map(|(w, rs)| {
+            let ev = summarise_nav(rs, push, localization);
+            (
+                quadwheel_eval::suite::suite_world(&w.name, &w.kind, w.friction, &ev, rs),
+                rs.as_slice(),
+            )
+        })
+        .collect();
+    quadwheel_eval::suite::summarise(rows, push, localization)
+}
+
+/// `eval nav-suite`'s report (and `quadwheel merge`'s of a sharded run's): the table, or with
+/// `json` one JSON object.
+pub fn report(s: &quadwheel_eval::suite::NavSuite, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(s)?);
     } else {
-        print!("{}", quadwheel_eval::suite::table(&s));
+        print!("{}", quadwheel_eval::suite::table(s));
     }
     Ok(())
 }

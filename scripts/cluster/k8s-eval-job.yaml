@@ -1,17 +1,19 @@
-# A sharded `quadwheel eval recovery` as a Kubernetes Indexed Job: pod I of `completions` runs
-# `--shard I/N` (JOB_COMPLETION_INDEX is I; keep SHARDS equal to `completions`) and writes
-# /results/shard-I.json on a shared volume. The image holds the quadwheel binary, MuJoCo's library
+# A sharded `quadwheel eval EVAL` as a Kubernetes Indexed Job: pod I of `completions` runs
+# `eval $EVAL $ARGS --shard I/N` (JOB_COMPLETION_INDEX is I; keep SHARDS equal to `completions`)
+# and writes /results/shard-I.json on a shared volume. EVAL is recovery (as below), nav,
+# nav-suite, tracking, terrain or localization; ARGS its arguments (e.g. EVAL=nav-suite,
+# ARGS="--generate 200 --trials-per-world 5 --jobs 2"). The image holds the quadwheel binary, MuJoCo's library
 # and the repository's policies/ and configs/, with the repository root as its working directory.
 #
-#   kubectl apply -f scripts/cluster/k8s-recovery-job.yaml
-#   kubectl wait --for=condition=complete --timeout=24h job/qw-recovery-merge
-#   kubectl logs job/qw-recovery-merge          # the table; recovery.json is on the volume
+#   kubectl apply -f scripts/cluster/k8s-eval-job.yaml
+#   kubectl wait --for=condition=complete --timeout=24h job/qw-eval-merge
+#   kubectl logs job/qw-eval-merge          # the table; merged.json is on the volume
 #
 # The merge step is the second Job: its init container waits until all SHARDS files are on the
 # volume (so start from an empty volume: old shard files would start it early), then
 # `quadwheel merge` checks they are one run and prints the unsharded run's table and JSON. If a
 # shard fails for good the merge times out (activeDeadlineSeconds). Or run the merge by hand after
-# `kubectl wait --for=condition=complete job/qw-recovery`, anywhere the files are.
+# `kubectl wait --for=condition=complete job/qw-eval`, anywhere the files are.
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
@@ -25,7 +27,7 @@ spec:
 apiVersion: batch/v1
 kind: Job
 metadata:
-  name: qw-recovery
+  name: qw-eval
 spec:
   completionMode: Indexed
   completions: 8
@@ -40,12 +42,14 @@ spec:
           env:
             - name: SHARDS
               value: "8" # = completions
+            - name: EVAL
+              value: "recovery"
             - name: ARGS
-              value: "--terrain all --trials 25000"
+              value: "--terrain all --trials 25000 --threads 2"
           command: ["/bin/sh", "-c"]
           args:
             - >-
-              quadwheel eval recovery $ARGS --threads 2
+              quadwheel eval $EVAL $ARGS
               --shard $JOB_COMPLETION_INDEX/$SHARDS --json
               > /results/shard-$JOB_COMPLETION_INDEX.json.tmp &&
               mv /results/shard-$JOB_COMPLETION_INDEX.json.tmp /results/shard-$JOB_COMPLETION_INDEX.json
@@ -61,7 +65,7 @@ spec:
 apiVersion: batch/v1
 kind: Job
 metadata:
-  name: qw-recovery-merge
+  name: qw-eval-merge
 spec:
   backoffLimit: 0
   activeDeadlineSeconds: 172800
@@ -86,7 +90,7 @@ spec:
           command: ["/bin/sh", "-c"]
           args:
             - >-
-              quadwheel merge --json /results/shard-*.json > /results/recovery.json &&
+              quadwheel merge --json /results/shard-*.json > /results/merged.json &&
               quadwheel merge /results/shard-*.json | tee /results/table.txt
           volumeMounts:
             - { name: results, mountPath: /results }
