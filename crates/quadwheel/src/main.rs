@@ -78,9 +78,9 @@ enum Command {
         #[arg(long, value_name = "I/N")]
         shard: Option<quadwheel_tasks::shard::Shard>,
     },
-    /// Put the shards of a sharded run back together: `eval recovery|nav|nav-suite|tracking|
-    /// terrain|localization --shard I/N --json` outputs into the unsharded run's table (or JSON),
-    /// `collect-poses --shard I/N` files into its pose file.
+    /// Put the shards of a sharded run back together: the `--shard I/N --json` outputs of `eval
+    /// recovery`, `nav`, `nav-suite`, `tracking`, `terrain` or `localization` into the unsharded
+    /// run's table (or JSON), `collect-poses --shard I/N` files into its pose file.
     Merge(merge::MergeArgs),
     /// Train a policy with PPO.
     Train {

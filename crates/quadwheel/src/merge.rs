@@ -143,8 +143,9 @@ fn loco_config(
 
 #[derive(clap::Args)]
 pub struct MergeArgs {
-    /// The shard files of one run, in any order: `eval recovery|nav|nav-suite|tracking|terrain|
-    /// localization --shard I/N --json` outputs, or `collect-poses --shard I/N` pose files.
+    /// The shard files of one run, in any order: the `--shard I/N --json` outputs of an `eval`
+    /// (recovery, nav, nav-suite, tracking, terrain, localization), or `collect-poses --shard I/N`
+    /// pose files.
     #[arg(required = true, value_name = "FILES")]
     pub files: Vec<PathBuf>,
     /// Evaluation shards: print the unsharded run's JSON instead of its table.
