@@ -4,14 +4,15 @@
 # under a temporary directory (node at 127.0.0.1, state, spool, logs and pids there too), starts
 # munged, slurmctld and slurmd by hand (no systemd), submits an 8-shard array of a small
 # `eval recovery` with submit.sh, waits for its merge job, and compares the merged JSON with an
-# unsharded run's, byte for byte. Stops the daemons it started by their pids. From the repo root:
+# unsharded run's, byte for byte; then the same for a 3-shard `eval tracking` (EVAL=tracking).
+# Stops the daemons it started by their pids. From the repo root:
 #
 #   scripts/cluster/test-slurm.sh
 #
 # QUADWHEEL names the binary (default target/release/quadwheel, then `quadwheel` on PATH);
 # TRIALS the trials per terrain (default 256: 8 chunks of 32 a row, one per shard); KEEP=1 keeps
 # the temporary directory. Needs an interface with an address besides lo (slurmctld does not start
-# in a network namespace that holds only lo). Exit 0: the merge equals the unsharded run.
+# in a network namespace that holds only lo). Exit 0: both merges equal their unsharded runs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 root=$(pwd)
@@ -119,17 +120,23 @@ done
 t_up=$(date +%s)
 echo "slurm up on $host ($(nproc) CPUs) after $((t_up - t_installed)) s" >&2
 
+# Waits for an array job and its merge job (ids $1 $2) to leave the queue.
+wait_jobs() {
+    local array=$1 merge=$2
+    local deadline=$(($(date +%s) + ${TIMEOUT_S:-1800}))
+    while squeue -h -j "$array,$merge" 2> /dev/null | grep -q .; do
+        if squeue -h -j "$merge" -o %r 2> /dev/null | grep -q DependencyNeverSatisfied; then
+            echo "a shard failed: the merge job will not run" >&2
+            scancel "$merge" || true
+            exit 1
+        fi
+        (($(date +%s) < deadline)) || { echo "timed out waiting for the jobs" >&2; scancel "$array" "$merge" || true; exit 1; }
+        sleep 1
+    done
+}
+
 read -r array merge < <(EVAL=recovery scripts/cluster/submit.sh "$shards" "$tmp/out" "${args[@]}")
-deadline=$(($(date +%s) + ${TIMEOUT_S:-1800}))
-while squeue -h -j "$array,$merge" 2> /dev/null | grep -q .; do
-    if squeue -h -j "$merge" -o %r 2> /dev/null | grep -q DependencyNeverSatisfied; then
-        echo "a shard failed: the merge job will not run" >&2
-        scancel "$merge" || true
-        exit 1
-    fi
-    (($(date +%s) < deadline)) || { echo "timed out waiting for the jobs" >&2; scancel "$array" "$merge" || true; exit 1; }
-    sleep 1
-done
+wait_jobs "$array" "$merge"
 t_merged=$(date +%s)
 [[ -s $tmp/out/recovery.json ]] || { echo "the merge job wrote no recovery.json" >&2; exit 1; }
 cat "$tmp/out/table.txt"
@@ -146,3 +153,14 @@ echo "times: install $((t_installed - t_start)) s, daemons up $((t_up - t_instal
     "array + merge $((t_merged - t_up)) s, unsharded run (2 threads) $((t_unsharded - t_merged)) s," \
     "total $((t_unsharded - t_start)) s"
 [[ $verdict == identical ]]
+
+# Another evaluation through the same scripts: a 3-shard `eval tracking` (seconds).
+read -r array merge < <(EVAL=tracking scripts/cluster/submit.sh 3 "$tmp/out-tracking" --episodes 8)
+wait_jobs "$array" "$merge"
+"$q" eval tracking --episodes 8 --out "$tmp/tracking-plots" --json > "$tmp/tracking.json"
+if cmp -s "$tmp/tracking.json" "$tmp/out-tracking/tracking.json"; then
+    echo "merged 3 Slurm shards of eval tracking vs one run: identical"
+else
+    echo "merged 3 Slurm shards of eval tracking vs one run: DIFFERENT" >&2
+    exit 1
+fi
