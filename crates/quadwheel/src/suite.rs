@@ -63,6 +63,7 @@ pub struct SuiteArgs {
 pub struct SuiteTrial {
     /// Index among the suite's trials: world * trials_per_world + trial.
     pub unit: usize,
+    /// The world's index in the suite.
     pub world: usize,
     #[serde(flatten)]
     pub record: NavTrialRecord,
@@ -190,8 +191,9 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
     // not surveyed.
     let run_world =
         |(wi, e): (usize, &SuiteEntry)| -> Result<Option<(NavEval, Vec<NavTrialRecord>)>> {
-            let lo = wi * tpw;
-            let trials = block.start.max(lo) - lo..block.end.min(lo + tpw).max(lo) - lo;
+            // This shard's block within the world's trials [lo, hi).
+            let (lo, hi) = (wi * tpw, (wi + 1) * tpw);
+            let trials = block.start.clamp(lo, hi) - lo..block.end.clamp(lo, hi) - lo;
             if trials.is_empty() {
                 return Ok(None);
             }
