@@ -19,7 +19,9 @@
 //! TRUE distance to B is within `goal_tolerance`, before `time_limit_s`, without a collision
 //! (the trunk's footprint at the true pose overlapping a box). Failures: `collision`, `timeout`
 //! (also: the supervisor aborted as stuck), `fall_unrecovered`, `localization_lost` (the
-//! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not).
+//! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not),
+//! `no_plan`, `sim_unstable` (the physics went unstable: NaN, huge velocities, or a state MuJoCo
+//! reset).
 
 use std::path::Path;
 
@@ -343,6 +345,9 @@ pub enum FailureCause {
     LocalizationLost,
     /// The stack found no plan from where it believes the robot is to B.
     NoPlan,
+    /// The simulation went unstable (NaN, huge velocities, or a state MuJoCo reset): the trial
+    /// ended there.
+    SimUnstable,
 }
 
 /// Failure counts by cause (the CLI's JSON keys).
@@ -359,6 +364,9 @@ pub struct NavFailures {
     /// No plan to B.
     #[serde(default)]
     pub no_plan: usize,
+    /// The simulation went unstable.
+    #[serde(default)]
+    pub sim_unstable: usize,
 }
 
 /// One trial, with what a report plots.
@@ -749,9 +757,13 @@ fn run_trial<'p>(
     } else {
         FailureCause::Timeout
     });
+    if !st.sim.is_stable() {
+        // The settle went unstable: nothing after it is physics.
+        failure = Some(FailureCause::SimUnstable);
+    }
     let mut t = 0.0;
     let mut tick = 0usize;
-    while tick < ticks && !no_plan {
+    while tick < ticks && !no_plan && failure != Some(FailureCause::SimUnstable) {
         let truth_pos = st.sim.base_pos();
         let truth_yaw = st.sim.yaw();
         // The push.
@@ -876,15 +888,18 @@ fn run_trial<'p>(
         }
         for _ in 0..substeps {
             if !st.sim.control_step(&targets) {
-                return Err(EvalError::Config(format!(
-                    "nav trial {trial}: the simulation went unstable"
-                )));
+                tracing::warn!(trial, t, "the simulation went unstable");
+                failure = Some(FailureCause::SimUnstable);
+                break;
             }
             t += dt_sub;
             let mut s = noise.sample(&st.sim, t, &mut st.rng);
             saturate(&mut s.accel, cfg.imu_accel_range);
             saturate(&mut s.gyro, cfg.imu_gyro_range);
             stack.on_imu(&s);
+        }
+        if failure == Some(FailureCause::SimUnstable) {
+            break;
         }
         // The joint states the robot's driver reports, at the control rate.
         stack.on_joint_states(&cfg.odometry.joint_states(&st.sim, t, &mut odo_rng));
@@ -1016,6 +1031,7 @@ pub fn eval_nav_trials(
             Some(FailureCause::FallUnrecovered) => failures.fall_unrecovered += 1,
             Some(FailureCause::LocalizationLost) => failures.localization_lost += 1,
             Some(FailureCause::NoPlan) => failures.no_plan += 1,
+            Some(FailureCause::SimUnstable) => failures.sim_unstable += 1,
             None => {}
         }
     }

@@ -93,6 +93,7 @@ pub fn summarise(rows: Vec<(SuiteWorld, &NavEval)>, push: bool, localization: &s
         failures.fall_unrecovered += w.failures.fall_unrecovered;
         failures.localization_lost += w.failures.localization_lost;
         failures.no_plan += w.failures.no_plan;
+        failures.sim_unstable += w.failures.sim_unstable;
     }
     let mut rmse: Vec<f64> = rows.iter().map(|(w, _)| w.loc_rmse_m).collect();
     rmse.sort_by(f64::total_cmp);
@@ -180,8 +181,9 @@ pub fn table(s: &NavSuite) -> String {
     let f = &s.failures;
     let _ = writeln!(
         out,
-        "failures: collision {}, timeout {}, fall_unrecovered {}, localization_lost {}, no_plan {}",
-        f.collision, f.timeout, f.fall_unrecovered, f.localization_lost, f.no_plan
+        "failures: collision {}, timeout {}, fall_unrecovered {}, localization_lost {}, no_plan {}, \
+         sim_unstable {}",
+        f.collision, f.timeout, f.fall_unrecovered, f.localization_lost, f.no_plan, f.sim_unstable
     );
     out
 }

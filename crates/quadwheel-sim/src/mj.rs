@@ -205,10 +205,20 @@ impl Physics {
         self.data.ffi().time
     }
 
-    /// Count of MuJoCo's "bad qacc" / instability warnings so far.
+    /// Count of MuJoCo's instability warnings since the last reset: "Nan, Inf or huge value" in
+    /// qpos, qvel or qacc. On a bad qpos or qvel MuJoCo's step resets the state to the model's
+    /// default (the robot stands at its spawn pose) and counts the warning, so a state that looks
+    /// sound after a step may still be one MuJoCo reset; this count tells.
     pub fn instability_warnings(&self) -> i32 {
         let w = &self.data.ffi().warning;
-        w[ffi::mjtWarning::mjWARN_BADQACC as usize].number
+        [
+            ffi::mjtWarning::mjWARN_BADQACC,
+            ffi::mjtWarning::mjWARN_BADQPOS,
+            ffi::mjtWarning::mjWARN_BADQVEL,
+        ]
+        .iter()
+        .map(|&k| w[k as usize].number)
+        .sum()
     }
 
     pub fn step(&mut self) {

@@ -297,7 +297,8 @@ impl RobotSim {
 
     /// Advances one control step (decimation physics steps) towards `targets`: legs PD with torque
     /// clipped at the leg cap, wheels velocity-D with torque clipped at the wheel cap. Returns
-    /// `false` if the state went unstable (NaN / huge velocities); the caller resets.
+    /// `false` if the state is unstable ([`is_stable`](RobotSim::is_stable): NaN, huge
+    /// velocities, or a reset MuJoCo made on a bad state); the caller resets.
     pub fn control_step(&mut self, targets: &JointTargets) -> bool {
         let a = &self.robot.actuators;
         let (kp, kd, kdw) = (
@@ -338,7 +339,11 @@ impl RobotSim {
         self.is_stable()
     }
 
-    fn is_stable(&self) -> bool {
+    /// Is the simulation sound: qpos and qvel finite, no velocity beyond 1e3, and no MuJoCo
+    /// instability warning (bad qpos, qvel or qacc, including the ones on which MuJoCo reset the
+    /// state itself) since the last [`set_pose`](RobotSim::set_pose) or
+    /// [`set_state`](RobotSim::set_state)? Once unsound it stays so until one of those.
+    pub fn is_stable(&self) -> bool {
         self.physics.qpos().iter().all(|v| v.is_finite())
             && self
                 .physics

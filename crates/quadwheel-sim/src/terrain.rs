@@ -402,6 +402,23 @@ impl Terrain {
         }
     }
 
+    /// The highest point of the terrain's surface, m (0 for a grid of flat tiles: the ground plane).
+    pub fn max_height(&self) -> f64 {
+        let t = self.config.tile_size;
+        self.tiles
+            .iter()
+            .map(|tile| match &tile.shape {
+                TileShape::Flat => 0.0,
+                TileShape::Slope { angle } => angle.tan().abs() * t,
+                TileShape::Stairs { boxes, .. } | TileShape::Discrete { boxes } => boxes
+                    .iter()
+                    .map(|b| b.center[2] + b.half[2])
+                    .fold(0.0, f64::max),
+                TileShape::Rough { heights, .. } => heights.iter().copied().fold(0.0, f64::max),
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// MJCF `<asset>` entries (heightfields) of the terrain.
     pub fn assets_xml(&self) -> String {
         let mut s = String::new();

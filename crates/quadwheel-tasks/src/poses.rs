@@ -465,7 +465,9 @@ impl PoseDataset {
         write_atomic(path, &self.to_bytes())
     }
 
-    /// Loads and checks a dataset against the robot and terrain it will be used with.
+    /// Loads and checks a dataset against the robot and terrain it will be used with: the header's
+    /// hashes and every record ([`check_record`]; a bad record is refused naming its index, the
+    /// field and the value).
     pub fn load(path: &Path, world: &SimWorld) -> Result<PoseDataset, TaskError> {
         let d = Self::read(path)?;
         let (header, p) = (&d.header, path.display().to_string());
@@ -485,6 +487,9 @@ impl PoseDataset {
         }
         if header.terrain_hash != expect.terrain_hash {
             return Err(bad("made for another terrain config".into()));
+        }
+        for (i, pose) in d.poses.iter().enumerate() {
+            check_record(pose, world).map_err(|msg| bad(format!("record {i}: {msg}")))?;
         }
         Ok(d)
     }
@@ -540,6 +545,100 @@ impl PoseDataset {
             .collect();
         Ok(PoseDataset { header, poses })
     }
+}
+
+/// How far a record's base quaternion may be from unit norm.
+pub const QUAT_NORM_TOLERANCE: f64 = 1e-3;
+/// How far (rad) a record's leg joint may be beyond its limit (MuJoCo's limits are soft: a hard
+/// landing presses a joint a little past its stop).
+pub const JOINT_LIMIT_TOLERANCE: f64 = 0.1;
+/// The base height (world z, m) a record may have: from this far below the ground plane (z = 0,
+/// under every terrain) to this far above the terrain's highest point (drops start at most 2 m
+/// above the ground).
+pub const BASE_HEIGHT_MARGIN_M: [f64; 2] = [0.5, 3.0];
+/// The largest speed (m/s, rad/s) of any velocity of a record: a settled or falling robot moves at
+/// a few m/s, its wheels at tens of rad/s.
+pub const MAX_RECORD_SPEED: f64 = 100.0;
+
+/// Checks one record against the robot and ground of `world`: every value finite, the tile one of
+/// the terrain's, the base height within [`BASE_HEIGHT_MARGIN_M`] of the ground's range, the
+/// base quaternion unit (within [`QUAT_NORM_TOLERANCE`]), each leg joint within its limits (plus
+/// [`JOINT_LIMIT_TOLERANCE`]), each velocity within [`MAX_RECORD_SPEED`]. The error names the field
+/// and its value.
+pub fn check_record(pose: &Pose, world: &SimWorld) -> Result<(), String> {
+    let ix = &world.index;
+    if pose.qpos.len() != ix.nq || pose.qvel.len() != ix.nv {
+        return Err(format!(
+            "{} qpos and {} qvel values, the model has {} and {}",
+            pose.qpos.len(),
+            pose.qvel.len(),
+            ix.nq,
+            ix.nv
+        ));
+    }
+    if let Some((k, v)) = pose.qpos.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(format!("qpos[{k}] is {v} (not finite)"));
+    }
+    if let Some((k, v)) = pose.qvel.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(format!("qvel[{k}] is {v} (not finite)"));
+    }
+    if let Ground::Terrain(t) = world.ground.as_ref() {
+        if pose.tile as usize >= t.tiles.len() {
+            return Err(format!(
+                "tile is {} (the terrain has {} tiles)",
+                pose.tile,
+                t.tiles.len()
+            ));
+        }
+    }
+    let r = ix.root_qpos;
+    let z = pose.qpos[r + 2];
+    let top = match world.ground.as_ref() {
+        Ground::Terrain(t) => t.max_height(),
+        Ground::World(w) => w.boxes.iter().map(|b| b.center[2] + b.size[2] / 2.0).fold(0.0, f64::max),
+    };
+    let (lo, hi) = (-BASE_HEIGHT_MARGIN_M[0], top + BASE_HEIGHT_MARGIN_M[1]);
+    if !(lo..=hi).contains(&z) {
+        return Err(format!(
+            "base height (qpos[{}]) is {z} m, outside {lo} to {hi} m (the ground plane less \
+             {} m to the terrain's top, {top} m, plus {} m)",
+            r + 2,
+            BASE_HEIGHT_MARGIN_M[0],
+            BASE_HEIGHT_MARGIN_M[1]
+        ));
+    }
+    let q = &pose.qpos[r + 3..r + 7];
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if (norm - 1.0).abs() > QUAT_NORM_TOLERANCE {
+        return Err(format!(
+            "base quaternion (qpos[{}..{}]) is {q:?}, norm {norm} (not unit within \
+             {QUAT_NORM_TOLERANCE})",
+            r + 3,
+            r + 7
+        ));
+    }
+    for (j, [lo, hi]) in world.robot.joint_limits().into_iter().enumerate() {
+        let a = ix.joint_qpos[j];
+        let v = pose.qpos[a];
+        if v < lo - JOINT_LIMIT_TOLERANCE || v > hi + JOINT_LIMIT_TOLERANCE {
+            return Err(format!(
+                "joint {} (qpos[{a}]) is {v} rad, outside its limits [{lo}, {hi}] \
+                 (+/- {JOINT_LIMIT_TOLERANCE})",
+                quadwheel_robot::JOINT_NAMES[j]
+            ));
+        }
+    }
+    if let Some((k, v)) = pose
+        .qvel
+        .iter()
+        .enumerate()
+        .find(|(_, v)| v.abs() > MAX_RECORD_SPEED)
+    {
+        return Err(format!(
+            "qvel[{k}] is {v} (beyond the {MAX_RECORD_SPEED} a settled or falling robot reaches)"
+        ));
+    }
+    Ok(())
 }
 
 /// The merge's top-up: given attempts no shard ran, what each gives (see [`merge_pose_shards`]).

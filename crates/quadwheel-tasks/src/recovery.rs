@@ -1300,6 +1300,9 @@ pub struct RecoveryEvalRow {
     pub mean_travel_m: f64,
     /// Trials whose drop did not settle (not counted).
     pub skipped: usize,
+    /// Trials whose simulation went unstable (NaN, huge velocities, or a state MuJoCo reset):
+    /// counted, as failures.
+    pub sim_unstable: usize,
     /// Time to success of each successful trial, s, ascending (for plots; not in the JSON).
     #[serde(skip)]
     pub success_times_s: Vec<f64>,
@@ -1434,6 +1437,10 @@ pub struct TrialOutcome {
     pub first_break: HoldBreaks,
     /// Control ticks of the hold the test passed before its first break (all of them if none).
     pub held_ticks: u32,
+    /// The simulation went unstable ([`RobotSim::is_stable`]: NaN, huge velocities, or a state
+    /// MuJoCo reset): the trial ended there, a failure whatever the success test said.
+    #[serde(default)]
+    pub sim_unstable: bool,
 }
 
 /// One trial of a row: its index in the row and its outcome (`None`: the drop did not settle).
@@ -1739,6 +1746,13 @@ pub fn run_recovery_trials(
                                 || state.sim.contacts.trunk_contact;
                         }
                     }
+                    // An unstable simulation ends the trial as a failure, during the hold too.
+                    let sim_unstable = !state.sim.is_stable();
+                    if sim_unstable {
+                        result = (false, f64::NAN);
+                        (held, fell_after) = (false, false);
+                        (first_break, held_ticks) = (HoldBreaks::default(), 0);
+                    }
                     let difficulty = terrain
                         .tiles
                         .get(tile as usize)
@@ -1756,6 +1770,7 @@ pub fn run_recovery_trials(
                             fell_after,
                             first_break,
                             held_ticks,
+                            sim_unstable,
                         }),
                     });
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
@@ -1828,6 +1843,7 @@ pub fn summarise_recovery(rows: &RecoveryRowRecords) -> RecoveryEvalRow {
         mean_time_ci95: mean_ci95(&ok),
         median_time_s: median(&ok),
         skipped: results.len() - valid.len(),
+        sim_unstable: results.iter().flatten().filter(|r| r.sim_unstable).count(),
         success_times_s: {
             let mut t = ok.clone();
             t.sort_by(f64::total_cmp);
