@@ -435,3 +435,28 @@ fn imu_reads_gravity_at_rest_with_its_noise_model() {
         );
     }
 }
+
+#[test]
+fn a_nan_or_a_huge_velocity_is_unstable_though_mujoco_resets_the_state() {
+    let world = flat_world();
+    let mut sim = world.make_sim().unwrap();
+    let h = world.robot.nominal_base_height();
+    let q = world.robot.default_joint_pos();
+    let t = default_targets(&world.robot);
+    let z = sim.index.root_qpos + 2;
+    sim.set_pose([2.0, 2.0, h + 0.01], [1.0, 0.0, 0.0, 0.0], &q);
+    assert!(sim.control_step(&t) && sim.is_stable());
+    // A NaN base height: MuJoCo resets the state to the model's default (finite, at rest), which
+    // is still unstable, and stays so over later steps.
+    sim.physics.qpos_mut()[z] = f64::NAN;
+    assert!(!sim.control_step(&t));
+    assert!(sim.physics.qpos().iter().all(|v| v.is_finite()), "MuJoCo reset it");
+    assert!(!sim.is_stable());
+    assert!(!sim.control_step(&t), "unstable until the next set_pose");
+    sim.set_pose([2.0, 2.0, h + 0.01], [1.0, 0.0, 0.0, 0.0], &q);
+    assert!(sim.control_step(&t), "a new pose clears it");
+    // A huge velocity (beyond MuJoCo's 1e10, so it resets).
+    sim.physics.qvel_mut()[0] = 1e12;
+    assert!(!sim.control_step(&t));
+    assert!(!sim.is_stable());
+}

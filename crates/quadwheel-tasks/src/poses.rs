@@ -549,9 +549,9 @@ impl PoseDataset {
 
 /// How far a record's base quaternion may be from unit norm.
 pub const QUAT_NORM_TOLERANCE: f64 = 1e-3;
-/// How far (rad) a record's leg joint may be beyond its limit (MuJoCo's limits are soft: a hard
-/// landing presses a joint a little past its stop).
-pub const JOINT_LIMIT_TOLERANCE: f64 = 0.1;
+/// How far (rad) a record's leg joint may be beyond its limit: MuJoCo's limits are soft, and a hard
+/// landing presses a joint past its stop (up to 0.25 rad in 1,000 drops on the Isaac Lab layout).
+pub const JOINT_LIMIT_TOLERANCE: f64 = 0.5;
 /// The base height (world z, m) a record may have: from this far below the ground plane (z = 0,
 /// under every terrain) to this far above the terrain's highest point (drops start at most 2 m
 /// above the ground).

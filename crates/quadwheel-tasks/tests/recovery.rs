@@ -495,3 +495,146 @@ fn a_streak_that_breaks_ends_the_training_episode_as_a_failure() {
     }
     panic!("the episode did not end on a broken streak");
 }
+
+/// The robot standing on the first tile, as a record.
+fn standing_record(world: &quadwheel_sim::SimWorld) -> quadwheel_tasks::poses::Pose {
+    let mut sim = world.make_sim().unwrap();
+    let quadwheel_sim::Ground::Terrain(t) = world.ground.as_ref() else {
+        panic!()
+    };
+    let c = t.tiles[0].center;
+    let h = world.robot.nominal_base_height();
+    sim.set_pose(
+        [c[0], c[1], h + 0.01],
+        [1.0, 0.0, 0.0, 0.0],
+        &world.robot.default_joint_pos(),
+    );
+    let (qpos, qvel) = sim.state();
+    quadwheel_tasks::poses::Pose {
+        tile: 0,
+        qpos,
+        qvel,
+    }
+}
+
+#[test]
+fn a_corrupt_pose_record_is_refused_naming_the_file_record_field_and_value() {
+    use quadwheel_tasks::poses::Pose;
+    let cfg = small_config();
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let dir = std::env::temp_dir().join(format!("qw-bad-poses-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = standing_record(&world);
+    let ix = world.index.clone();
+    let (r, hip) = (ix.root_qpos, ix.joint_qpos[0]);
+    let nan_field = [format!("qpos[{}] is NaN", r + 2)];
+    let nan_field = [nan_field[0].as_str()];
+    let cases: Vec<(&str, Box<dyn Fn(&mut Pose)>, &[&str])> = vec![
+        (
+            "nan",
+            Box::new(move |p| p.qpos[r + 2] = f64::NAN),
+            &nan_field,
+        ),
+        (
+            "quat",
+            Box::new(move |p| p.qpos[r + 3] = 0.9),
+            &["base quaternion", "norm 0.9 "],
+        ),
+        (
+            "joint",
+            Box::new(move |p| p.qpos[hip] = 3.0),
+            &["joint FL_hip_abduction", "is 3 rad", "outside its limits"],
+        ),
+        (
+            "height",
+            Box::new(move |p| p.qpos[r + 2] = 1e12),
+            &["base height", "is 1000000000000 m"],
+        ),
+        (
+            "speed",
+            Box::new(|p| p.qvel[3] = -5e3),
+            &["qvel[3] is -5000"],
+        ),
+        (
+            "tile",
+            Box::new(|p| p.tile = 999),
+            &["tile is 999", "has 10 tiles"],
+        ),
+    ];
+    for (name, corrupt, want) in cases {
+        let mut bad = good.clone();
+        corrupt(&mut bad);
+        let mut d = PoseDataset {
+            header: PoseDataset::new_header(&world, 0).unwrap(),
+            poses: vec![good.clone(), bad, good.clone()],
+        };
+        d.header.count = 3;
+        let path = dir.join(format!("{name}.qwposes"));
+        d.save(&path).unwrap();
+        let e = PoseDataset::load(&path, &world).unwrap_err().to_string();
+        assert!(e.contains(&path.display().to_string()), "{name}: {e}");
+        assert!(e.contains("record 1:"), "{name}: {e}");
+        for w in want {
+            assert!(e.contains(w), "{name}: `{w}` not in {e}");
+        }
+    }
+    // The good records load.
+    let d = PoseDataset {
+        header: PoseDataset::new_header(&world, 0).unwrap(),
+        poses: vec![good.clone()],
+    };
+    let mut d = d;
+    d.header.count = 1;
+    d.save(&dir.join("good.qwposes")).unwrap();
+    PoseDataset::load(&dir.join("good.qwposes"), &world).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_trial_whose_simulation_goes_unstable_is_a_sim_unstable_failure() {
+    use quadwheel_tasks::recovery::{
+        recovery_layout, run_recovery_trials, summarise_recovery, EvalStarts, RecoveryEvalOptions,
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cfg = RecoveryTrainConfig::from_file(&root.join("configs/recovery.toml")).unwrap();
+    let world = cfg.world(RobotConfig::default()).unwrap();
+    let policy = quadwheel_rl::policy::Policy::load(
+        &root.join("policies/recovery.safetensors"),
+        &recovery_layout(&cfg.task),
+    )
+    .unwrap();
+    // Standing: the policy succeeds at once. The same with a NaN base height (MuJoCo resets the
+    // robot to its spawn pose, standing) or a huge velocity: unstable, a failure.
+    let good = standing_record(&world);
+    let mut nan = good.clone();
+    nan.qpos[world.index.root_qpos + 2] = f64::NAN;
+    let mut fast = good.clone();
+    fast.qvel[world.index.root_dof] = 1e12;
+    let starts = [good, nan, fast];
+    let rows = run_recovery_trials(
+        &world,
+        &cfg.task,
+        EvalStarts::Poses(&starts),
+        &policy,
+        RecoveryEvalOptions {
+            name: "unstable",
+            trials: 3,
+            seed: 0,
+            threads: 1,
+            hold_s: 0.2,
+        },
+        quadwheel_tasks::shard::Shard::ALL,
+        &|_| {},
+    )
+    .unwrap();
+    let o: Vec<_> = rows.records.iter().map(|r| r.outcome.unwrap()).collect();
+    assert!(o[0].success && !o[0].sim_unstable, "{:?}", o[0]);
+    for r in &o[1..] {
+        assert!(!r.success && r.sim_unstable && !r.held, "{r:?}");
+    }
+    let row = summarise_recovery(&rows);
+    assert_eq!((row.trials, row.sim_unstable), (3, 2));
+    assert!((row.success_rate - 1.0 / 3.0).abs() < 1e-12);
+    let json = serde_json::to_value(&row).unwrap();
+    assert_eq!(json["sim_unstable"], 2);
+}
