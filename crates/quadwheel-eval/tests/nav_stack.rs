@@ -354,3 +354,58 @@ fn a_nav_trial_run_alone_equals_the_same_trial_in_a_run() {
     // And trial 1 is not trial 0 again (its start offset and noise are its own).
     assert_ne!(run.per_trial[0].driven, a.driven);
 }
+
+/// The wheel tracker, until the simulation clock passes `from_s`; then NaN leg targets: NaN
+/// torques, which MuJoCo warns of as a bad ctrl (and zeroes).
+struct NanTracker {
+    inner: WheelTracker,
+    from_s: f64,
+}
+
+impl quadwheel_eval::nav_tracker::VelocityTracker for NanTracker {
+    fn targets(
+        &mut self,
+        sim: &quadwheel_sim::RobotSim,
+        cmd: [f64; 3],
+    ) -> quadwheel_sim::JointTargets {
+        let mut t = self.inner.targets(sim, cmd);
+        if sim.physics.time() > self.from_s {
+            t.leg_pos = [f64::NAN; 12];
+        }
+        t
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+    fn omnidirectional(&self) -> bool {
+        self.inner.omnidirectional()
+    }
+}
+
+#[test]
+fn a_nav_trial_whose_simulation_goes_unstable_is_a_sim_unstable_failure() {
+    use quadwheel_eval::nav::FailureCause;
+    let world = World::default_world();
+    let (map, _) = prior();
+    let cfg = NavEvalConfig::default();
+    let mut tracker = NanTracker {
+        inner: WheelTracker::new(&RobotConfig::default()),
+        from_s: cfg.settle_s + 1.0,
+    };
+    let r = eval_nav(&world, map, &mut tracker, None, &cfg, 1, false, 3).expect("eval runs");
+    let t = &r.per_trial[0];
+    assert!(!t.success, "{:?}", t.failure);
+    assert_eq!(t.failure, Some(FailureCause::SimUnstable));
+    assert!(
+        t.time_s < 2.0,
+        "the trial ends at the instability: {} s",
+        t.time_s
+    );
+    assert_eq!((r.success_rate, r.failures.sim_unstable), (0.0, 1));
+    let json = serde_json::to_value(r.failures).unwrap();
+    assert_eq!(json["sim_unstable"], 1);
+    assert_eq!(
+        serde_json::to_value(t.failure).unwrap(),
+        serde_json::json!("sim_unstable")
+    );
+}

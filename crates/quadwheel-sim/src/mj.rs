@@ -206,15 +206,17 @@ impl Physics {
     }
 
     /// Count of MuJoCo's instability warnings since the last reset: "Nan, Inf or huge value" in
-    /// qpos, qvel or qacc. On a bad qpos or qvel MuJoCo's step resets the state to the model's
-    /// default (the robot stands at its spawn pose) and counts the warning, so a state that looks
-    /// sound after a step may still be one MuJoCo reset; this count tells.
+    /// qpos, qvel, qacc or ctrl. On a bad qpos, qvel or qacc MuJoCo's step resets the state to the
+    /// model's default (the robot stands at its spawn pose), on a bad ctrl it zeroes the controls,
+    /// and counts the warning: a state that looks sound after a step may still be one MuJoCo reset
+    /// or drove with no torque; this count tells.
     pub fn instability_warnings(&self) -> i32 {
         let w = &self.data.ffi().warning;
         [
             ffi::mjtWarning::mjWARN_BADQACC,
             ffi::mjtWarning::mjWARN_BADQPOS,
             ffi::mjtWarning::mjWARN_BADQVEL,
+            ffi::mjtWarning::mjWARN_BADCTRL,
         ]
         .iter()
         .map(|&k| w[k as usize].number)

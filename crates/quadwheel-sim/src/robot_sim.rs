@@ -340,8 +340,8 @@ impl RobotSim {
     }
 
     /// Is the simulation sound: qpos and qvel finite, no velocity beyond 1e3, and no MuJoCo
-    /// instability warning (bad qpos, qvel or qacc, including the ones on which MuJoCo reset the
-    /// state itself) since the last [`set_pose`](RobotSim::set_pose) or
+    /// instability warning (bad qpos, qvel, qacc or ctrl, on which MuJoCo resets the state or
+    /// zeroes the controls itself) since the last [`set_pose`](RobotSim::set_pose) or
     /// [`set_state`](RobotSim::set_state)? Once unsound it stays so until one of those.
     pub fn is_stable(&self) -> bool {
         self.physics.qpos().iter().all(|v| v.is_finite())

@@ -450,7 +450,10 @@ fn a_nan_or_a_huge_velocity_is_unstable_though_mujoco_resets_the_state() {
     // is still unstable, and stays so over later steps.
     sim.physics.qpos_mut()[z] = f64::NAN;
     assert!(!sim.control_step(&t));
-    assert!(sim.physics.qpos().iter().all(|v| v.is_finite()), "MuJoCo reset it");
+    assert!(
+        sim.physics.qpos().iter().all(|v| v.is_finite()),
+        "MuJoCo reset it"
+    );
     assert!(!sim.is_stable());
     assert!(!sim.control_step(&t), "unstable until the next set_pose");
     sim.set_pose([2.0, 2.0, h + 0.01], [1.0, 0.0, 0.0, 0.0], &q);

@@ -595,7 +595,11 @@ pub fn check_record(pose: &Pose, world: &SimWorld) -> Result<(), String> {
     let z = pose.qpos[r + 2];
     let top = match world.ground.as_ref() {
         Ground::Terrain(t) => t.max_height(),
-        Ground::World(w) => w.boxes.iter().map(|b| b.center[2] + b.size[2] / 2.0).fold(0.0, f64::max),
+        Ground::World(w) => w
+            .boxes
+            .iter()
+            .map(|b| b.center[2] + b.size[2] / 2.0)
+            .fold(0.0, f64::max),
     };
     let (lo, hi) = (-BASE_HEIGHT_MARGIN_M[0], top + BASE_HEIGHT_MARGIN_M[1]);
     if !(lo..=hi).contains(&z) {
