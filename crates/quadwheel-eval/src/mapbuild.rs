@@ -220,7 +220,25 @@ pub fn survey_positions(world: &World, bounds: [f64; 4], cfg: &MapBuildConfig) -
     spots
 }
 
-/// Survey `world` with the simulated depth camera and build the prior map (ESDF up to date).
+/// The most survey grid positions a map build takes (before skipping those next to boxes): at the
+/// default 1 m spacing a world 50 m by 50 m across, some minutes of survey (the shipped worlds
+/// hold 50 to 130). A bigger world is refused before the survey, naming its bounds.
+pub const MAX_SURVEY_POSITIONS: usize = 2_500;
+
+/// Survey grid positions over `bounds` at `cfg.spacing` (what [`survey_positions`]'s coarse grid
+/// holds before skipping those next to boxes), as a float so a huge world does not overflow.
+fn survey_grid_size(bounds: [f64; 4], cfg: &MapBuildConfig) -> f64 {
+    let n = |lo: f64, hi: f64| {
+        ((hi - lo - 2.0 * cfg.margin) / cfg.spacing)
+            .floor()
+            .max(0.0)
+            + 1.0
+    };
+    n(bounds[0], bounds[2]) * n(bounds[1], bounds[3])
+}
+
+/// Survey `world` with the simulated depth camera and build the prior map (ESDF up to date). A
+/// world whose survey grid would exceed [`MAX_SURVEY_POSITIONS`] is refused before the survey.
 pub fn build_prior_map(
     world: &World,
     cfg: &MapBuildConfig,
@@ -236,6 +254,14 @@ pub fn build_prior_map(
     let bounds = world_bounds(world).ok_or_else(|| {
         EvalError::Config(format!("world `{}` has no boxes to survey", world.name))
     })?;
+    let grid = survey_grid_size(bounds, cfg);
+    if grid > MAX_SURVEY_POSITIONS as f64 {
+        return Err(EvalError::Config(format!(
+            "map build: world `{}` spans x {:.1} to {:.1} m, y {:.1} to {:.1} m: {grid:.0} survey \
+             positions at {} m spacing, more than the {MAX_SURVEY_POSITIONS} a map build takes",
+            world.name, bounds[0], bounds[2], bounds[1], bounds[3], cfg.spacing
+        )));
+    }
     let robot = RobotConfig::default();
     let h = robot.nominal_base_height();
     let q = robot.default_joint_pos();

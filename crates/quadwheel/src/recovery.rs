@@ -382,6 +382,12 @@ pub fn report(rows: &[RecoveryEvalRow], json: bool, policy: &str, seed: u64) {
                 "",
                 relief.join(" / ")
             );
+            if r.sim_unstable > 0 {
+                println!(
+                    "{:<10} {} trials went unstable in simulation (sim_unstable; failures)",
+                    "", r.sim_unstable
+                );
+            }
             if r.hold_s > 0.0 {
                 println!(
                     "{:<10} after a {:.2} s hold: success test held {:.1} % (for {:.2} s on average), fell {:.1} % (of the successes)",
