@@ -51,7 +51,7 @@ pub struct TrackingArgs {
     pub policy: PathBuf,
     #[arg(long, default_value = "configs/locomotion.toml")]
     pub config: PathBuf,
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = crate::positive::<usize>)]
     pub episodes: usize,
     /// Where the scatter plots go.
     #[arg(long, default_value = "out/eval/tracking")]
@@ -70,7 +70,7 @@ pub struct TerrainArgs {
     pub policy: PathBuf,
     #[arg(long, default_value = "configs/locomotion.toml")]
     pub config: PathBuf,
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = crate::positive::<usize>)]
     pub trials_per_level: usize,
     #[arg(long, default_value = "out/eval/terrain.png")]
     pub plot: PathBuf,

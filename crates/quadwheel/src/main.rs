@@ -47,7 +47,7 @@ enum Command {
     },
     /// Drop the robot from 1-2 m onto every terrain and keep the settled fallen poses.
     CollectPoses {
-        #[arg(long, default_value_t = 100_000)]
+        #[arg(long, default_value_t = 100_000, value_parser = positive::<usize>)]
         count: usize,
         #[arg(long, default_value = "out/poses.qwposes")]
         out: PathBuf,
@@ -235,6 +235,20 @@ fn error_report(e: &anyhow::Error) -> String {
 }
 
 /// The robot of `--robot` (or the built-in one).
+/// A count of at least 1 (trials, episodes, iterations, poses, worlds): clap's value parser for
+/// them, so a 0 is refused naming the option rather than run as an empty evaluation.
+pub fn positive<T>(s: &str) -> std::result::Result<T, String>
+where
+    T: std::str::FromStr + PartialOrd + From<u8>,
+    T::Err: std::fmt::Display,
+{
+    let v: T = s.parse().map_err(|e| format!("{e}"))?;
+    if v < T::from(1) {
+        return Err("must be at least 1".into());
+    }
+    Ok(v)
+}
+
 fn load_robot(path: Option<&std::path::Path>) -> Result<RobotConfig> {
     match path {
         None => Ok(RobotConfig::default()),

@@ -27,7 +27,7 @@ pub struct NavArgs {
     /// Prior map (built from the world and saved here if absent).
     #[arg(long)]
     pub map: Option<PathBuf>,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::positive::<usize>)]
     pub trials: usize,
     /// Push the robot over once mid-route (eval nav).
     #[arg(long)]

@@ -34,7 +34,7 @@ pub struct EvalArgs {
     pub terrain: String,
     /// Trials per terrain. The default is the paper's 100,000 in all (25,000 x 4 terrains): ~66 min on
     /// 2 cores here on the default layout, 17-54 min on the training layout, by the day (4 x 1,000: 3 min).
-    #[arg(long, default_value_t = 25_000)]
+    #[arg(long, default_value_t = 25_000, value_parser = crate::positive::<usize>)]
     pub trials: usize,
     #[arg(long)]
     pub json: bool,

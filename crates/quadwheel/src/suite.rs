@@ -14,7 +14,7 @@ pub struct SuiteArgs {
     #[arg(long, conflicts_with = "generate")]
     pub worlds: Option<PathBuf>,
     /// Generate this many worlds instead (`quadwheel world generate`), seeds `--world-seed` on.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::positive::<usize>)]
     pub generate: Option<usize>,
     /// Kind of the generated worlds: office, corridor, warehouse, clutter or mixed.
     #[arg(long, default_value = "mixed")]
@@ -23,7 +23,7 @@ pub struct SuiteArgs {
     #[arg(long, default_value_t = 1000)]
     pub world_seed: u64,
     /// Trials per world.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = crate::positive::<usize>)]
     pub trials_per_world: usize,
     /// Push the robot over once mid-route in every trial.
     #[arg(long)]

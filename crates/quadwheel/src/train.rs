@@ -11,9 +11,9 @@ pub struct TrainArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Train until this iteration (default: the config's ppo.max_iterations).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::positive::<usize>)]
     pub iterations: Option<usize>,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::positive::<usize>)]
     pub envs: Option<usize>,
     /// Default: runs/<task>
     #[arg(long)]

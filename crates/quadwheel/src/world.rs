@@ -24,7 +24,7 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Write this many worlds, of seeds seed, seed + 1, ..., into the folder --out.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::positive::<u64>)]
     pub count: Option<u64>,
     /// Generator settings: a TOML file of quadwheel_robot::worldgen::GenConfig's fields (footprint
     /// radius, route length range, ...); unnamed fields keep their defaults.
