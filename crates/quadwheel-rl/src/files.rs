@@ -147,22 +147,41 @@ impl<'a> Reader<'a> {
         Ok(t.data())
     }
 
+    /// An f32 tensor of this shape; refused unless every value is finite (every f32 tensor of a
+    /// policy or checkpoint is weights, optimiser moments or normaliser statistics).
     pub fn f32(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, RlError> {
         let d = self.raw(name, Dtype::F32, shape)?;
-        Ok(d.chunks_exact(4)
+        let v: Vec<f32> = d
+            .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
+            .collect();
+        self.finite(name, v.iter().map(|&x| f64::from(x)))?;
+        Ok(v)
     }
 
+    /// An f64 tensor of this length; refused unless every value is finite.
     pub fn f64(&self, name: &str, len: usize) -> Result<Vec<f64>, RlError> {
         let d = self.raw(name, Dtype::F64, &[len])?;
-        Ok(d.chunks_exact(8)
+        let v: Vec<f64> = d
+            .chunks_exact(8)
             .map(|c| {
                 let mut b = [0u8; 8];
                 b.copy_from_slice(c);
                 f64::from_le_bytes(b)
             })
-            .collect())
+            .collect();
+        self.finite(name, v.iter().copied())?;
+        Ok(v)
+    }
+
+    /// The first non-finite value of tensor `name`, as an error naming the tensor, index and value.
+    fn finite(&self, name: &str, values: impl Iterator<Item = f64>) -> Result<(), RlError> {
+        match values.enumerate().find(|(_, x)| !x.is_finite()) {
+            Some((i, x)) => Err(self.err(format!(
+                "tensor '{name}': value [{i}] is {x} (weights and statistics must be finite)"
+            ))),
+            None => Ok(()),
+        }
     }
 
     pub fn u8(&self, name: &str) -> Result<Vec<u8>, RlError> {

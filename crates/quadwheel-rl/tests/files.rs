@@ -111,6 +111,49 @@ fn bad_policy_files_are_refused_by_name() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `src` with value `index` of tensor `name` (f32) set to `value`, written to `dst`.
+fn with_value(src: &std::path::Path, dst: &std::path::Path, name: &str, index: usize, value: f32) {
+    let mut bytes = std::fs::read(src).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let start = header[name]["data_offsets"][0].as_u64().unwrap() as usize + 8 + n + 4 * index;
+    bytes[start..start + 4].copy_from_slice(&value.to_le_bytes());
+    std::fs::write(dst, bytes).unwrap();
+}
+
+#[test]
+fn non_finite_weights_are_refused_naming_the_file_and_tensor() {
+    let dir = tmp_dir("policy-nan");
+    let t = trained(&dir, vec![32, 16]);
+    let layout = t.env.layout();
+    let bad = dir.join("nan.safetensors");
+    with_value(
+        &dir.join("policy.safetensors"),
+        &bad,
+        "actor.1.weight",
+        5,
+        f32::NAN,
+    );
+    let e = err_of(Policy::load(&bad, &layout));
+    assert!(
+        e.contains(&bad.display().to_string())
+            && e.contains("tensor 'actor.1.weight': value [5] is NaN"),
+        "{e}"
+    );
+    // A checkpoint's actor too, and an infinity.
+    let bad = dir.join("inf.safetensors");
+    with_value(
+        &dir.join("model_2.safetensors"),
+        &bad,
+        "actor",
+        0,
+        f32::INFINITY,
+    );
+    let e = err_of(Policy::load(&bad, &layout));
+    assert!(e.contains("tensor 'actor': value [0] is inf"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_checkpoint_loads_as_the_policy_it_holds() {
     for norm in [false, true] {
