@@ -1,6 +1,7 @@
 //! quadwheel-robot: the wheeled quadruped's description (parameters in TOML -> MJCF), the one joint
 //! order used everywhere, and the world-file format. No MuJoCo in here: it only writes XML text.
 
+pub mod config_check;
 pub mod mjcf;
 pub mod odometry;
 pub mod robot;

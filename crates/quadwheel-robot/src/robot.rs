@@ -174,6 +174,14 @@ impl RobotConfig {
             path: origin.to_string(),
             message: e.to_string(),
         })?;
+        let value: toml::Value = toml::from_str(text).map_err(|e| RobotError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        crate::config_check::check_finite(&value).map_err(|message| RobotError::Parse {
+            path: origin.to_string(),
+            message,
+        })?;
         // A bad value is named with its file (`Parse`, as a TOML error is).
         cfg.validate().map_err(|e| match e {
             RobotError::Invalid { .. } => RobotError::Parse {

@@ -128,6 +128,14 @@ impl World {
             path: origin.into(),
             message: e.to_string(),
         })?;
+        let value: toml::Value = toml::from_str(text).map_err(|e| WorldError::Parse {
+            path: origin.into(),
+            message: e.to_string(),
+        })?;
+        crate::config_check::check_finite(&value).map_err(|message| WorldError::Parse {
+            path: origin.into(),
+            message,
+        })?;
         w.validate(origin)?;
         Ok(w)
     }

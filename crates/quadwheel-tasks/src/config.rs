@@ -27,18 +27,31 @@ pub fn load_layered<T: DeserializeOwned>(path: &Path) -> Result<T, TaskError> {
     let text = read(path)?;
     let table = parse(&text, &origin)?;
     if !table.contains_key("base") {
-        return toml::from_str(&text).map_err(|e| TaskError::Config {
-            origin,
+        let cfg = toml::from_str(&text).map_err(|e| TaskError::Config {
+            origin: origin.clone(),
             msg: e.to_string(),
-        });
+        })?;
+        finite(&toml::Value::Table(table), &origin)?;
+        return Ok(cfg);
     }
-    let merged = resolve(path, table, &mut vec![canonical(path)])?;
-    toml::Value::Table(merged)
+    let merged = toml::Value::Table(resolve(path, table, &mut vec![canonical(path)])?);
+    let origin = format!("{origin} (merged with its base chain)");
+    finite(&merged, &origin)?;
+    merged
         .try_into()
         .map_err(|e: toml::de::Error| TaskError::Config {
-            origin: format!("{origin} (merged with its base chain)"),
+            origin,
             msg: e.message().to_string(),
         })
+}
+
+/// Every number of a config finite ([`quadwheel_robot::config_check`]), or an error naming the
+/// file, the field and the value.
+fn finite(value: &toml::Value, origin: &str) -> Result<(), TaskError> {
+    quadwheel_robot::config_check::check_finite(value).map_err(|msg| TaskError::Config {
+        origin: origin.to_string(),
+        msg,
+    })
 }
 
 fn read(path: &Path) -> Result<String, TaskError> {

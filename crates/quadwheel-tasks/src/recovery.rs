@@ -1191,8 +1191,16 @@ impl RecoveryTrainConfig {
     /// Checks the values a TOML file can get wrong, naming the field.
     pub fn validate(&self) -> Result<(), String> {
         let (t, d) = (&self.terrain, &self.drop);
-        let checks: [(bool, String); 12] = [
+        let checks: [(bool, String); 13] = [
             (self.num_envs > 0, "num_envs must be at least 1".into()),
+            (
+                self.task.epsilon > 0.0 && self.task.epsilon <= 2.0,
+                format!(
+                    "task.epsilon must be in (0, 2] (the clearance tolerance, m; the orientation \
+                     test is g_bz <= -1 + epsilon / 2), got {}",
+                    self.task.epsilon
+                ),
+            ),
             (
                 self.task.actor_history <= MAX_ACTOR_HISTORY,
                 format!(

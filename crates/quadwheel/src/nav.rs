@@ -80,6 +80,7 @@ pub struct StackArgs {
     /// `enabled`, `std_floor`, `spread_gain`, `joint_vel_noise`, `rolling_radius_scale`), laid
     /// over what `--localization` chose. `eval localization` replays the fused mode a second time
     /// with it (the `*_odometry` keys; `enabled = false` leaves them out).
+    #[arg(long)]
     pub odometry_config: Option<PathBuf>,
 }
 
@@ -99,7 +100,10 @@ impl StackArgs {
         }
         cfg.supervisor
             .validate()
-            .map_err(|e| anyhow::anyhow!("supervisor config: {e}"))?;
+            .map_err(|e| match &self.supervisor_config {
+                Some(p) => anyhow::anyhow!("supervisor config {}: {e}", p.display()),
+                None => anyhow::anyhow!("supervisor config: {e}"),
+            })?;
         cfg.localizer = self.localizer_config(&cfg.localizer)?;
         cfg.odometry.enabled = match self.localization.as_str() {
             "depth-imu-odometry" => true,
@@ -194,6 +198,8 @@ where
         .with_context(|| format!("reading {what} {}", path.display()))?;
     let over: toml::Value =
         toml::from_str(&text).with_context(|| format!("parsing {what} {}", path.display()))?;
+    quadwheel_robot::config_check::check_finite(&over)
+        .map_err(|e| anyhow::anyhow!("{what} {}: {e}", path.display()))?;
     let mut base = toml::Value::try_from(cfg)?;
     merge_toml(&mut base, over);
     base.try_into()

@@ -190,3 +190,90 @@ fn zero_counts_are_refused_naming_the_option() {
         );
     }
 }
+
+#[test]
+fn non_finite_and_out_of_range_config_values_are_refused_naming_the_file_field_and_value() {
+    let dir = tmp("configs");
+    let file = |name: &str, text: &str| {
+        let f = dir.join(name);
+        std::fs::write(&f, text).unwrap();
+        f
+    };
+    let base = workspace_root().join("configs/recovery.toml");
+    let base = format!("base = {:?}\n", base.canonicalize().unwrap());
+    let eps_nan = file("eps-nan.toml", &format!("{base}[task]\nepsilon = nan\n"));
+    let eps_zero = file("eps-zero.toml", &format!("{base}[task]\nepsilon = 0.0\n"));
+    let lr = file("lr.toml", &format!("{base}[ppo]\nlearning_rate = inf\n"));
+    let sup = file("sup.toml", "goal_tolerance = nan\n");
+    let loc = file("loc.toml", "[registration]\nmax_residual = nan\n");
+    let mppi = file("mppi.toml", "model_dt = inf\n");
+    let odo = file("odo.toml", "spread_gain = -inf\n");
+    let robot = std::fs::read_to_string(workspace_root().join("configs/robot.toml")).unwrap();
+    let robot = file(
+        "robot.toml",
+        &robot.replacen("mass = ", "mass = nan # was ", 1),
+    );
+    let nav = |flag: &str, f: &Path| refused(&["eval", "nav", "--trials", "1", flag, path(f)]);
+    for (e, f, want) in [
+        (
+            refused(&[
+                "eval",
+                "recovery",
+                "--trials",
+                "1",
+                "--config",
+                path(&eps_nan),
+            ]),
+            &eps_nan,
+            "`task.epsilon` is NaN",
+        ),
+        (
+            refused(&[
+                "eval",
+                "recovery",
+                "--trials",
+                "1",
+                "--config",
+                path(&eps_zero),
+            ]),
+            &eps_zero,
+            "task.epsilon must be in (0, 2]",
+        ),
+        (
+            refused(&[
+                "train",
+                "recovery",
+                "--iterations",
+                "1",
+                "--config",
+                path(&lr),
+            ]),
+            &lr,
+            "`ppo.learning_rate` is inf",
+        ),
+        (
+            nav("--supervisor-config", &sup),
+            &sup,
+            "`goal_tolerance` is NaN",
+        ),
+        (
+            nav("--localizer-config", &loc),
+            &loc,
+            "`registration.max_residual` is NaN",
+        ),
+        (nav("--mppi-config", &mppi), &mppi, "`model_dt` is inf"),
+        (
+            nav("--odometry-config", &odo),
+            &odo,
+            "`spread_gain` is -inf",
+        ),
+        (
+            refused(&["--robot", path(&robot), "eval", "nav", "--trials", "1"]),
+            &robot,
+            "`trunk.mass` is NaN",
+        ),
+    ] {
+        assert!(e.contains(path(f)) && e.contains(want), "{want}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
