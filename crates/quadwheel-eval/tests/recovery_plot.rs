@@ -13,6 +13,7 @@ fn row(terrain: &str, times: Vec<f64>, trials: usize) -> RecoveryEvalRow {
         mean_upright_s: 0.4,
         mean_travel_m: 0.5,
         skipped: 0,
+        sim_unstable: 0,
         success_times_s: times,
         by_difficulty: vec![],
         by_start_relief: vec![],

@@ -179,13 +179,11 @@ impl World {
         }
         let far = |v: f64| v.abs() > MAX_WORLD_EXTENT_M;
         for (i, b) in self.boxes.iter().enumerate() {
-            let reach = [
-                (b.size[0].hypot(b.size[1])) / 2.0,
-                (b.size[0].hypot(b.size[1])) / 2.0,
-                b.size[2] / 2.0,
-            ];
-            for k in 0..3 {
-                if far(b.center[k].abs() + reach[k]) {
+            // Half extents (a rotated box's footprint reaches at most its half diagonal).
+            let half_diagonal = b.size[0].hypot(b.size[1]) / 2.0;
+            let reach = [half_diagonal, half_diagonal, b.size[2] / 2.0];
+            for (k, r) in reach.into_iter().enumerate() {
+                if far(b.center[k].abs() + r) {
                     return Err(bad(
                         format!("box[{i}].center[{k}]"),
                         format!(

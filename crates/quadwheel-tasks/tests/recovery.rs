@@ -529,7 +529,8 @@ fn a_corrupt_pose_record_is_refused_naming_the_file_record_field_and_value() {
     let (r, hip) = (ix.root_qpos, ix.joint_qpos[0]);
     let nan_field = [format!("qpos[{}] is NaN", r + 2)];
     let nan_field = [nan_field[0].as_str()];
-    let cases: Vec<(&str, Box<dyn Fn(&mut Pose)>, &[&str])> = vec![
+    type Corrupt = Box<dyn Fn(&mut Pose)>;
+    let cases: Vec<(&str, Corrupt, &[&str])> = vec![
         (
             "nan",
             Box::new(move |p| p.qpos[r + 2] = f64::NAN),
