@@ -20,8 +20,8 @@
 //! (the trunk's footprint at the true pose overlapping a box). Failures: `collision`, `timeout`
 //! (also: the supervisor aborted as stuck), `fall_unrecovered`, `localization_lost` (the
 //! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not),
-//! `no_plan`, `sim_unstable` (the physics went unstable: NaN, huge velocities, or a state MuJoCo
-//! reset).
+//! `no_plan`, `sim_unstable` (the physics went unstable: NaN, huge velocities, or a MuJoCo
+//! instability warning, on a state it reset or a control it zeroed).
 
 use std::path::Path;
 
@@ -345,8 +345,8 @@ pub enum FailureCause {
     LocalizationLost,
     /// The stack found no plan from where it believes the robot is to B.
     NoPlan,
-    /// The simulation went unstable (NaN, huge velocities, or a state MuJoCo reset): the trial
-    /// ended there.
+    /// The simulation went unstable ([`quadwheel_sim::RobotSim::is_stable`]): the trial ended
+    /// there.
     SimUnstable,
 }
 

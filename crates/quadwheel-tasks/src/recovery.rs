@@ -1308,8 +1308,7 @@ pub struct RecoveryEvalRow {
     pub mean_travel_m: f64,
     /// Trials whose drop did not settle (not counted).
     pub skipped: usize,
-    /// Trials whose simulation went unstable (NaN, huge velocities, or a state MuJoCo reset):
-    /// counted, as failures.
+    /// Trials whose simulation went unstable ([`RobotSim::is_stable`]): counted, as failures.
     pub sim_unstable: usize,
     /// Time to success of each successful trial, s, ascending (for plots; not in the JSON).
     #[serde(skip)]
@@ -1445,8 +1444,8 @@ pub struct TrialOutcome {
     pub first_break: HoldBreaks,
     /// Control ticks of the hold the test passed before its first break (all of them if none).
     pub held_ticks: u32,
-    /// The simulation went unstable ([`RobotSim::is_stable`]: NaN, huge velocities, or a state
-    /// MuJoCo reset): the trial ended there, a failure whatever the success test said.
+    /// The simulation went unstable ([`RobotSim::is_stable`]): the trial ended there, a failure
+    /// whatever the success test said.
     #[serde(default)]
     pub sim_unstable: bool,
 }
