@@ -167,6 +167,11 @@ impl Default for RobotConfig {
     }
 }
 
+/// The largest size (m) of any part of the robot (trunk extent, link length, wheel radius).
+pub const MAX_PART_SIZE_M: f64 = 5.0;
+/// The largest mass (kg) of any part of the robot.
+pub const MAX_PART_MASS_KG: f64 = 1000.0;
+
 impl RobotConfig {
     /// Parse and validate robot parameters. `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RobotError> {
@@ -230,6 +235,51 @@ impl RobotConfig {
                 return Err(RobotError::Invalid {
                     field: field.into(),
                     reason: format!("must be > 0, got {v}"),
+                });
+            }
+        }
+        // Sizes and masses a legged robot's parts can have: more is a typo (a unit slip), and the
+        // simulation of it settles nowhere.
+        let bounded = [
+            ("trunk.size[0]", self.trunk.size[0], MAX_PART_SIZE_M, "m"),
+            ("trunk.size[1]", self.trunk.size[1], MAX_PART_SIZE_M, "m"),
+            ("trunk.size[2]", self.trunk.size[2], MAX_PART_SIZE_M, "m"),
+            (
+                "leg.thigh_length",
+                self.leg.thigh_length,
+                MAX_PART_SIZE_M,
+                "m",
+            ),
+            (
+                "leg.calf_length",
+                self.leg.calf_length,
+                MAX_PART_SIZE_M,
+                "m",
+            ),
+            (
+                "leg.link_radius",
+                self.leg.link_radius,
+                MAX_PART_SIZE_M,
+                "m",
+            ),
+            ("wheel.radius", self.wheel.radius, MAX_PART_SIZE_M, "m"),
+            ("wheel.width", self.wheel.width, MAX_PART_SIZE_M, "m"),
+            ("trunk.mass", self.trunk.mass, MAX_PART_MASS_KG, "kg"),
+            ("leg.hip_mass", self.leg.hip_mass, MAX_PART_MASS_KG, "kg"),
+            (
+                "leg.thigh_mass",
+                self.leg.thigh_mass,
+                MAX_PART_MASS_KG,
+                "kg",
+            ),
+            ("leg.calf_mass", self.leg.calf_mass, MAX_PART_MASS_KG, "kg"),
+            ("wheel.mass", self.wheel.mass, MAX_PART_MASS_KG, "kg"),
+        ];
+        for (field, v, max, unit) in bounded {
+            if v > max {
+                return Err(RobotError::Invalid {
+                    field: field.into(),
+                    reason: format!("must be at most {max} {unit}, got {v}"),
                 });
             }
         }
@@ -372,6 +422,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("default_pose.knee"), "{e}");
+        let thigh = DEFAULT_ROBOT_TOML.replacen("thigh_length = ", "thigh_length = 1e6 # ", 1);
+        let e = RobotConfig::from_toml_str(&thigh, "r.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("r.toml") && e.contains("leg.thigh_length") && e.contains("got 1000000"),
+            "{e}"
+        );
     }
 
     #[test]
