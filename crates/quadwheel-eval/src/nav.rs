@@ -19,7 +19,9 @@
 //! TRUE distance to B is within `goal_tolerance`, before `time_limit_s`, without a collision
 //! (the trunk's footprint at the true pose overlapping a box). Failures: `collision`, `timeout`
 //! (also: the supervisor aborted as stuck), `fall_unrecovered`, `localization_lost` (the
-//! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not).
+//! supervisor aborted in RELOCALIZE, or it declared the goal reached while the true pose was not),
+//! `no_plan`, `sim_unstable` (the physics went unstable: NaN, huge velocities, or a MuJoCo
+//! instability warning, on a state it reset or a control it zeroed).
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use quadwheel_loc::{gravity_aligned_rotation, LocalizerConfig};
@@ -278,6 +280,9 @@ pub enum FailureCause {
     LocalizationLost,
     /// The stack found no plan from where it believes the robot is to B.
     NoPlan,
+    /// The simulation went unstable ([`quadwheel_sim::RobotSim::is_stable`]): the trial ended
+    /// there.
+    SimUnstable,
 }
 
 /// Failure counts by cause (the CLI's JSON keys).
@@ -294,6 +299,9 @@ pub struct NavFailures {
     /// No plan to B.
     #[serde(default)]
     pub no_plan: usize,
+    /// The simulation went unstable.
+    #[serde(default)]
+    pub sim_unstable: usize,
 }
 
 /// One trial, with what a report plots.
@@ -699,9 +707,13 @@ fn run_trial(
     } else {
         FailureCause::Timeout
     });
+    if !sim.is_stable() {
+        // The settle went unstable: nothing after it is physics.
+        failure = Some(FailureCause::SimUnstable);
+    }
     let mut t = 0.0;
     let mut tick = 0usize;
-    while tick < ticks && !no_plan {
+    while tick < ticks && !no_plan && failure != Some(FailureCause::SimUnstable) {
         let truth_pos = sim.base_pos();
         let truth_yaw = sim.yaw();
         // The push.
@@ -830,15 +842,18 @@ fn run_trial(
         };
         for _ in 0..substeps {
             if !sim.control_step(&targets) {
-                return Err(EvalError::Config(format!(
-                    "nav trial {trial}: the simulation went unstable"
-                )));
+                tracing::warn!(trial, t, "the simulation went unstable");
+                failure = Some(FailureCause::SimUnstable);
+                break;
             }
             t += dt_sub;
             let mut s = noise.sample(&sim, t, &mut sensor_rng);
             saturate(&mut s.accel, cfg.imu_accel_range);
             saturate(&mut s.gyro, cfg.imu_gyro_range);
             stack.on_imu(&s);
+        }
+        if failure == Some(FailureCause::SimUnstable) {
+            break;
         }
         // The joint states the robot's driver reports, at the control rate.
         stack.on_joint_states(&cfg.odometry.joint_states(&sim, t, &mut odo_rng));

@@ -111,6 +111,7 @@ pub fn summarise_nav(records: &[NavTrialRecord], push: bool, localization: &str)
             Some(FailureCause::FallUnrecovered) => failures.fall_unrecovered += 1,
             Some(FailureCause::LocalizationLost) => failures.localization_lost += 1,
             Some(FailureCause::NoPlan) => failures.no_plan += 1,
+            Some(FailureCause::SimUnstable) => failures.sim_unstable += 1,
             None => {}
         }
     }

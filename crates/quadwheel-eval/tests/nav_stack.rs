@@ -365,3 +365,31 @@ fn a_nav_trial_run_alone_equals_the_same_trial_in_a_run() {
     // And trial 1 is not trial 0 again (its start offset and noise are its own).
     assert_ne!(run.per_trial[0].driven, a.driven);
 }
+
+#[test]
+fn a_nav_trial_whose_simulation_goes_unstable_is_a_sim_unstable_failure() {
+    use quadwheel_eval::nav::FailureCause;
+    let world = World::default_world();
+    let (map, _) = prior();
+    // NaN leg targets from the first control tick after the settle (the harness's gait shake with
+    // a NaN amplitude): NaN torques, which MuJoCo warns of as a bad ctrl (and zeroes).
+    let mut cfg = NavEvalConfig::default();
+    cfg.shake.amplitude = f64::NAN;
+    let tracker = quadwheel_policy::TrackerKind::Wheels(WheelTracker::new(&RobotConfig::default()));
+    let r = eval_nav(&world, map, &tracker, None, &cfg, 1, false, 3).expect("eval runs");
+    let t = &r.per_trial[0];
+    assert!(!t.success, "{:?}", t.failure);
+    assert_eq!(t.failure, Some(FailureCause::SimUnstable));
+    assert!(
+        t.time_s < 2.0,
+        "the trial ends at the instability: {} s",
+        t.time_s
+    );
+    assert_eq!((r.success_rate, r.failures.sim_unstable), (0.0, 1));
+    let json = serde_json::to_value(r.failures).unwrap();
+    assert_eq!(json["sim_unstable"], 1);
+    assert_eq!(
+        serde_json::to_value(t.failure).unwrap(),
+        serde_json::json!("sim_unstable")
+    );
+}

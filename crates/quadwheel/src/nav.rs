@@ -31,7 +31,7 @@ pub struct NavArgs {
     /// Prior map (built from the world and saved here if absent).
     #[arg(long)]
     pub map: Option<PathBuf>,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::positive::<usize>)]
     pub trials: usize,
     /// Push the robot over once mid-route (eval nav).
     #[arg(long)]
@@ -90,6 +90,7 @@ pub struct StackArgs {
     /// `enabled`, `std_floor`, `spread_gain`, `joint_vel_noise`, `rolling_radius_scale`), laid
     /// over what `--localization` chose. `eval localization` replays the fused mode a second time
     /// with it (the `*_odometry` keys; `enabled = false` leaves them out).
+    #[arg(long)]
     pub odometry_config: Option<PathBuf>,
 }
 
@@ -109,7 +110,10 @@ impl StackArgs {
         }
         cfg.supervisor
             .validate()
-            .map_err(|e| anyhow::anyhow!("supervisor config: {e}"))?;
+            .map_err(|e| match &self.supervisor_config {
+                Some(p) => anyhow::anyhow!("supervisor config {}: {e}", p.display()),
+                None => anyhow::anyhow!("supervisor config: {e}"),
+            })?;
         cfg.localizer = self.localizer_config(&cfg.localizer)?;
         cfg.odometry.enabled = match self.localization.as_str() {
             "depth-imu-odometry" => true,
@@ -272,6 +276,8 @@ where
         .with_context(|| format!("reading {what} {}", path.display()))?;
     let over: toml::Value =
         toml::from_str(&text).with_context(|| format!("parsing {what} {}", path.display()))?;
+    quadwheel_robot::config_check::check_finite(&over)
+        .map_err(|e| anyhow::anyhow!("{what} {}: {e}", path.display()))?;
     let mut base = toml::Value::try_from(cfg)?;
     merge_toml(&mut base, over);
     base.try_into()
@@ -480,14 +486,7 @@ pub fn eval_nav(a: NavArgs, robot: &RobotConfig) -> Result<()> {
     let rc = a.stack.recovery_controller(a.push, robot)?;
     let recovery = rc.as_ref();
     let e = quadwheel_eval::nav::eval_nav_trials(
-        &world,
-        &map,
-        &tracker,
-        recovery,
-        &cfg,
-        trials,
-        a.push,
-        a.seed,
+        &world, &map, &tracker, recovery, &cfg, trials, a.push, a.seed,
     )?;
     pb.finish_and_clear();
     let records: Vec<NavTrialRecord> = e.per_trial.iter().map(NavTrialRecord::of).collect();

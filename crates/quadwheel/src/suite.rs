@@ -18,7 +18,7 @@ pub struct SuiteArgs {
     #[arg(long, conflicts_with = "generate")]
     pub worlds: Option<PathBuf>,
     /// Generate this many worlds instead (`quadwheel world generate`), seeds `--world-seed` on.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::positive::<usize>)]
     pub generate: Option<usize>,
     /// Kind of the generated worlds: office, corridor, warehouse, clutter or mixed.
     #[arg(long, default_value = "mixed")]
@@ -27,7 +27,7 @@ pub struct SuiteArgs {
     #[arg(long, default_value_t = 1000)]
     pub world_seed: u64,
     /// Trials per world.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = crate::positive::<usize>)]
     pub trials_per_world: usize,
     /// Push the robot over once mid-route in every trial.
     #[arg(long)]
@@ -216,14 +216,7 @@ pub fn run(a: SuiteArgs, robot: &RobotConfig) -> Result<()> {
             let recovery = rc.as_ref();
             let n = trials.len();
             let ev = quadwheel_eval::nav::eval_nav_trials(
-                &e.world,
-                &map,
-                &tracker,
-                recovery,
-                &wcfg,
-                trials,
-                a.push,
-                a.seed,
+                &e.world, &map, &tracker, recovery, &wcfg, trials, a.push, a.seed,
             )
             .with_context(|| format!("world {}", e.world.name))?;
             tracing::info!(
