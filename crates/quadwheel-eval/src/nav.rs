@@ -151,6 +151,15 @@ pub struct NavEvalConfig {
     pub imu_accel_range: f64,
     /// Gyro range (rad/s, per axis): readings saturate there (2000 deg/s typical).
     pub imu_gyro_range: f64,
+    /// The robot's proprioceptive state estimator (a legged robot's kinematic-inertial filter),
+    /// simulated: each control tick the harness sends the stack the true body-frame base velocity
+    /// with uniform noise of this half-width (m/s; the recovery task's `base_lin_vel` observation
+    /// noise is 0.1) through [`NavStack::on_body_velocity`]; the policies observe it. Negative:
+    /// none sent, and the stack's own estimates stand in (the localizer's velocity; through a
+    /// fall an IMU-integrated one, which the IMU's saturation at impacts spoils: pushed
+    /// `eval nav-suite --generate 30 --world-seed 7000 --trials-per-world 5 --seed 11 --push`
+    /// 86.7 %, 16 collisions while recovering).
+    pub velocity_estimator_noise: f64,
     /// Depth frame rate (Hz), rounded to whole control ticks.
     pub camera_hz: f64,
     /// Physics steps per 50 Hz control tick (IMU at the physics rate).
@@ -217,6 +226,7 @@ impl Default for NavEvalConfig {
             imu_noise: ImuNoiseConfig::default(),
             imu_accel_range: 16.0 * 9.81,
             imu_gyro_range: 2000f64.to_radians(),
+            velocity_estimator_noise: 0.1,
             camera_hz: 10.0,
             imu_substeps: 4,
             planner: PlannerConfig::default(),
@@ -671,6 +681,7 @@ fn run_trial(
     let body_cam = stack.body_cam();
     let noise = ImuNoise::new(&cfg.imu_noise, &mut rng);
     let mut odo_rng = WheelOdometryConfig::noise_rng(seed, trial);
+    let mut vel_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7e10_c17e_0000_0000 ^ trial as u64);
     let mut cam = DepthCamera::new(cfg.camera.clone());
     let intr = camera_intrinsics(&cfg.camera);
     let mut depth = vec![0.0f32; cfg.camera.width * cfg.camera.height];
@@ -857,6 +868,11 @@ fn run_trial(
         }
         // The joint states the robot's driver reports, at the control rate.
         stack.on_joint_states(&cfg.odometry.joint_states(&sim, t, &mut odo_rng));
+        let n = cfg.velocity_estimator_noise;
+        if n >= 0.0 {
+            let v = sim.base_lin_vel();
+            stack.on_body_velocity(t, v.map(|x| x + n * vel_rng.gen_range(-1.0..=1.0)));
+        }
         tick += 1;
         let p = sim.base_pos();
         driven_dist += (p[0] - prev[0]).hypot(p[1] - prev[1]);

@@ -491,6 +491,8 @@ pub struct NavStack<'m> {
     /// Whether the last tick ran the recovery actor.
     recovering: bool,
     body_velocity: BodyVelocityEstimator,
+    /// The last body-frame velocity from the robot's state estimator ([`NavStack::on_body_velocity`]).
+    estimator_velocity: Option<(f64, [f64; 3])>,
 }
 
 /// The planar pose (x, y, yaw) of a 3D pose.
@@ -612,6 +614,7 @@ impl<'m> NavStack<'m> {
             policies: None,
             recovering: false,
             body_velocity: BodyVelocityEstimator::default(),
+            estimator_velocity: None,
         })
     }
 
@@ -629,6 +632,16 @@ impl<'m> NavStack<'m> {
         self.policies = Some(policies);
     }
 
+    /// A body-frame base velocity (m/s) from the robot's proprioceptive state estimator (a
+    /// leg-kinematic / inertial filter such as a legged robot's driver runs), at time `t`. While
+    /// such estimates arrive (the last within 0.1 s of the tick) the policies observe them as their
+    /// base linear velocity; without them the stack's own estimates stand in.
+    pub fn on_body_velocity(&mut self, t: f64, v_b: [f64; 3]) {
+        if v_b.iter().all(|x| x.is_finite()) {
+            self.estimator_velocity = Some((t, v_b));
+        }
+    }
+
     /// The pose source's base velocity in the estimated body frame.
     fn source_body_velocity(&self) -> Vector3<f64> {
         match &self.source {
@@ -639,11 +652,18 @@ impl<'m> NavStack<'m> {
 
     /// The proprioception the policies observe, from the stack's own estimates: the gyro's last
     /// sample, the tilt filter's projected gravity, the joint states, and the base velocity (the
-    /// pose source's while it tracks; through a fall, when the localizer holds its position, the
+    /// robot's state estimator's when it sends one, [`NavStack::on_body_velocity`]; else the pose
+    /// source's while it tracks and, through a fall, when the localizer holds its position, the
     /// IMU-integrated [`BodyVelocityEstimator`]). `None` before the first joint states.
     pub fn proprio(&self, default_q: &[f64; NUM_JOINTS]) -> Option<Proprio> {
         let js = self.joints.as_ref()?;
-        let v = if self.mode == Mode::Recover {
+        let from_estimator = self
+            .estimator_velocity
+            .filter(|(t, _)| (js.stamp - t).abs() <= 0.1)
+            .map(|(_, v)| v);
+        let v = if let Some(v) = from_estimator {
+            v
+        } else if self.mode == Mode::Recover {
             self.body_velocity.velocity()
         } else {
             let b = self.source_body_velocity();
