@@ -125,13 +125,13 @@ fn shipped_recovery_policy_regression_guard() {
 }
 
 /// The issue's own guard is 85 % (on the one-tick test); held 0.2 s, the shipped settled-run 3000: 99.5 % of
-/// these 196 settled drops of 200 (seed 11), mean 0.80 s (1225, shipped in session 10: 99.5 %, 1.10 s).
+/// these 196 settled drops of 200 (seed 11), mean 0.80 s (iteration 1225, `policies/recovery-nav.safetensors`: 99.5 %, 1.10 s).
 const RECOVERY_FLOOR: f64 = 0.85;
 
 /// Push-falls: the shipped locomotion policy walks, a push throws the robot over, and the state at the
 /// supervisor's fall test is kept (deterministic per attempt); the shipped recovery policy stands the
 /// robot up from those. Measured when written: 98.7 % of 1,000 such states (seed 99, 1.28 s mean);
-/// here 60 states of seed 5, floor 85 % (session 11, the settled-run 3000: 100 %, 1.38 s).
+/// here 60 states of seed 5, floor 85 % (the settled-run 3000: 100 %, 1.38 s).
 #[test]
 fn push_fall_states_are_falls_and_the_shipped_recovery_policy_gets_up_from_them() {
     use quadwheel_eval::push_falls::{push_fall_once, PushFallConfig};

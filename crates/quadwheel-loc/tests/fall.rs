@@ -174,14 +174,14 @@ fn symmetric_room() -> BoxWorld {
     world
 }
 
-/// A fall like the nav demo's (session 18): pushed 1.3 m (unseen), turned 3 rad while down (the
+/// A fall like the nav demo's: pushed 1.3 m (unseen), turned 3 rad while down (the
 /// gyro sees it), upright where the room looks alike turned 180 degrees about a point ~1 m off.
 /// The search keeps within `relocalization.gyro_yaw_range` (0.5 rad) of the gyro's heading, so
 /// it must follow the gyro through the turn: from the pre-fall heading it could not reach the
 /// true pose, only the alias (~2 m off, 0.14 rad from the pre-fall heading). Returns when it
 /// relocalised and the final position error. This synthetic room is easy: the search over every
-/// yaw (`gyro_yaw_range = pi`, the behaviour before) found the true pose here too (session 18,
-/// relocalised at 3.64 s, 9 mm off); the demo's prior map, where it took the alias, is not
+/// yaw (`gyro_yaw_range = pi`) finds the true pose here too (relocalised at 3.64 s, 9 mm off);
+/// the demo's prior map, where it took the alias, is not
 /// reproduced.
 fn symmetric_fall() -> (Option<f64>, f64) {
     let world = symmetric_room();
@@ -250,7 +250,7 @@ fn fall_facing_a_wall(cfg: LocalizerConfig) -> (Option<f64>, f64, LocalizationSt
     (run.relocalized_at, error, status)
 }
 
-/// Pushed trial 40 of `eval nav --push` (session 18) relocalised facing the hall's side wall,
+/// Pushed trial 40 of `eval nav --push`, without the uniqueness test, relocalised facing the hall's side wall,
 /// 1.5 m off along it with 100 % inliers, its condition number under the relocalisation's limit
 /// (the voxel ripple gives the along-wall direction some curvature); the robot then drove off on
 /// the wrong pose. The uniqueness test (`relocalization.uniqueness_shift`) registers the frame

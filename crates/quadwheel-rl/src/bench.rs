@@ -34,8 +34,8 @@ pub struct PpoBench {
     /// Seconds of a full PPO update (5 epochs x 4 minibatches over 24,576 samples) on the largest thread count.
     pub update_s: f64,
     /// On the largest thread count, the minibatch step with each network's batch cut into parallel chunks
-    /// (the default) against one chunk per network (actor and critic each on one thread, as before
-    /// session 22), interleaved in the same run; by minibatch rows (12,288 is a 6,144-sample minibatch
+    /// (the default) against one chunk per network (actor and critic each on one thread),
+    /// interleaved in the same run; by minibatch rows (12,288 is a 6,144-sample minibatch
     /// with symmetry augmentation).
     pub chunking: Vec<ChunkingBench>,
     /// The minibatch step's arithmetic rate, by thread count: GFLOP/s counted from the layer sizes

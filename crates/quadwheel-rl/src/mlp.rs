@@ -422,7 +422,7 @@ struct Chunk {
 pub const DEFAULT_ROW_BLOCK: usize = 256;
 /// Default rows per parallel chunk of a batch: a 1,024-env rollout step is one chunk per network (actor
 /// and critic run side by side), a PPO minibatch of 6,144 rows (12,288 with symmetry augmentation) 6 (12).
-/// `bench ppo`'s `chunking` (session 22, 2 threads): 1.10-1.15x (6,144 rows) and 1.11-1.12x (12,288) the
+/// `bench ppo`'s `chunking` (2 threads): 1.10-1.15x (6,144 rows) and 1.11-1.12x (12,288) the
 /// step of one chunk per network; 2,048 rows gave 1.04x and 1.11-1.12x.
 pub const DEFAULT_CHUNK_ROWS: usize = 1024;
 /// Parameters per task of the chunk-gradient reduction.

@@ -49,8 +49,7 @@ fn the_recovery_terrain_hashes_as_it_did_for_the_datasets_made_before_new_terrai
     // `collect-poses` datasets name their terrain by this hash. Fields added to the terrain config
     // later (`border`, `slope_platform`, `slope_border`) must leave it alone while unset, or every
     // dataset made before them would be refused. The value: the header of the 100,000-pose dataset
-    // (`collect-poses --count 100000`, configs/recovery.toml) made in session 24, before the slope
-    // fields.
+    // (`collect-poses --count 100000`, configs/recovery.toml), made before the slope fields.
     let cfg = RecoveryTrainConfig::from_file(&configs_dir().join("recovery.toml")).unwrap();
     let terrain = quadwheel_sim::Terrain::generate(&cfg.terrain);
     assert_eq!(

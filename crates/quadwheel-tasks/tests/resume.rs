@@ -143,9 +143,9 @@ fn recovery_resume_with_an_actor_history_is_bit_identical() {
     check_recovery("recovery-history", |c| c.task.actor_history = 2);
 }
 
-/// A run resumed on a smaller pose dataset than it was checkpointed on (session 9: a 100,000-drop
-/// run continued on the first 16,220 panicked with an index out of bounds when an episode begun from
-/// pose 30,977 ended): the episodes from poses the new dataset lacks start afresh, the rest go on.
+/// A run resumed on a smaller pose dataset than it was checkpointed on (a 100,000-drop run continued
+/// on the first 16,220 once panicked with an index out of bounds when an episode begun from pose
+/// 30,977 ended): the episodes from poses the new dataset lacks start afresh, the rest go on.
 #[test]
 fn recovery_resumes_on_a_smaller_pose_dataset() {
     use quadwheel_rl::{StepResult, VecEnv};
