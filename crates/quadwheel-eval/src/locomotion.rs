@@ -187,16 +187,6 @@ fn new_state(world: &SimWorld, mut rng: ChaCha8Rng) -> Result<LocoEnvState, SimE
     })
 }
 
-/// Hamilton product of quaternions (w, x, y, z).
-fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
-    [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
-}
-
 /// Orientation with heading `yaw` on a ground tilted by `pitch_up` about world y (a ramp rising
 /// along +x tilts the base normal towards -x: a rotation of -angle about y).
 fn tilted_yaw_quat(yaw: f64, ramp_angle: f64) -> [f64; 4] {
@@ -207,7 +197,7 @@ fn tilted_yaw_quat(yaw: f64, ramp_angle: f64) -> [f64; 4] {
         (-ramp_angle / 2.0).sin(),
         0.0,
     ];
-    quat_mul(qy, qz)
+    quadwheel_sim::sensors::quat_mul(qy, qz)
 }
 
 fn seeded(seed: u64, salt: u64, stream: u64) -> ChaCha8Rng {

@@ -115,12 +115,9 @@ fn hex(c: RGBColor) -> String {
     format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
 }
 
-/// Writes `bytes` to a temp file next to `path`, then renames it onto `path`.
+/// [`quadwheel_robot::fsutil::write_atomic`] with the error naming `path`.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
-    let name = path.file_name().and_then(|s| s.to_str()).unwrap_or("file");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(|e| EvalError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, e))
+    quadwheel_robot::fsutil::write_atomic(path, bytes).map_err(|e| EvalError::io(path, e))
 }
 
 use crate::plot::Area;

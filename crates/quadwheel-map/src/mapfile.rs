@@ -17,7 +17,6 @@
 use crate::tsdf::{
     BlockIndex, TsdfBlock, TsdfConfig, TsdfLayer, TsdfWeighting, BLOCK_SIDE, BLOCK_VOXELS,
 };
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// File magic.
@@ -183,20 +182,7 @@ pub fn save(path: &Path, tsdf: &TsdfLayer, world_name: &str) -> Result<(), MapFi
         source,
     };
     let bytes = encode(tsdf, world_name);
-    let file_name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "map".into());
-    let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
-    })?;
+    quadwheel_robot::fsutil::write_atomic(path, &bytes).map_err(io)?;
     tracing::info!(path = %path.display(), blocks = tsdf.num_blocks(), bytes = bytes.len(), "map saved");
     Ok(())
 }

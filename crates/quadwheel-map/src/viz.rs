@@ -3,7 +3,6 @@
 
 use crate::costmap::{Costmap2D, DistanceMap2D, INSCRIBED, LETHAL, UNKNOWN};
 use crate::tsdf::{voxel_index_of, TsdfLayer, BLOCK_VOXELS};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Why a visual output could not be written.
@@ -29,22 +28,12 @@ pub enum VizError {
     },
 }
 
+/// [`quadwheel_robot::fsutil::write_atomic`] with the error naming `path`.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VizError> {
-    let io = |source| VizError::Io {
+    quadwheel_robot::fsutil::write_atomic(path, bytes).map_err(|source| VizError::Io {
         path: path.to_path_buf(),
         source,
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(io)
+    })
 }
 
 /// Encode an RGB8 image (row-major, top row first) as PNG bytes.

@@ -3,7 +3,6 @@
 use crate::RlError;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::Path;
 
 /// An owned tensor to serialise.
@@ -61,25 +60,12 @@ pub(crate) fn write_safetensors(
     write_atomic(path, &bytes)
 }
 
-/// Write `bytes` to `path` through a temp file in the same folder and a rename.
+/// Writes `bytes` to `path` atomically ([`quadwheel_robot::fsutil::write_atomic`]), making its
+/// folder first.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RlError> {
     let io = |e| RlError::Io(path.display().to_string(), e);
-    if let Some(dir) = path.parent() {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-    }
-    let file_name = path
-        .file_name()
-        .map(|f| f.to_string_lossy().to_string())
-        .unwrap_or_else(|| "out".to_string());
-    let tmp = path.with_file_name(format!(".{file_name}.tmp-{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(io)
+    quadwheel_robot::fsutil::create_parent_dir(path).map_err(io)?;
+    quadwheel_robot::fsutil::write_atomic(path, bytes).map_err(io)
 }
 
 /// A parsed safetensors file: bytes kept alive by the caller.

@@ -2,6 +2,7 @@
 //! order used everywhere, and the world-file format. No MuJoCo in here: it only writes XML text.
 
 pub mod config_check;
+pub mod fsutil;
 pub mod mjcf;
 pub mod odometry;
 pub mod robot;

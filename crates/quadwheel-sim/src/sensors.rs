@@ -286,6 +286,7 @@ pub fn add_uniform_noise<R: Rng>(rng: &mut R, values: &mut [f32], n: f32) {
     }
 }
 
+/// Hamilton product of quaternions (w, x, y, z): the project's one quaternion product.
 pub fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
     [
         a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],

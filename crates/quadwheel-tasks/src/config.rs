@@ -112,20 +112,8 @@ fn resolve(
     })?;
     let base_table = parse(&base_text, &base_path.display().to_string())?;
     let mut merged = resolve(&base_path, base_table, seen)?;
-    merge(&mut merged, table);
+    quadwheel_robot::fsutil::overlay(&mut merged, table);
     Ok(merged)
-}
-
-/// Overlays `over` on `base`: tables key by key, everything else replaced.
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
 }
 
 #[cfg(test)]

@@ -35,23 +35,15 @@ pub enum TaskError {
     Merge(String),
 }
 
-/// Writes `bytes` to `path` atomically (temp file in the same folder, then rename).
+/// Writes `bytes` to `path` atomically ([`quadwheel_robot::fsutil::write_atomic`]), making its
+/// folder first.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), TaskError> {
     let io = |source| TaskError::Io {
         path: path.display().to_string(),
         source,
     };
-    if let Some(dir) = path.parent() {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-    }
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    quadwheel_robot::fsutil::create_parent_dir(path).map_err(io)?;
+    quadwheel_robot::fsutil::write_atomic(path, bytes).map_err(io)
 }
 
 /// A little-endian byte writer/reader for env snapshots (bit-exact: floats are stored as bits).

@@ -249,23 +249,6 @@ fn nav_run(
     Ok((settings, inputs))
 }
 
-/// Overlays the TOML file at `path` on `base`: tables merge key by key, other values replace.
-fn merge_toml(base: &mut toml::Value, over: toml::Value) {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                match b.get_mut(&k) {
-                    Some(slot) => merge_toml(slot, v),
-                    None => {
-                        b.insert(k, v);
-                    }
-                }
-            }
-        }
-        (slot, v) => *slot = v,
-    }
-}
-
 /// `cfg` with the settings of the TOML file at `path` laid over it (unknown fields refused);
 /// `what` names the file in errors.
 fn with_overrides<T>(cfg: &T, path: &Path, what: &str) -> Result<T>
@@ -279,7 +262,10 @@ where
     quadwheel_robot::config_check::check_finite(&over)
         .map_err(|e| anyhow::anyhow!("{what} {}: {e}", path.display()))?;
     let mut base = toml::Value::try_from(cfg)?;
-    merge_toml(&mut base, over);
+    match (&mut base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => quadwheel_robot::fsutil::overlay(b, o),
+        (slot, v) => *slot = v,
+    }
     base.try_into()
         .with_context(|| format!("{what} {}", path.display()))
 }

@@ -80,18 +80,15 @@ fn load_config(path: &Path) -> Result<GenConfig> {
     Ok(cfg)
 }
 
-/// Writes the world to `path.tmp`, then renames it to `path`; one line on stderr says what it is.
+/// Writes the world atomically ([`quadwheel_robot::fsutil::write_atomic`]); one line on stderr
+/// says what it is.
 fn write_world(path: &Path, g: &GeneratedWorld) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating folder {}", dir.display()))?;
     }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, g.to_toml_string())
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    quadwheel_robot::fsutil::write_atomic(path, g.to_toml_string().as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
     let asked = if g.requested == g.kind {
         String::new()
     } else {
