@@ -19,6 +19,7 @@ Usage: rclpy_check.py INTEROP_BINARY [--seconds S] [--domain D]
 """
 
 import argparse
+import math
 import array
 import os
 import struct
@@ -243,6 +244,7 @@ NODE_TOPICS = {
     "/map": "nav_msgs/msg/OccupancyGrid",
     "/plan": "nav_msgs/msg/Path",
     "/quadwheel/mode": "std_msgs/msg/String",
+    "/joint_commands": "sensor_msgs/msg/JointState",
 }
 
 
@@ -283,6 +285,7 @@ def check_node(binary, seconds, domain, results):
     sub("/map", OccupancyGrid, latched)
     sub("/plan", Path, latched)
     sub("/quadwheel/mode", String, latched)
+    sub("/joint_commands", JointState, rel)
     goal_pub = node.create_publisher(PoseStamped, "/goal_pose", rel)
     goal = PoseStamped(header=Header(frame_id="map"),
                        pose=Pose(position=Point(x=4.2, y=0.0, z=0.0),
@@ -317,9 +320,16 @@ def check_node(binary, seconds, domain, results):
         else:
             detail += f", {len(a)} received"
             ok = ok and len(a) > 0
-        if t in ("/cmd_vel", "/odom"):
+        if t in ("/cmd_vel", "/odom", "/joint_commands"):
             detail += f", {rate:.1f} Hz"
             ok = ok and 40.0 <= rate <= 60.0
+        if t == "/joint_commands" and t in last:
+            m = last[t]
+            legs_pos = all(math.isfinite(x) for x in m.position[:12])
+            wheels_vel = all(math.isfinite(x) for x in m.velocity[12:16])
+            nan_rest = all(math.isnan(x) for x in list(m.velocity[:12]) + list(m.position[12:16]))
+            detail += f", {len(m.name)} joints, legs by position, wheels by velocity: {legs_pos and wheels_vel and nan_rest}"
+            ok = ok and len(m.name) == 16 and legs_pos and wheels_vel and nan_rest
         if t == "/map" and t in last:
             m = last[t]
             detail += f", {m.info.width}x{m.info.height} at {m.info.resolution:.3f} m"

@@ -361,7 +361,7 @@ fn exchange(seconds: f64, domain: u16) -> Result<(), quadwheel_ros2::NodeError> 
 }
 
 fn node(seconds: f64, domain: u16) -> Result<(), quadwheel_ros2::NodeError> {
-    use quadwheel_ros2::{run_node, StopFlag};
+    use quadwheel_ros2::{run_node_with, StopFlag};
     let params = NodeParams {
         domain_id: domain,
         use_sim_time: true,
@@ -372,8 +372,14 @@ fn node(seconds: f64, domain: u16) -> Result<(), quadwheel_ros2::NodeError> {
     let body_cam = params.stack.localizer.camera.body_cam();
     let map = common::prior_map(&body_cam, z);
     let stop = StopFlag::new();
+    // The node runs the policies (the wheel tracker: no policy file needed) and publishes
+    // /joint_commands.
+    let policies = quadwheel_policy::Policies {
+        tracker: quadwheel_policy::TrackerKind::Wheels(quadwheel_policy::WheelTracker::new(&robot)),
+        recovery: None,
+    };
     let report = std::thread::scope(|s| {
-        let node = s.spawn(|| run_node(&params, &map, &stop));
+        let node = s.spawn(|| run_node_with(&params, &map, Some(policies), &stop));
         let drv_params = NodeParams {
             domain_id: domain,
             node_name: "qw_sim_driver".into(),
