@@ -29,7 +29,6 @@ use quadwheel_sim::{
 use quadwheel_tasks::locomotion::{
     locomotion_layout, write_loco_obs, LocoEnvState, LocomotionConfig, LocomotionTrainConfig,
 };
-use quadwheel_tasks::recovery::action_to_targets;
 use quadwheel_tasks::shard::Shard;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -78,28 +77,15 @@ pub enum LocoEvalError {
 // Running the policy as deployed
 // ---------------------------------------------------------------------------------------------
 
-/// Maps a raw locomotion policy action to joint targets exactly as the training env does: the hip
-/// abduction entries use `hip_action_scale` (folded into the action), then
-/// [`action_to_targets`] with the leg and wheel scales, clipped to the action clip and joint limits.
+/// Maps a raw locomotion policy action to joint targets exactly as the training env does (the
+/// task's [`LocomotionConfig::action_map`]).
 pub fn loco_action_to_targets(
     action: &[f32],
     cfg: &LocomotionConfig,
     default_q: &[f64; NUM_JOINTS],
     limits: &[[f64; 2]; NUM_JOINTS],
 ) -> JointTargets {
-    let mut scaled = [0.0f32; NUM_JOINTS];
-    scaled.copy_from_slice(&action[..NUM_JOINTS]);
-    for leg in 0..4 {
-        scaled[3 * leg] *= (cfg.hip_action_scale / cfg.leg_action_scale) as f32;
-    }
-    action_to_targets(
-        &scaled,
-        cfg.action_clip,
-        cfg.leg_action_scale,
-        cfg.wheel_action_scale,
-        default_q,
-        limits,
-    )
+    cfg.action_map().targets(action, default_q, limits)
 }
 
 /// Refuses a policy whose observation/action layout differs from the locomotion task's.

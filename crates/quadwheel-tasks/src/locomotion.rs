@@ -11,7 +11,6 @@
 //!   less than half its commanded distance.
 
 use crate::obs::{put, read_proprio, ObsNoise, ObsScales, Proprio};
-use crate::recovery::action_to_targets;
 use crate::TaskError;
 use quadwheel_rl::{EpisodeStats, PolicyLayout, StepResult, Term, VecEnv};
 use quadwheel_robot::{RobotConfig, NUM_JOINTS, NUM_LEG_JOINTS};
@@ -132,6 +131,17 @@ pub struct LocomotionConfig {
 }
 
 impl LocomotionConfig {
+    /// The task's action map: the hip abduction joints at `hip_action_scale`, the other legs at
+    /// `leg_action_scale`, the wheels at `wheel_action_scale`, clipped to `action_clip`.
+    pub fn action_map(&self) -> quadwheel_policy::ActionMap {
+        quadwheel_policy::ActionMap {
+            clip: self.action_clip,
+            leg_scale: self.leg_action_scale,
+            hip_scale: Some(self.hip_action_scale),
+            wheel_scale: self.wheel_action_scale,
+        }
+    }
+
     /// What the actor needs at run time (observation, command ranges, action map), for
     /// [`quadwheel_policy::LocomotionActor`].
     pub fn actor_spec(&self) -> quadwheel_policy::LocomotionSpec {
@@ -139,12 +149,7 @@ impl LocomotionConfig {
             noise: self.noise.clone(),
             scales: self.scales.clone(),
             ranges: [self.vx, self.vy, self.wz],
-            action: quadwheel_policy::ActionMap {
-                clip: self.action_clip,
-                leg_scale: self.leg_action_scale,
-                hip_scale: Some(self.hip_action_scale),
-                wheel_scale: self.wheel_action_scale,
-            },
+            action: self.action_map(),
         }
     }
 }
@@ -558,6 +563,7 @@ impl VecEnv for LocomotionEnv {
 
     fn step(&mut self, actions: &[f32], out: &mut StepResult) {
         let cfg = &self.cfg;
+        let action_map = cfg.action_map();
         let (dq, limits, h_star, max_steps) =
             (self.default_q, self.limits, self.h_star, self.max_steps);
         let dt = self.worlds[0].physics.control_dt();
@@ -589,20 +595,8 @@ impl VecEnv for LocomotionEnv {
                 .zip(actions.par_chunks(NUM_JOINTS))
                 .zip(self.scratch.par_iter_mut())
                 .for_each(|((e, a), s)| {
-                    let mut scaled = [0.0f32; NUM_JOINTS];
-                    scaled.copy_from_slice(a);
-                    // Hip abduction joints use their own (smaller) scale: fold it into the action.
-                    for leg in 0..4 {
-                        scaled[3 * leg] *= (cfg.hip_action_scale / cfg.leg_action_scale) as f32;
-                    }
-                    let targets = action_to_targets(
-                        &scaled,
-                        cfg.action_clip,
-                        cfg.leg_action_scale,
-                        cfg.wheel_action_scale,
-                        &dq,
-                        &limits,
-                    );
+                    // Hip abduction joints use their own (smaller) scale.
+                    let targets = action_map.targets(a, &dq, &limits);
                     let stable = e.sim.control_step(&targets);
                     e.step += 1;
                     if !stable {
