@@ -2,44 +2,10 @@
 //! nothing hangs: a pose file with bytes flipped, a world with a box kilometres away or one too
 //! wide to survey, a start inside a box, zero counts.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn workspace_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("qw-bad-input-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Runs `quadwheel ARGS` in the workspace: (success, stdout, stderr).
-fn quadwheel(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_quadwheel"))
-        .current_dir(workspace_root())
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-/// The error `quadwheel ARGS` fails with.
-fn refused(args: &[&str]) -> String {
-    let (success, stdout, stderr) = quadwheel(args);
-    assert!(!success, "quadwheel {args:?} succeeded: {stdout}");
-    stderr
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use common::*;
+use std::path::Path;
 
 #[test]
 fn a_pose_file_with_bytes_flipped_is_refused_naming_the_record_field_and_value() {

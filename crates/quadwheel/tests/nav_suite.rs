@@ -2,12 +2,10 @@
 //! them, surveys their prior maps, drives one trial in each with the shipped locomotion policy, and
 //! prints the suite's JSON.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod common;
 
-fn workspace_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use common::workspace_root;
+use std::process::Command;
 
 #[test]
 fn nav_suite_runs_on_two_generated_worlds() {

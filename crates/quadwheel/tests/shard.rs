@@ -3,43 +3,9 @@
 //! refuses a shard of another run (another seed), a missing and a doubled shard, by name; the shards
 //! of a small `collect-poses` merge into the unsharded run's pose file, byte for byte.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn workspace_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("qw-shard-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Runs `quadwheel ARGS` in the workspace: (success, stdout, stderr).
-fn quadwheel(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_quadwheel"))
-        .current_dir(workspace_root())
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let (success, stdout, stderr) = quadwheel(args);
-    assert!(success, "quadwheel {args:?} failed: {stderr}");
-    stdout
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use common::*;
 
 /// Three terrains' worth of trials: 66 a row is chunks of 32, 32 and 2 (one per shard of 3); the
 /// hold is on, so every figure of the table is computed; the stairs row has drops that do not settle.

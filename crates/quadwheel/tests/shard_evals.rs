@@ -4,44 +4,11 @@
 //! `mean_frame_ms_fused`, which differ from one run to the next); the merge refuses another run's
 //! shard, a missing and a doubled one, and another command's, by name.
 
+mod common;
+
+use common::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn workspace_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("qw-shard-evals-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Runs `quadwheel ARGS` in the workspace: (success, stdout, stderr).
-fn quadwheel(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_quadwheel"))
-        .current_dir(workspace_root())
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let (success, stdout, stderr) = quadwheel(args);
-    assert!(success, "quadwheel {args:?} failed: {stderr}");
-    stdout
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Runs `args` with `--json --shard i/n` for each i, writes each output to `dir`, checks its
 /// header and returns the files.
